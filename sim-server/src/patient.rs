@@ -152,13 +152,8 @@ impl PatientModel {
             )));
         }
         let eaten_g = self.update_meal_memory(announced_carbs_g);
-        let inputs = MinuteInputs {
-            eaten_g_per_min: eaten_g,
-            insulin_u_per_min,
-            last_qsto_mg: self.meal.last_qsto_mg,
-            last_foodtaken_g: self.meal.last_foodtaken_g,
-        };
         let p = &self.params.model;
+        let inputs = MinuteInputs::new(p, eaten_g, insulin_u_per_min, self.meal.last_qsto_mg, self.meal.last_foodtaken_g);
         let t0 = self.minute as f64;
         let rhs = |x: &State, dx: &mut State| model_rhs(p, &inputs, x, dx);
         let result = match self.integrator {
@@ -203,30 +198,54 @@ impl PatientModel {
     }
 }
 
-/// Inputs held constant over one minute.
+/// Inputs held constant over one minute, with the terms of the right-hand side that do
+/// not depend on the state computed once (same operations, so the same bits).
 #[derive(Debug, Clone, Copy)]
 struct MinuteInputs {
-    eaten_g_per_min: f64,
-    insulin_u_per_min: f64,
-    last_qsto_mg: f64,
-    last_foodtaken_g: f64,
+    /// Meal input D, mg/min.
+    d_mg_per_min: f64,
+    /// Insulin input, pmol/kg/min.
+    insulin_pmol_kg_min: f64,
+    /// Dbar, mg.
+    dbar_mg: f64,
+    /// 5/(2·Dbar·(1−b)).
+    aa: f64,
+    /// 5/(2·Dbar·d).
+    cc: f64,
+}
+
+impl MinuteInputs {
+    fn new(p: &ModelParams, eaten_g_per_min: f64, insulin_u_per_min: f64, last_qsto_mg: f64, last_foodtaken_g: f64) -> Self {
+        let dbar_mg = last_qsto_mg + last_foodtaken_g * 1000.0;
+        Self {
+            d_mg_per_min: eaten_g_per_min * 1000.0,
+            insulin_pmol_kg_min: insulin_u_per_min * 6000.0 / p.body_weight_kg,
+            dbar_mg,
+            aa: 5.0 / (2.0 * dbar_mg * (1.0 - p.b)),
+            cc: 5.0 / (2.0 * dbar_mg * p.d),
+        }
+    }
+}
+
+/// tanh through `exp`: 1 − 2/(e^{2x} + 1). Its absolute error is about one ulp of 1, as
+/// libm's; only absolute error matters in kgut (a difference of two tanh plus 2), and it
+/// costs a third of glibc's `tanh` (which goes through `expm1`).
+#[inline]
+fn tanh_fast(x: f64) -> f64 {
+    1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
 }
 
 /// `T1DPatient.model`, in its operation order (PORTING.md §4).
 #[inline]
 fn model_rhs(p: &ModelParams, u: &MinuteInputs, x: &State, dx: &mut State) {
-    let d = u.eaten_g_per_min * 1000.0;
-    let insulin = u.insulin_u_per_min * 6000.0 / p.body_weight_kg;
     let qsto = x[0] + x[1];
-    let dbar = u.last_qsto_mg + u.last_foodtaken_g * 1000.0;
+    let dbar = u.dbar_mg;
 
-    dx[0] = -p.kmax * x[0] + d;
+    dx[0] = -p.kmax * x[0] + u.d_mg_per_min;
     let kgut = if dbar > 0.0 {
-        let aa = 5.0 / (2.0 * dbar * (1.0 - p.b));
-        let cc = 5.0 / (2.0 * dbar * p.d);
         p.kmin
             + (p.kmax - p.kmin) / 2.0
-                * ((aa * (qsto - p.b * dbar)).tanh() - (cc * (qsto - p.d * dbar)).tanh() + 2.0)
+                * (tanh_fast(u.aa * (qsto - p.b * dbar)) - tanh_fast(u.cc * (qsto - p.d * dbar)) + 2.0)
     } else {
         p.kmax
     };
@@ -254,7 +273,7 @@ fn model_rhs(p: &ModelParams, u: &MinuteInputs, x: &State, dx: &mut State) {
     dx[8] = -p.ki * (x[8] - x[7]);
     dx[9] = -(p.m1 + p.m30) * x[9] + p.m2 * x[5];
     clamp_if_negative(x, dx, 9);
-    dx[10] = insulin - (p.ka1 + p.kd) * x[10];
+    dx[10] = u.insulin_pmol_kg_min - (p.ka1 + p.kd) * x[10];
     clamp_if_negative(x, dx, 10);
     dx[11] = p.kd * x[10] - p.ka2 * x[11];
     clamp_if_negative(x, dx, 11);
@@ -307,6 +326,16 @@ mod tests {
             m.step_minute(0.0, basal).expect("step");
         }
         assert!(m.gsub_mg_dl() > g0 + 5.0);
+    }
+
+    #[test]
+    fn fast_tanh_agrees_with_libm() {
+        for k in -4000..=4000 {
+            let x = k as f64 / 100.0;
+            assert!((tanh_fast(x) - x.tanh()).abs() <= 4.0 * f64::EPSILON, "{x}");
+        }
+        assert_eq!(tanh_fast(1e6), 1.0);
+        assert_eq!(tanh_fast(-1e6), -1.0);
     }
 
     #[test]

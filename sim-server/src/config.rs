@@ -1,0 +1,353 @@
+//! Simulation configuration: one struct per section, serde + `Default`, every field with
+//! its unit and source. `generate`, `bench` and (later) `serve` read it from TOML; every
+//! run writes the resolved config beside its outputs.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+use crate::patient::Integrator;
+
+/// Minutes in one control step (SPEC §1: 3 model minutes with the action held).
+pub const STEP_MINUTES: u32 = 3;
+/// Control steps in a day.
+pub const STEPS_PER_DAY: u32 = 1440 / STEP_MINUTES;
+
+/// The whole simulation configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Episode length and termination.
+    pub episode: EpisodeConfig,
+    /// Patient model.
+    pub model: ModelConfig,
+    /// Meal scenario.
+    pub scenario: ScenarioConfig,
+    /// CGM sensor.
+    pub sensor: SensorConfig,
+    /// Insulin pump.
+    pub pump: PumpConfig,
+    /// The patient's meal bolus calculator.
+    pub bolus: BolusConfig,
+    /// Compression-low sensor artefacts.
+    pub compression_lows: CompressionLowConfig,
+    /// The PID demonstrator.
+    pub demonstrator: DemonstratorConfig,
+    /// State features.
+    pub features: FeatureConfig,
+}
+
+/// Episode length and termination (SPEC §1–2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// Episode length, days (SPEC §2: continuous 10-day episodes, 4,800 steps).
+    pub days: u32,
+    /// True BG below this ends the episode, mg/dL (SPEC §1: 10).
+    pub termination_low_mg_dl: f64,
+    /// True BG above this ends the episode, mg/dL (SPEC §1: 1000, not simglucose's 600).
+    pub termination_high_mg_dl: f64,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            days: 10,
+            termination_low_mg_dl: 10.0,
+            termination_high_mg_dl: 1000.0,
+        }
+    }
+}
+
+impl EpisodeConfig {
+    /// Control steps per episode.
+    pub fn steps(&self) -> u32 {
+        self.days * STEPS_PER_DAY
+    }
+}
+
+/// Patient model settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelConfig {
+    /// ODE integrator (`exact` = simglucose's DOPRI5; the only one so far).
+    pub integrator: Integrator,
+    /// Folder with the simglucose parameter tables; `None` = the copies compiled in.
+    pub params_dir: Option<PathBuf>,
+}
+
+/// Which meal scenario drives the patient.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScenarioKind {
+    /// SPEC §1: the authors' random daily scenario (six slots, regenerated each midnight).
+    #[default]
+    PaintRandom,
+    /// simglucose's own `RandomScenario` table (PORTING.md §9), drawn from our streams.
+    SimglucoseRandom,
+    /// Meals read from `scenario.file`.
+    Scripted,
+    /// No meals.
+    None,
+}
+
+/// Meal scenario settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// Scenario kind.
+    pub kind: ScenarioKind,
+    /// For `scripted`: CSV with columns `minute,carbs_g` (minutes from the episode start).
+    pub file: Option<PathBuf>,
+    /// For `scripted`: read `minute` as minute of the day and repeat the meals every day.
+    pub repeat_daily: bool,
+}
+
+/// CGM sensor settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Sensor name in `sensor_params.csv` (SPEC §1: Dexcom, 3-minute samples).
+    pub name: String,
+    /// Whether readings carry the Johnson SU noise (off = the CGM equals Gsub, clipped).
+    pub noise: bool,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            name: "Dexcom".into(),
+            noise: true,
+        }
+    }
+}
+
+/// Pump settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PumpConfig {
+    /// Pump name in `pump_params.csv` (SPEC §1: Insulet).
+    pub name: String,
+}
+
+impl Default for PumpConfig {
+    fn default() -> Self {
+        Self {
+            name: "Insulet".into(),
+        }
+    }
+}
+
+/// The patient's bolus calculator (SPEC §1, paper appendix).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BolusConfig {
+    /// Whether the patient boluses for meals.
+    pub enabled: bool,
+    /// Correction target, mg/dL (SPEC §1: 144).
+    pub target_mg_dl: f64,
+    /// Half-width of the uniform carb-estimate error, as a fraction (SPEC §1: 0.1 = ±10 %).
+    pub carb_estimate_error: f64,
+    /// The correction term applies only if no carbs were announced in this many minutes
+    /// before the meal (SPEC §1: 3 h).
+    pub correction_lockout_min: u32,
+}
+
+impl Default for BolusConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            target_mg_dl: 144.0,
+            carb_estimate_error: 0.1,
+            correction_lockout_min: 180,
+        }
+    }
+}
+
+/// Compression lows (SPEC §1, case study 2): a drop subtracted from the CGM reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CompressionLowConfig {
+    /// Probability per night-time step that an event starts (SPEC §1: 0 by default).
+    pub probability_per_step: f64,
+    /// Multiplier of that probability outside the night window (events are mostly
+    /// nocturnal: lying on the sensor).
+    pub day_probability_factor: f64,
+    /// Night window start, hour of day.
+    pub night_start_hour: f64,
+    /// Night window end, hour of day.
+    pub night_end_hour: f64,
+    /// Smallest drop, mg/dL.
+    pub min_drop_mg_dl: f64,
+    /// Largest drop, mg/dL (SPEC §1: up to 30).
+    pub max_drop_mg_dl: f64,
+    /// Shortest event, steps (SPEC §1: 1).
+    pub min_steps: u32,
+    /// Longest event, steps (SPEC §1: 9).
+    pub max_steps: u32,
+}
+
+impl Default for CompressionLowConfig {
+    fn default() -> Self {
+        Self {
+            probability_per_step: 0.0,
+            day_probability_factor: 0.1,
+            night_start_hour: 23.0,
+            night_end_hour: 7.0,
+            min_drop_mg_dl: 10.0,
+            max_drop_mg_dl: 30.0,
+            min_steps: 1,
+            max_steps: 9,
+        }
+    }
+}
+
+/// The PID demonstrator (SPEC §2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemonstratorConfig {
+    /// PID target, mg/dL (SPEC §2: 144; the PID benchmark moves it over 100–200).
+    pub target_mg_dl: f64,
+    /// SD of the per-episode multiplicative gain noise (SPEC §2: 0.1).
+    pub gain_noise_sd: f64,
+    /// Ornstein–Uhlenbeck mean reversion per step (SPEC §2: 0.15).
+    pub ou_theta: f64,
+    /// Ornstein–Uhlenbeck noise per step, in units of the basal rate (SPEC §2: 0.2).
+    pub ou_sigma: f64,
+}
+
+impl Default for DemonstratorConfig {
+    fn default() -> Self {
+        Self {
+            target_mg_dl: 144.0,
+            gain_noise_sd: 0.1,
+            ou_theta: 0.15,
+            ou_sigma: 0.2,
+        }
+    }
+}
+
+impl DemonstratorConfig {
+    /// The noise-free PID benchmark with target `target_mg_dl` (SPEC §7).
+    pub fn benchmark(target_mg_dl: f64) -> Self {
+        Self {
+            target_mg_dl,
+            gain_noise_sd: 0.0,
+            ou_theta: 0.15,
+            ou_sigma: 0.0,
+        }
+    }
+}
+
+/// State features (SPEC §3) and the action range (SPEC §2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// The last feature, ā, U/min: the patient's mean basal action in the data. `None` =
+    /// the scheduled basal u2ss·BW/6000, which the demonstrator's actions average around.
+    pub mean_basal_u_per_min: Option<f64>,
+    /// Largest basal action as a multiple of the scheduled basal (SPEC §2: 9).
+    pub action_max_basal_multiple: f64,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self {
+            mean_basal_u_per_min: None,
+            action_max_basal_multiple: 9.0,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Parses a TOML config; unknown keys are errors.
+    pub fn from_toml(path: &std::path::Path, text: &str) -> Result<Self> {
+        let config: Self = toml::from_str(text).map_err(|e| {
+            SimError::InvalidConfig(format!("{}: {e}", path.display()))
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and validates a TOML config file.
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(path, &text)
+    }
+
+    /// The config as TOML (what runs write beside their outputs).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("the config serialises")
+    }
+
+    /// Checks every range; the message names the key and the allowed values.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(SimError::InvalidConfig(m));
+        let e = &self.episode;
+        if e.days == 0 {
+            return bad("episode.days must be >= 1".into());
+        }
+        if !(e.termination_low_mg_dl >= 0.0 && e.termination_low_mg_dl < e.termination_high_mg_dl) {
+            return bad("episode.termination_low_mg_dl must be >= 0 and below termination_high_mg_dl".into());
+        }
+        if self.scenario.kind == ScenarioKind::Scripted && self.scenario.file.is_none() {
+            return bad("scenario.kind = \"scripted\" needs scenario.file = \"meals.csv\" (columns minute,carbs_g)".into());
+        }
+        let b = &self.bolus;
+        if !(b.target_mg_dl > 0.0 && (0.0..1.0).contains(&b.carb_estimate_error)) {
+            return bad("bolus.target_mg_dl must be > 0 and bolus.carb_estimate_error in [0, 1)".into());
+        }
+        let c = &self.compression_lows;
+        if !((0.0..=1.0).contains(&c.probability_per_step) && c.day_probability_factor >= 0.0 && c.probability_per_step * c.day_probability_factor <= 1.0) {
+            return bad("compression_lows.probability_per_step must be in [0, 1] and day_probability_factor >= 0 with their product <= 1".into());
+        }
+        if !(0.0 <= c.min_drop_mg_dl && c.min_drop_mg_dl <= c.max_drop_mg_dl && 1 <= c.min_steps && c.min_steps <= c.max_steps) {
+            return bad("compression_lows: need 0 <= min_drop_mg_dl <= max_drop_mg_dl and 1 <= min_steps <= max_steps".into());
+        }
+        if !((0.0..=24.0).contains(&c.night_start_hour) && (0.0..=24.0).contains(&c.night_end_hour)) {
+            return bad("compression_lows.night_start_hour and night_end_hour must be in [0, 24]".into());
+        }
+        let d = &self.demonstrator;
+        if !(d.target_mg_dl > 0.0 && d.gain_noise_sd >= 0.0 && d.ou_theta >= 0.0 && d.ou_sigma >= 0.0) {
+            return bad("demonstrator: target_mg_dl must be > 0 and the noise parameters >= 0".into());
+        }
+        let f = &self.features;
+        if !(f.action_max_basal_multiple > 0.0) {
+            return bad("features.action_max_basal_multiple must be > 0".into());
+        }
+        if let Some(a) = f.mean_basal_u_per_min {
+            if !(a.is_finite() && a >= 0.0) {
+                return bad(format!("features.mean_basal_u_per_min must be finite and >= 0, got {a}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn default_round_trips_through_toml() {
+        let c = SimConfig::default();
+        let back = SimConfig::from_toml(Path::new("x.toml"), &c.to_toml()).expect("parse");
+        assert_eq!(c, back);
+        assert_eq!(c.episode.steps(), 4800);
+    }
+
+    #[test]
+    fn bad_configs_are_named() {
+        let e = SimConfig::from_toml(Path::new("x.toml"), "[episode]\nday = 3\n").unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("day"), "{e}");
+        let e = SimConfig::from_toml(Path::new("x.toml"), "[scenario]\nkind = \"scripted\"\n").unwrap_err().to_string();
+        assert!(e.contains("scenario.file"), "{e}");
+        let e = SimConfig::from_toml(Path::new("x.toml"), "[compression_lows]\nprobability_per_step = 2.0\n").unwrap_err().to_string();
+        assert!(e.contains("compression_lows"), "{e}");
+    }
+}

@@ -1,0 +1,254 @@
+//! The offline dataset on disk: one CSV per cohort slot (pandas reads each in one line,
+//! `pd.read_csv(path)`) and a JSON sidecar `dataset.json` describing patients, seeds,
+//! config, columns and units. Transitions come in one at a time; files go out, written
+//! under a `.partial` name and renamed when complete, so a crash never leaves a file that
+//! looks finished.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::cohort::TransitionSink;
+use crate::config::SimConfig;
+use crate::controller::N_FEATURES;
+use crate::csv_format::push_f64;
+use crate::error::{Result, SimError};
+use crate::features::feature_names;
+use crate::virtual_patient::Transition;
+
+/// Name of the sidecar file in a dataset folder.
+pub const SIDECAR: &str = "dataset.json";
+/// Version of the dataset layout; bump on any column change.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// One column of the dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ColumnInfo {
+    /// Column name.
+    pub name: String,
+    /// Unit ("" for dimensionless or labels).
+    pub unit: String,
+    /// What it holds.
+    pub description: String,
+}
+
+/// One slot's file in the sidecar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PatientFile {
+    /// Patient name, e.g. `adult#003`.
+    pub patient: String,
+    /// Copy number within the cohort.
+    pub copy: u32,
+    /// File name inside the dataset folder.
+    pub file: String,
+    /// Data rows (transitions).
+    pub rows: u64,
+    /// Episodes begun.
+    pub episodes: u32,
+    /// Episodes that ended by termination (BG out of bounds).
+    pub terminated_episodes: u32,
+    /// Body weight, kg.
+    pub body_weight_kg: f64,
+    /// Scheduled basal, U/min.
+    pub basal_u_per_min: f64,
+    /// Action range upper bound, U/min (the lower bound is 0).
+    pub action_max_u_per_min: f64,
+    /// Mean of the action column, U/min.
+    pub mean_action_u_per_min: f64,
+}
+
+/// The sidecar: everything needed to interpret and reproduce the dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// Always "paint-rs transitions".
+    pub format: String,
+    /// Layout version.
+    pub format_version: u32,
+    /// What wrote it.
+    pub generator: String,
+    /// Controller that chose the actions.
+    pub controller: String,
+    /// Run seed.
+    pub seed: u64,
+    /// How per-stream seeds derive from the run seed.
+    pub seed_derivation: String,
+    /// Requested transitions per slot.
+    pub samples_per_patient: u64,
+    /// Minutes per control step.
+    pub step_minutes: u32,
+    /// The files.
+    pub patients: Vec<PatientFile>,
+    /// State feature names (the `s_*` and `next_*` columns drop the prefix here).
+    pub state_features: Vec<String>,
+    /// Every column, in file order.
+    pub columns: Vec<ColumnInfo>,
+    /// The resolved simulation config.
+    pub config: SimConfig,
+}
+
+impl Sidecar {
+    /// Reads `DIR/dataset.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = dir.join(SIDECAR);
+        let text = std::fs::read_to_string(&path).map_err(|source| SimError::Io { path: path.clone(), source })?;
+        serde_json::from_str(&text).map_err(|e| SimError::InvalidInput(format!("{}: {e}", path.display())))
+    }
+
+    /// Writes `DIR/dataset.json` atomically.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).expect("sidecar serialises") + "\n";
+        write_atomically(&dir.join(SIDECAR), text.as_bytes())
+    }
+}
+
+/// Writes `bytes` to `path` via a temporary file and a rename.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = partial_path(path);
+    let err = |source| SimError::Write { path: path.to_path_buf(), source };
+    std::fs::write(&tmp, bytes).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+fn partial_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(".partial");
+    path.with_file_name(name)
+}
+
+/// The dataset's columns, in file order.
+pub fn columns() -> Vec<ColumnInfo> {
+    let c = |name: &str, unit: &str, description: &str| ColumnInfo {
+        name: name.into(),
+        unit: unit.into(),
+        description: description.into(),
+    };
+    let unit_of = |f: &str| {
+        if f.ends_with("mg_dl") {
+            "mg/dL"
+        } else if f.ends_with("u_per_min") {
+            "U/min"
+        } else if f.ends_with("_u") {
+            "U"
+        } else if f.ends_with("_g") {
+            "g"
+        } else {
+            "kg"
+        }
+    };
+    let mut out = vec![
+        c("patient", "", "virtual patient name, e.g. adult#003"),
+        c("episode", "", "episode number within this file, from 0"),
+        c("step", "", "control step within the episode, from 0 (3 min each)"),
+    ];
+    for f in feature_names() {
+        out.push(c(&format!("s_{f}"), unit_of(&f), "state feature before the step (SPEC §3)"));
+    }
+    out.push(c("action_u_per_min", "U/min", "basal action a_t held for the step"));
+    out.push(c("reward", "", "Magni reward of the CGM reading after the step, -risk(CGM)"));
+    for f in feature_names() {
+        out.push(c(&format!("next_{f}"), unit_of(&f), "state feature after the step"));
+    }
+    out.extend([
+        c("terminated", "", "1 if true BG left the termination bounds (no bootstrap)"),
+        c("truncated", "", "1 if the episode hit its time limit or the data ends here (bootstrap)"),
+        c("bg_mg_dl", "mg/dL", "true BG (Gsub = x12/Vg) after the step"),
+        c("cgm_mg_dl", "mg/dL", "CGM reading after the step"),
+        c("carbs_g", "g", "carbohydrate announced during the step"),
+        c("insulin_u", "U", "insulin delivered during the step, basal + bolus"),
+        c("bolus_u", "U", "of which meal bolus"),
+    ]);
+    out
+}
+
+/// Writes one slot's transitions as CSV rows.
+#[derive(Debug)]
+pub struct CsvTransitionWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+    patient: String,
+    line: String,
+    /// Rows written.
+    pub rows: u64,
+    /// Largest episode number seen plus one.
+    pub episodes: u32,
+    /// Episodes ended by termination.
+    pub terminated_episodes: u32,
+    /// Sum of the action column, U/min.
+    pub action_sum: f64,
+}
+
+impl CsvTransitionWriter {
+    /// Creates `path` (as `path.partial` until `finish`) and writes the header.
+    pub fn create(path: &Path, patient: &str) -> Result<Self> {
+        let tmp = partial_path(path);
+        let file = File::create(&tmp).map_err(|source| SimError::Write { path: tmp.clone(), source })?;
+        let mut w = Self {
+            path: path.to_path_buf(),
+            out: BufWriter::with_capacity(1 << 20, file),
+            patient: patient.to_owned(),
+            line: String::with_capacity(2048),
+            rows: 0,
+            episodes: 0,
+            terminated_episodes: 0,
+            action_sum: 0.0,
+        };
+        let header: Vec<String> = columns().into_iter().map(|c| c.name).collect();
+        w.write_line(&(header.join(",") + "\n"))?;
+        Ok(w)
+    }
+
+    fn write_line(&mut self, text: &str) -> Result<()> {
+        self.out
+            .write_all(text.as_bytes())
+            .map_err(|source| SimError::Write { path: partial_path(&self.path), source })
+    }
+
+    /// Flushes and renames the file to its final name.
+    pub fn finish(mut self) -> Result<()> {
+        let tmp = partial_path(&self.path);
+        self.out.flush().map_err(|source| SimError::Write { path: tmp.clone(), source })?;
+        std::fs::rename(&tmp, &self.path).map_err(|source| SimError::Write { path: self.path.clone(), source })
+    }
+}
+
+fn push_features(line: &mut String, features: &[f64; N_FEATURES]) {
+    for &v in features {
+        line.push(',');
+        push_f64(line, v);
+    }
+}
+
+impl TransitionSink for CsvTransitionWriter {
+    fn record(&mut self, t: &Transition) -> Result<()> {
+        let mut line = std::mem::take(&mut self.line);
+        line.clear();
+        line.push_str(&self.patient);
+        line.push(',');
+        line.push_str(&t.episode.to_string());
+        line.push(',');
+        line.push_str(&t.step.to_string());
+        push_features(&mut line, &t.state);
+        for v in [t.action_u_per_min, t.reward] {
+            line.push(',');
+            push_f64(&mut line, v);
+        }
+        push_features(&mut line, &t.next_state);
+        line.push_str(if t.terminated { ",1" } else { ",0" });
+        line.push_str(if t.truncated { ",1" } else { ",0" });
+        for v in [t.bg_mg_dl, t.cgm_mg_dl, t.carbs_g, t.insulin_u, t.bolus_u] {
+            line.push(',');
+            push_f64(&mut line, v);
+        }
+        line.push('\n');
+        let result = self.write_line(&line);
+        self.line = line;
+        result?;
+        self.rows += 1;
+        self.episodes = self.episodes.max(t.episode + 1);
+        self.terminated_episodes += u32::from(t.terminated);
+        self.action_sum += t.action_u_per_min;
+        Ok(())
+    }
+}

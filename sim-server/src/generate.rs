@@ -1,0 +1,121 @@
+//! `sim-server generate`: the demonstrator's offline dataset (SPEC §2). Patients,
+//! sample count, seed and config come in; a dataset folder (CSV per patient + sidecar)
+//! goes out. Every slot runs in parallel with its own streams, so the bytes do not
+//! depend on the thread count.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::cohort::Cohort;
+use crate::config::{SimConfig, STEP_MINUTES};
+use crate::dataset::{columns, CsvTransitionWriter, PatientFile, Sidecar, FORMAT_VERSION, SIDECAR};
+use crate::demonstrator::PidDemonstrator;
+use crate::error::{Result, SimError};
+use crate::features::feature_names;
+use crate::params::{Catalog, PatientParams};
+use crate::rng::SlotSeed;
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct GenerateRequest {
+    /// Patients, one slot each.
+    pub patients: Vec<Arc<PatientParams>>,
+    /// Transitions per patient.
+    pub samples: u64,
+    /// Run seed.
+    pub seed: u64,
+    /// Output folder (created; must not hold a dataset unless `overwrite`).
+    pub out_dir: PathBuf,
+    /// Replace an existing dataset.
+    pub overwrite: bool,
+    /// Simulation config.
+    pub config: SimConfig,
+}
+
+/// Seed derivation, as written in the sidecar.
+pub const SEED_DERIVATION: &str = "ChaCha8 per (run seed, patient row index 0-29, copy, episode, stream); streams: 1 scenario, 2 sensor, 3 bolus, 4 compression lows, 5 demonstrator; seed = splitmix64 chain (sim-server/src/rng.rs)";
+
+/// Runs the demonstrator and writes the dataset; returns the sidecar written.
+pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn(u64) + Sync)) -> Result<Sidecar> {
+    if request.samples == 0 {
+        return Err(SimError::InvalidInput("--samples must be at least 1".into()));
+    }
+    prepare_out_dir(&request.out_dir, request.overwrite)?;
+    let mut cohort = Cohort::new(catalog, request.config.clone(), &request.patients, 1, request.seed)?;
+    let mut controllers: Vec<PidDemonstrator> = cohort
+        .slots()
+        .iter()
+        .map(|slot| {
+            let p = slot.params();
+            let seed = SlotSeed { run_seed: request.seed, patient_index: p.index, copy: 0 };
+            PidDemonstrator::new(&request.config.demonstrator, p, seed, slot.action_max_u_per_min())
+        })
+        .collect();
+    let mut writers = cohort
+        .slots()
+        .iter()
+        .map(|slot| {
+            let p = slot.params();
+            CsvTransitionWriter::create(&request.out_dir.join(format!("{}.csv", p.file_stem())), &p.name)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    cohort.run(request.samples, &mut controllers, &mut writers, progress)?;
+    let mut files = Vec::new();
+    for (slot, writer) in cohort.slots().iter().zip(writers) {
+        let p = slot.params();
+        files.push(PatientFile {
+            patient: p.name.clone(),
+            copy: 0,
+            file: format!("{}.csv", p.file_stem()),
+            rows: writer.rows,
+            episodes: writer.episodes,
+            terminated_episodes: writer.terminated_episodes,
+            body_weight_kg: p.model.body_weight_kg,
+            basal_u_per_min: p.basal_u_per_min(),
+            action_max_u_per_min: slot.action_max_u_per_min(),
+            mean_action_u_per_min: writer.action_sum / writer.rows as f64,
+        });
+        writer.finish()?;
+    }
+    let sidecar = Sidecar {
+        format: "paint-rs transitions".into(),
+        format_version: FORMAT_VERSION,
+        generator: format!("sim-server {} generate", env!("CARGO_PKG_VERSION")),
+        controller: "pid-demonstrator (SPEC §2)".into(),
+        seed: request.seed,
+        seed_derivation: SEED_DERIVATION.into(),
+        samples_per_patient: request.samples,
+        step_minutes: STEP_MINUTES,
+        patients: files,
+        state_features: feature_names().to_vec(),
+        columns: columns(),
+        config: request.config.clone(),
+    };
+    sidecar.write(&request.out_dir)?;
+    Ok(sidecar)
+}
+
+fn prepare_out_dir(dir: &Path, overwrite: bool) -> Result<()> {
+    if dir.join(SIDECAR).exists() && !overwrite {
+        return Err(SimError::InvalidInput(format!(
+            "{} already holds a dataset ({SIDECAR}); choose another --out or pass --force to replace it",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|source| SimError::Write { path: dir.to_path_buf(), source })
+}
+
+/// Runs `f` on a rayon pool of `threads` threads (`None` = rayon's default).
+pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
+    match threads {
+        None => Ok(f()),
+        Some(0) => Err(SimError::InvalidInput("--threads must be at least 1".into())),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| SimError::InvalidInput(format!("cannot start {n} threads: {e}")))?;
+            Ok(pool.install(f))
+        }
+    }
+}
