@@ -36,14 +36,25 @@ pub struct BenchReport {
 }
 
 /// Simulates `days` of every patient with the PID demonstrator on the current rayon pool.
-pub fn bench(catalog: &Catalog, config: SimConfig, patients: &[Arc<PatientParams>], days: u32, seed: u64) -> Result<BenchReport> {
+pub fn bench(
+    catalog: &Catalog,
+    config: SimConfig,
+    patients: &[Arc<PatientParams>],
+    days: u32,
+    seed: u64,
+) -> Result<BenchReport> {
     let mut cohort = Cohort::new(catalog, config.clone(), patients, 1, seed)?;
     let mut controllers: Vec<PidDemonstrator> = cohort
         .slots()
         .iter()
         .map(|s| {
             let p = s.params();
-            PidDemonstrator::new(&config.demonstrator, p, SlotSeed { run_seed: seed, patient_index: p.index, copy: 0 }, s.action_max_u_per_min())
+            PidDemonstrator::new(
+                &config.demonstrator,
+                p,
+                SlotSeed { run_seed: seed, patient_index: p.index, copy: 0 },
+                s.action_max_u_per_min(),
+            )
         })
         .collect();
     let mut sinks = vec![CountingSink::default(); patients.len()];

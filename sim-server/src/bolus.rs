@@ -36,19 +36,15 @@ impl BolusCalculator {
         let c = &self.config;
         // Draw even when disabled so the other streams' use does not depend on it.
         let error: f64 = self.rng.random_range(-1.0..=1.0);
-        let recent_carbs = self
-            .last_meal_minute
-            .is_some_and(|m| minute.saturating_sub(m) < u64::from(c.correction_lockout_min));
+        let recent_carbs =
+            self.last_meal_minute.is_some_and(|m| minute.saturating_sub(m) < u64::from(c.correction_lockout_min));
         self.last_meal_minute = Some(minute);
         if !c.enabled || carbs_g <= 0.0 {
             return 0.0;
         }
         let estimated_g = carbs_g * (1.0 + c.carb_estimate_error * error);
-        let correction_u = if recent_carbs {
-            0.0
-        } else {
-            (cgm_mg_dl - c.target_mg_dl) / self.correction_factor_mg_dl_per_u
-        };
+        let correction_u =
+            if recent_carbs { 0.0 } else { (cgm_mg_dl - c.target_mg_dl) / self.correction_factor_mg_dl_per_u };
         (estimated_g / self.carb_ratio_g_per_u + correction_u).max(0.0)
     }
 }

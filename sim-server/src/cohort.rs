@@ -55,7 +55,13 @@ pub struct Cohort {
 
 impl Cohort {
     /// `copies` copies of each of `patients`, slot order patient-major.
-    pub fn new(catalog: &Catalog, config: SimConfig, patients: &[Arc<PatientParams>], copies: u32, run_seed: u64) -> Result<Self> {
+    pub fn new(
+        catalog: &Catalog,
+        config: SimConfig,
+        patients: &[Arc<PatientParams>],
+        copies: u32,
+        run_seed: u64,
+    ) -> Result<Self> {
         let world = Arc::new(World::new(catalog, config)?);
         let mut slots = Vec::with_capacity(patients.len() * copies as usize);
         for p in patients {

@@ -20,12 +20,7 @@ pub struct CompressionLows {
 impl CompressionLows {
     /// A process drawing from `rng`.
     pub fn new(config: &CompressionLowConfig, rng: ChaCha8Rng) -> Self {
-        Self {
-            config: config.clone(),
-            rng,
-            remaining_steps: 0,
-            drop_mg_dl: 0.0,
-        }
+        Self { config: config.clone(), rng, remaining_steps: 0, drop_mg_dl: 0.0 }
     }
 
     /// The drop for the reading taken at `minute_of_day`, mg/dL (0 outside events).
@@ -73,7 +68,11 @@ mod tests {
             if d > 0.0 {
                 run += 1;
                 longest = longest.max(run);
-                if !(7 * 60..23 * 60).contains(&minute_of_day) { night += 1 } else { day += 1 }
+                if !(7 * 60..23 * 60).contains(&minute_of_day) {
+                    night += 1
+                } else {
+                    day += 1
+                }
             } else {
                 run = 0;
             }

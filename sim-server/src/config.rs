@@ -52,11 +52,7 @@ pub struct EpisodeConfig {
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        Self {
-            days: 10,
-            termination_low_mg_dl: 10.0,
-            termination_high_mg_dl: 1000.0,
-        }
+        Self { days: 10, termination_low_mg_dl: 10.0, termination_high_mg_dl: 1000.0 }
     }
 }
 
@@ -116,10 +112,7 @@ pub struct SensorConfig {
 
 impl Default for SensorConfig {
     fn default() -> Self {
-        Self {
-            name: "Dexcom".into(),
-            noise: true,
-        }
+        Self { name: "Dexcom".into(), noise: true }
     }
 }
 
@@ -133,9 +126,7 @@ pub struct PumpConfig {
 
 impl Default for PumpConfig {
     fn default() -> Self {
-        Self {
-            name: "Insulet".into(),
-        }
+        Self { name: "Insulet".into() }
     }
 }
 
@@ -156,12 +147,7 @@ pub struct BolusConfig {
 
 impl Default for BolusConfig {
     fn default() -> Self {
-        Self {
-            enabled: true,
-            target_mg_dl: 144.0,
-            carb_estimate_error: 0.1,
-            correction_lockout_min: 180,
-        }
+        Self { enabled: true, target_mg_dl: 144.0, carb_estimate_error: 0.1, correction_lockout_min: 180 }
     }
 }
 
@@ -219,24 +205,14 @@ pub struct DemonstratorConfig {
 
 impl Default for DemonstratorConfig {
     fn default() -> Self {
-        Self {
-            target_mg_dl: 144.0,
-            gain_noise_sd: 0.1,
-            ou_theta: 0.15,
-            ou_sigma: 0.2,
-        }
+        Self { target_mg_dl: 144.0, gain_noise_sd: 0.1, ou_theta: 0.15, ou_sigma: 0.2 }
     }
 }
 
 impl DemonstratorConfig {
     /// The noise-free PID benchmark with target `target_mg_dl` (SPEC §7).
     pub fn benchmark(target_mg_dl: f64) -> Self {
-        Self {
-            target_mg_dl,
-            gain_noise_sd: 0.0,
-            ou_theta: 0.15,
-            ou_sigma: 0.0,
-        }
+        Self { target_mg_dl, gain_noise_sd: 0.0, ou_theta: 0.15, ou_sigma: 0.0 }
     }
 }
 
@@ -253,29 +229,22 @@ pub struct FeatureConfig {
 
 impl Default for FeatureConfig {
     fn default() -> Self {
-        Self {
-            mean_basal_u_per_min: None,
-            action_max_basal_multiple: 9.0,
-        }
+        Self { mean_basal_u_per_min: None, action_max_basal_multiple: 9.0 }
     }
 }
 
 impl SimConfig {
     /// Parses a TOML config; unknown keys are errors.
     pub fn from_toml(path: &std::path::Path, text: &str) -> Result<Self> {
-        let config: Self = toml::from_str(text).map_err(|e| {
-            SimError::InvalidConfig(format!("{}: {e}", path.display()))
-        })?;
+        let config: Self =
+            toml::from_str(text).map_err(|e| SimError::InvalidConfig(format!("{}: {e}", path.display())))?;
         config.validate()?;
         Ok(config)
     }
 
     /// Reads and validates a TOML config file.
     pub fn load(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
         Self::from_toml(path, &text)
     }
 
@@ -295,18 +264,29 @@ impl SimConfig {
             return bad("episode.termination_low_mg_dl must be >= 0 and below termination_high_mg_dl".into());
         }
         if self.scenario.kind == ScenarioKind::Scripted && self.scenario.file.is_none() {
-            return bad("scenario.kind = \"scripted\" needs scenario.file = \"meals.csv\" (columns minute,carbs_g)".into());
+            return bad(
+                "scenario.kind = \"scripted\" needs scenario.file = \"meals.csv\" (columns minute,carbs_g)".into()
+            );
         }
         let b = &self.bolus;
         if !(b.target_mg_dl > 0.0 && (0.0..1.0).contains(&b.carb_estimate_error)) {
             return bad("bolus.target_mg_dl must be > 0 and bolus.carb_estimate_error in [0, 1)".into());
         }
         let c = &self.compression_lows;
-        if !((0.0..=1.0).contains(&c.probability_per_step) && c.day_probability_factor >= 0.0 && c.probability_per_step * c.day_probability_factor <= 1.0) {
+        if !((0.0..=1.0).contains(&c.probability_per_step)
+            && c.day_probability_factor >= 0.0
+            && c.probability_per_step * c.day_probability_factor <= 1.0)
+        {
             return bad("compression_lows.probability_per_step must be in [0, 1] and day_probability_factor >= 0 with their product <= 1".into());
         }
-        if !(0.0 <= c.min_drop_mg_dl && c.min_drop_mg_dl <= c.max_drop_mg_dl && 1 <= c.min_steps && c.min_steps <= c.max_steps) {
-            return bad("compression_lows: need 0 <= min_drop_mg_dl <= max_drop_mg_dl and 1 <= min_steps <= max_steps".into());
+        if !(0.0 <= c.min_drop_mg_dl
+            && c.min_drop_mg_dl <= c.max_drop_mg_dl
+            && 1 <= c.min_steps
+            && c.min_steps <= c.max_steps)
+        {
+            return bad(
+                "compression_lows: need 0 <= min_drop_mg_dl <= max_drop_mg_dl and 1 <= min_steps <= max_steps".into()
+            );
         }
         if !((0.0..=24.0).contains(&c.night_start_hour) && (0.0..=24.0).contains(&c.night_end_hour)) {
             return bad("compression_lows.night_start_hour and night_end_hour must be in [0, 24]".into());
@@ -316,7 +296,7 @@ impl SimConfig {
             return bad("demonstrator: target_mg_dl must be > 0 and the noise parameters >= 0".into());
         }
         let f = &self.features;
-        if !(f.action_max_basal_multiple > 0.0) {
+        if f.action_max_basal_multiple.is_nan() || f.action_max_basal_multiple <= 0.0 {
             return bad("features.action_max_basal_multiple must be > 0".into());
         }
         if let Some(a) = f.mean_basal_u_per_min {
@@ -347,7 +327,9 @@ mod tests {
         assert!(e.contains("x.toml") && e.contains("day"), "{e}");
         let e = SimConfig::from_toml(Path::new("x.toml"), "[scenario]\nkind = \"scripted\"\n").unwrap_err().to_string();
         assert!(e.contains("scenario.file"), "{e}");
-        let e = SimConfig::from_toml(Path::new("x.toml"), "[compression_lows]\nprobability_per_step = 2.0\n").unwrap_err().to_string();
+        let e = SimConfig::from_toml(Path::new("x.toml"), "[compression_lows]\nprobability_per_step = 2.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("compression_lows"), "{e}");
     }
 }

@@ -200,9 +200,7 @@ impl CsvTransitionWriter {
     }
 
     fn write_line(&mut self, text: &str) -> Result<()> {
-        self.out
-            .write_all(text.as_bytes())
-            .map_err(|source| SimError::Write { path: partial_path(&self.path), source })
+        self.out.write_all(text.as_bytes()).map_err(|source| SimError::Write { path: partial_path(&self.path), source })
     }
 
     /// Flushes and renames the file to its final name.

@@ -64,7 +64,12 @@ pub struct PidDemonstrator {
 impl PidDemonstrator {
     /// A demonstrator for `patient`; its noise is drawn from the slot's demonstrator
     /// stream, fresh each episode.
-    pub fn new(config: &DemonstratorConfig, patient: &PatientParams, seed: SlotSeed, action_max_u_per_min: f64) -> Self {
+    pub fn new(
+        config: &DemonstratorConfig,
+        patient: &PatientParams,
+        seed: SlotSeed,
+        action_max_u_per_min: f64,
+    ) -> Self {
         let nominal = pid_gains(&patient.name);
         Self {
             config: config.clone(),

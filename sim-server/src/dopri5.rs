@@ -29,15 +29,7 @@ pub struct Dopri5Settings {
 
 impl Default for Dopri5Settings {
     fn default() -> Self {
-        Self {
-            rtol: 1e-6,
-            atol: 1e-12,
-            nmax: 500,
-            safe: 0.9,
-            fac1: 0.2,
-            fac2: 10.0,
-            beta: 0.04,
-        }
+        Self { rtol: 1e-6, atol: 1e-12, nmax: 500, safe: 0.9, fac1: 0.2, fac2: 10.0, beta: 0.04 }
     }
 }
 
@@ -132,11 +124,7 @@ where
             let sqr = y[i] / sk;
             dny += sqr * sqr;
         }
-        let mut h = if dnf <= 1.0e-10 || dny <= 1.0e-10 {
-            1.0e-6
-        } else {
-            (dny / dnf).sqrt() * 0.01
-        };
+        let mut h = if dnf <= 1.0e-10 || dny <= 1.0e-10 { 1.0e-6 } else { (dny / dnf).sqrt() * 0.01 };
         h = h.min(hmax);
         for i in 0..N_STATES {
             yy1[i] = y[i] + h * k1[i];
@@ -150,11 +138,7 @@ where
         }
         der2 = der2.sqrt() / h;
         let der12 = der2.abs().max(dnf.sqrt());
-        let h1 = if der12 <= 1.0e-15 {
-            (h.abs() * 1.0e-3).max(1.0e-6)
-        } else {
-            (0.01 / der12).powf(1.0 / 5.0)
-        };
+        let h1 = if der12 <= 1.0e-15 { (h.abs() * 1.0e-3).max(1.0e-6) } else { (0.01 / der12).powf(1.0 / 5.0) };
         (100.0 * h.abs()).min(h1.min(hmax))
     };
 
@@ -192,20 +176,17 @@ where
         }
         eval(&yy1, &mut k5, &mut stats);
         for i in 0..N_STATES {
-            ysti[i] = y[i]
-                + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
+            ysti[i] = y[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
         }
         eval(&ysti, &mut k6, &mut stats);
         for i in 0..N_STATES {
-            yy1[i] = y[i]
-                + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
+            yy1[i] = y[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
         }
         // k2 now holds k7 = f(y1) (first same as last).
         eval(&yy1, &mut k2, &mut stats);
         let mut err = 0.0;
         for i in 0..N_STATES {
-            let e = (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k2[i])
-                * h;
+            let e = (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k2[i]) * h;
             let sk = s.atol + s.rtol * y[i].abs().max(yy1[i].abs());
             let sqr = e / sk;
             err += sqr * sqr;
@@ -268,19 +249,13 @@ mod tests {
 
     #[test]
     fn too_many_steps_is_reported() {
-        let settings = Dopri5Settings {
-            nmax: 2,
-            ..Default::default()
-        };
+        let settings = Dopri5Settings { nmax: 2, ..Default::default() };
         let mut y = [1.0; N_STATES];
         let rhs = |y: &State, dy: &mut State| {
             for i in 0..N_STATES {
                 dy[i] = (50.0 * y[i]).sin() * 100.0;
             }
         };
-        assert_eq!(
-            integrate(&settings, rhs, &mut y, 0.0, 1.0),
-            Err(Dopri5Failure::TooManySteps)
-        );
+        assert_eq!(integrate(&settings, rhs, &mut y, 0.0, 1.0), Err(Dopri5Failure::TooManySteps));
     }
 }

@@ -57,7 +57,9 @@ pub enum SimError {
         reason: String,
     },
     /// Writing an output failed.
-    #[error("cannot write {path}: {source}. Check that the folder exists and is writable, and that the disk has space")]
+    #[error(
+        "cannot write {path}: {source}. Check that the folder exists and is writable, and that the disk has space"
+    )]
     Write {
         /// File that failed.
         path: PathBuf,

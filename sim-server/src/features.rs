@@ -150,7 +150,8 @@ impl FeatureHistory {
             out[1 + k] = mean(&cgm);
             out[1 + WINDOWS + k] = mean(&insulin) * per_min;
         }
-        let on_board = |v: &[f64; HISTORY_STEPS], w: &[f64; HISTORY_STEPS]| v.iter().zip(w).map(|(d, f)| d * f).sum::<f64>();
+        let on_board =
+            |v: &[f64; HISTORY_STEPS], w: &[f64; HISTORY_STEPS]| v.iter().zip(w).map(|(d, f)| d * f).sum::<f64>();
         out[17] = on_board(&insulin, &self.insulin_weights);
         out[18] = on_board(&carbs, &self.carb_weights);
         out[19] = self.body_weight_kg;

@@ -9,16 +9,8 @@ use serde::Serialize;
 use crate::error::{Result, SimError};
 
 /// Column names tried, in order, when none is given.
-pub const DEFAULT_COLUMNS: [&str; 8] = [
-    "cgm_mg_dl",
-    "CGM",
-    "Gsub_mg_dL",
-    "bg_mg_dl",
-    "glucose_mg_dl",
-    "glucose",
-    "sgv",
-    "Glucose Value (mg/dL)",
-];
+pub const DEFAULT_COLUMNS: [&str; 8] =
+    ["cgm_mg_dl", "CGM", "Gsub_mg_dL", "bg_mg_dl", "glucose_mg_dl", "glucose", "sgv", "Glucose Value (mg/dL)"];
 
 /// Readings taken from one column.
 #[derive(Debug, Clone, Serialize)]

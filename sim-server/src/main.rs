@@ -134,8 +134,10 @@ fn run(cli: Cli) -> Result<()> {
             let records = replay(params, Integrator::Exact, &read_inputs(&inputs)?)?;
             match out {
                 Some(path) => {
-                    let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
-                    write_records(&mut std::io::BufWriter::new(file), &records).with_context(|| format!("writing {}", path.display()))?;
+                    let file =
+                        std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+                    write_records(&mut std::io::BufWriter::new(file), &records)
+                        .with_context(|| format!("writing {}", path.display()))?;
                 }
                 None => write_records(&mut std::io::stdout().lock(), &records).context("writing to standard output")?,
             }
@@ -149,7 +151,14 @@ fn run(cli: Cli) -> Result<()> {
                 config.model.params_dir.clone_from(&params_dir);
             }
             let catalog = catalog(config.model.params_dir.as_ref())?;
-            let request = GenerateRequest { patients: catalog.select(&patients)?, samples, seed, out_dir: out, overwrite: force, config };
+            let request = GenerateRequest {
+                patients: catalog.select(&patients)?,
+                samples,
+                seed,
+                out_dir: out,
+                overwrite: force,
+                config,
+            };
             let total = samples * request.patients.len() as u64;
             let bar = indicatif::ProgressBar::new(total).with_style(
                 indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} transitions, {per_sec}, ETA {eta}")
@@ -168,7 +177,11 @@ fn run(cli: Cli) -> Result<()> {
             for p in &sidecar.patients {
                 println!(
                     "{}: {} transitions, {} episodes ({} terminated), mean action {:.5} U/min -> {}",
-                    p.patient, p.rows, p.episodes, p.terminated_episodes, p.mean_action_u_per_min,
+                    p.patient,
+                    p.rows,
+                    p.episodes,
+                    p.terminated_episodes,
+                    p.mean_action_u_per_min,
                     request.out_dir.join(&p.file).display()
                 );
             }

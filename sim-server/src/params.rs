@@ -154,34 +154,22 @@ struct Table {
 impl Table {
     fn parse(path: PathBuf, text: &str) -> Result<Self> {
         let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
-        let headers = reader
-            .headers()
-            .map_err(|e| csv_error(&path, &e))?
-            .iter()
-            .map(str::to_owned)
-            .collect();
+        let headers = reader.headers().map_err(|e| csv_error(&path, &e))?.iter().map(str::to_owned).collect();
         let mut rows = Vec::new();
         for record in reader.records() {
             let record = record.map_err(|e| csv_error(&path, &e))?;
             let line = record.position().map_or(0, |p| p.line());
             rows.push((line, record.iter().map(str::to_owned).collect()));
         }
-        Ok(Self {
-            path,
-            headers,
-            rows,
-        })
+        Ok(Self { path, headers, rows })
     }
 
     fn column(&self, name: &str) -> Result<usize> {
-        self.headers
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| SimError::Csv {
-                path: self.path.clone(),
-                line: 1,
-                message: format!("missing column '{name}'; is this the simglucose 0.2.11 table?"),
-            })
+        self.headers.iter().position(|h| h == name).ok_or_else(|| SimError::Csv {
+            path: self.path.clone(),
+            line: 1,
+            message: format!("missing column '{name}'; is this the simglucose 0.2.11 table?"),
+        })
     }
 
     fn number(&self, row: &(u64, Vec<String>), col: usize) -> Result<f64> {
@@ -218,25 +206,15 @@ pub(crate) fn csv_error(path: &Path, err: &csv::Error) -> SimError {
         ),
         _ => err.to_string(),
     };
-    SimError::Csv {
-        path: path.to_path_buf(),
-        line,
-        message,
-    }
+    SimError::Csv { path: path.to_path_buf(), line, message }
 }
 
 impl Catalog {
     /// The tables compiled into the binary (copies of `sim-server/data/params`).
     pub fn embedded() -> Self {
         let dir = PathBuf::from("<embedded>/sim-server/data/params");
-        Self::from_texts(
-            &dir,
-            EMBEDDED_VPATIENT,
-            EMBEDDED_QUEST,
-            EMBEDDED_SENSOR,
-            EMBEDDED_PUMP,
-        )
-        .expect("the embedded parameter tables are valid (checked by tests)")
+        Self::from_texts(&dir, EMBEDDED_VPATIENT, EMBEDDED_QUEST, EMBEDDED_SENSOR, EMBEDDED_PUMP)
+            .expect("the embedded parameter tables are valid (checked by tests)")
     }
 
     /// Loads the four tables from `dir`.
@@ -245,13 +223,7 @@ impl Catalog {
             let path = dir.join(name);
             std::fs::read_to_string(&path).map_err(|source| SimError::Io { path, source })
         };
-        Self::from_texts(
-            dir,
-            &read(VPATIENT_FILE)?,
-            &read(QUEST_FILE)?,
-            &read(SENSOR_FILE)?,
-            &read(PUMP_FILE)?,
-        )
+        Self::from_texts(dir, &read(VPATIENT_FILE)?, &read(QUEST_FILE)?, &read(SENSOR_FILE)?, &read(PUMP_FILE)?)
     }
 
     fn from_texts(dir: &Path, vpatient: &str, quest: &str, sensor: &str, pump: &str) -> Result<Self> {
@@ -260,12 +232,7 @@ impl Catalog {
         let patients = parse_patients(&vpatient, &quest)?;
         let sensors = parse_sensors(&Table::parse(dir.join(SENSOR_FILE), sensor)?)?;
         let pumps = parse_pumps(&Table::parse(dir.join(PUMP_FILE), pump)?)?;
-        Ok(Self {
-            patients,
-            sensors,
-            pumps,
-            source: dir.display().to_string(),
-        })
+        Ok(Self { patients, sensors, pumps, source: dir.display().to_string() })
     }
 
     /// Where the tables came from.
@@ -285,9 +252,7 @@ impl Catalog {
             .iter()
             .find(|p| p.name == wanted)
             .cloned()
-            .ok_or_else(|| SimError::UnknownPatient {
-                name: name.to_owned(),
-            })
+            .ok_or_else(|| SimError::UnknownPatient { name: name.to_owned() })
     }
 
     /// A comma-separated list of patients; `all`, `adolescents`, `adults`, `children`
@@ -303,12 +268,7 @@ impl Catalog {
                 _ => None,
             };
             match cohort {
-                Some(prefix) => out.extend(
-                    self.patients
-                        .iter()
-                        .filter(|p| p.name.starts_with(prefix))
-                        .cloned(),
-                ),
+                Some(prefix) => out.extend(self.patients.iter().filter(|p| p.name.starts_with(prefix)).cloned()),
                 None => out.push(self.patient(item)?),
             }
         }
@@ -322,28 +282,20 @@ impl Catalog {
 
     /// A sensor by name.
     pub fn sensor(&self, name: &str) -> Result<SensorParams> {
-        self.sensors
-            .iter()
-            .find(|s| s.name == name)
-            .cloned()
-            .ok_or_else(|| SimError::UnknownDevice {
-                kind: "sensor",
-                name: name.to_owned(),
-                available: self.sensors.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "),
-            })
+        self.sensors.iter().find(|s| s.name == name).cloned().ok_or_else(|| SimError::UnknownDevice {
+            kind: "sensor",
+            name: name.to_owned(),
+            available: self.sensors.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "),
+        })
     }
 
     /// A pump by name.
     pub fn pump(&self, name: &str) -> Result<PumpParams> {
-        self.pumps
-            .iter()
-            .find(|p| p.name == name)
-            .cloned()
-            .ok_or_else(|| SimError::UnknownDevice {
-                kind: "pump",
-                name: name.to_owned(),
-                available: self.pumps.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
-            })
+        self.pumps.iter().find(|p| p.name == name).cloned().ok_or_else(|| SimError::UnknownDevice {
+            kind: "pump",
+            name: name.to_owned(),
+            available: self.pumps.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
+        })
     }
 }
 
@@ -407,15 +359,11 @@ fn parse_patients(table: &Table, quest: &Table) -> Result<Vec<Arc<PatientParams>
                 message: format!("{name}: BW, Vg and Vi must be positive"),
             });
         }
-        let qrow = quest
-            .rows
-            .iter()
-            .find(|r| r.1[quest_name].trim() == name)
-            .ok_or_else(|| SimError::Csv {
-                path: quest.path.clone(),
-                line: 0,
-                message: format!("no row for patient {name}; every patient of {} needs CR and CF", table.path.display()),
-            })?;
+        let qrow = quest.rows.iter().find(|r| r.1[quest_name].trim() == name).ok_or_else(|| SimError::Csv {
+            path: quest.path.clone(),
+            line: 0,
+            message: format!("no row for patient {name}; every patient of {} needs CR and CF", table.path.display()),
+        })?;
         patients.push(Arc::new(PatientParams {
             name,
             index,

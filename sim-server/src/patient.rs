@@ -89,14 +89,7 @@ impl PatientModel {
     /// A patient at its initial (steady) state at minute 0.
     pub fn new(params: Arc<PatientParams>, integrator: Integrator) -> Self {
         let state = params.initial_state;
-        Self {
-            params,
-            integrator,
-            settings: Dopri5Settings::default(),
-            state,
-            meal: MealMemory::default(),
-            minute: 0,
-        }
+        Self { params, integrator, settings: Dopri5Settings::default(), state, meal: MealMemory::default(), minute: 0 }
     }
 
     /// Back to the initial state at minute 0, as `T1DPatient.reset()`.
@@ -153,7 +146,8 @@ impl PatientModel {
         }
         let eaten_g = self.update_meal_memory(announced_carbs_g);
         let p = &self.params.model;
-        let inputs = MinuteInputs::new(p, eaten_g, insulin_u_per_min, self.meal.last_qsto_mg, self.meal.last_foodtaken_g);
+        let inputs =
+            MinuteInputs::new(p, eaten_g, insulin_u_per_min, self.meal.last_qsto_mg, self.meal.last_foodtaken_g);
         let t0 = self.minute as f64;
         let rhs = |x: &State, dx: &mut State| model_rhs(p, &inputs, x, dx);
         let result = match self.integrator {
@@ -215,7 +209,13 @@ struct MinuteInputs {
 }
 
 impl MinuteInputs {
-    fn new(p: &ModelParams, eaten_g_per_min: f64, insulin_u_per_min: f64, last_qsto_mg: f64, last_foodtaken_g: f64) -> Self {
+    fn new(
+        p: &ModelParams,
+        eaten_g_per_min: f64,
+        insulin_u_per_min: f64,
+        last_qsto_mg: f64,
+        last_foodtaken_g: f64,
+    ) -> Self {
         let dbar_mg = last_qsto_mg + last_foodtaken_g * 1000.0;
         Self {
             d_mg_per_min: eaten_g_per_min * 1000.0,

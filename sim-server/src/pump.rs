@@ -18,17 +18,13 @@ impl Pump {
     /// The basal rate the pump delivers for a commanded rate, U/min.
     pub fn basal_u_per_min(&self, commanded_u_per_min: f64) -> f64 {
         let p = &self.params;
-        quantise(commanded_u_per_min, p.inc_basal_pmol_per_min)
-            .min(p.max_basal_u_per_min)
-            .max(p.min_basal_u_per_min)
+        quantise(commanded_u_per_min, p.inc_basal_pmol_per_min).min(p.max_basal_u_per_min).max(p.min_basal_u_per_min)
     }
 
     /// The bolus rate the pump delivers for a commanded rate, U/min.
     pub fn bolus_u_per_min(&self, commanded_u_per_min: f64) -> f64 {
         let p = &self.params;
-        quantise(commanded_u_per_min, p.inc_bolus_pmol_per_min)
-            .min(p.max_bolus_u_per_min)
-            .max(p.min_bolus_u_per_min)
+        quantise(commanded_u_per_min, p.inc_bolus_pmol_per_min).min(p.max_bolus_u_per_min).max(p.min_bolus_u_per_min)
     }
 
     /// The pump's largest basal rate, U/min.

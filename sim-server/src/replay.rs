@@ -36,10 +36,7 @@ pub struct MinuteRecord {
 
 /// Reads an input script. Extra columns are ignored; minutes must be 0, 1, 2, … in order.
 pub fn read_inputs(path: &Path) -> Result<Vec<MinuteInput>> {
-    let file = std::fs::File::open(path).map_err(|source| SimError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
     parse_inputs(path, file)
 }
 
@@ -62,16 +59,10 @@ pub fn parse_inputs<R: std::io::Read>(path: &Path, reader: R) -> Result<Vec<Minu
     for record in rdr.records() {
         let record = record.map_err(|e| crate::params::csv_error(path, &e))?;
         let line = record.position().map_or(0, |p| p.line());
-        let bad = |message: String| SimError::Csv {
-            path: path.to_path_buf(),
-            line,
-            message,
-        };
+        let bad = |message: String| SimError::Csv { path: path.to_path_buf(), line, message };
         let number = |c: usize, name: &str| -> Result<f64> {
             let text = record.get(c).unwrap_or("").trim();
-            let v: f64 = text
-                .parse()
-                .map_err(|_| bad(format!("{name} = '{text}' is not a number")))?;
+            let v: f64 = text.parse().map_err(|_| bad(format!("{name} = '{text}' is not a number")))?;
             if !v.is_finite() || v < 0.0 {
                 return Err(bad(format!("{name} = {text}: inputs must be finite and >= 0")));
             }
@@ -107,11 +98,7 @@ pub fn replay(params: Arc<PatientParams>, integrator: Integrator, inputs: &[Minu
         .iter()
         .map(|input| {
             model.step_minute(input.cho_input_g, input.insulin_u_per_min)?;
-            Ok(MinuteRecord {
-                minute: input.minute,
-                state: *model.state(),
-                gsub_mg_dl: model.gsub_mg_dl(),
-            })
+            Ok(MinuteRecord { minute: input.minute, state: *model.state(), gsub_mg_dl: model.gsub_mg_dl() })
         })
         .collect()
 }

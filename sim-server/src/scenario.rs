@@ -82,10 +82,7 @@ pub struct MealScript {
 impl MealScript {
     /// Reads `minute,carbs_g` rows (other columns ignored); minutes need not be sorted.
     pub fn load(path: &Path, repeat_daily: bool) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(|source| SimError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
         let mut rdr = csv::ReaderBuilder::new().from_reader(file);
         let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
         let col = |name: &str| {
@@ -116,7 +113,10 @@ impl MealScript {
                 return Err(SimError::Csv {
                     path: path.to_path_buf(),
                     line,
-                    message: format!("minute {minute} must be a whole minute{}", if repeat_daily { " of the day (0-1439) with repeat_daily" } else { "" }),
+                    message: format!(
+                        "minute {minute} must be a whole minute{}",
+                        if repeat_daily { " of the day (0-1439) with repeat_daily" } else { "" }
+                    ),
                 });
             }
             meals.push(Meal { minute: minute as u64, carbs_g: get(c_g)? });
@@ -155,12 +155,7 @@ pub enum MealScenario {
 impl MealScenario {
     /// A scenario for one episode.
     pub fn new(config: &ScenarioConfig, script: Option<&Arc<MealScript>>, rng: ChaCha8Rng) -> Self {
-        let random = |slots| Self::Random {
-            slots,
-            rng: Box::new(rng),
-            day: None,
-            today: Vec::new(),
-        };
+        let random = |slots| Self::Random { slots, rng: Box::new(rng), day: None, today: Vec::new() };
         match config.kind {
             ScenarioKind::PaintRandom => random(&PAINT_SLOTS),
             ScenarioKind::SimglucoseRandom => random(&SIMGLUCOSE_SLOTS),
@@ -205,10 +200,7 @@ fn draw_day(slots: &[MealSlot; 6], rng: &mut ChaCha8Rng) -> Vec<Meal> {
         };
         let grams = Normal::new(s.mean_g, s.sd_g).expect("sd > 0").sample(rng).round().max(0.0);
         if grams > 0.0 {
-            meals.push(Meal {
-                minute: (minute as u64).min(1439),
-                carbs_g: grams,
-            });
+            meals.push(Meal { minute: (minute as u64).min(1439), carbs_g: grams });
         }
     }
     meals

@@ -35,15 +35,7 @@ impl CgmNoise {
         let e0: f64 = rng.sample(StandardNormal);
         let last_eps = johnson_su(&params, e0);
         let weights = spline_weights(params.sample_time_min);
-        Self {
-            params,
-            rng,
-            weights,
-            chunk: Vec::new(),
-            next: 0,
-            last_eps,
-            last_e: e0,
-        }
+        Self { params, rng, weights, chunk: Vec::new(), next: 0, last_eps, last_e: e0 }
     }
 
     /// The next noise value, mg/dL.
@@ -66,11 +58,7 @@ impl CgmNoise {
             *k = johnson_su(&self.params, self.last_e);
         }
         self.last_eps = knots[KNOTS - 1];
-        self.chunk = self
-            .weights
-            .iter()
-            .map(|w| w.iter().zip(&knots).map(|(a, b)| a * b).sum())
-            .collect();
+        self.chunk = self.weights.iter().map(|w| w.iter().zip(&knots).map(|(a, b)| a * b).sum()).collect();
         self.next = 0;
     }
 }
@@ -196,9 +184,7 @@ mod tests {
         let v: Vec<f64> = (0..200_000).map(|_| noise.next_value()).collect();
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
-        let lag1 = v.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>()
-            / (v.len() - 1) as f64
-            / (sd * sd);
+        let lag1 = v.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>() / (v.len() - 1) as f64 / (sd * sd);
         assert!((-0.3..1.7).contains(&mean), "mean {mean}");
         assert!((10.0..12.8).contains(&sd), "sd {sd}");
         assert!(lag1 > 0.97, "lag-1 autocorrelation {lag1}");

@@ -85,12 +85,7 @@ impl World {
             }
             _ => None,
         };
-        Ok(Self {
-            config: Arc::new(config),
-            sensor,
-            pump,
-            script,
-        })
+        Ok(Self { config: Arc::new(config), sensor, pump, script })
     }
 }
 
@@ -149,7 +144,8 @@ impl VirtualPatient {
         self.model.reset();
         let noise = c.sensor.noise.then(|| self.seed.rng(episode, Stream::Sensor));
         self.sensor = CgmSensor::new(self.world.sensor.clone(), noise);
-        self.scenario = MealScenario::new(&c.scenario, self.world.script.as_ref(), self.seed.rng(episode, Stream::Scenario));
+        self.scenario =
+            MealScenario::new(&c.scenario, self.world.script.as_ref(), self.seed.rng(episode, Stream::Scenario));
         self.bolus = BolusCalculator::new(&c.bolus, &patient, self.seed.rng(episode, Stream::Bolus));
         self.compression = CompressionLows::new(&c.compression_lows, self.seed.rng(episode, Stream::Compression));
         let drop = self.compression.drop_mg_dl(0);
