@@ -1,8 +1,10 @@
-//! controller: the `Policy` trait and its policies (PID demonstrator, fixed basal, trained
-//! TD3+BC actor from a checkpoint) with the safety limits on every dose, and the
-//! controller service.
-//!
-//! Not built yet: the service and the trained policy arrive with the IPC and learning
-//! issues. The in-process controller interface and the PID demonstrator live in
-//! `sim-server` (`sim_server::controller`, `sim_server::demonstrator`) so the cohort engine
-//! can call them without IPC; this crate will wrap them.
+//! controller: insulin policies behind one batched `Policy` trait, the safety limits every
+//! dose passes, and the controller service that answers observation batches with dose
+//! batches over iceoryx2.
+
+pub mod policy;
+pub mod safety;
+pub mod service;
+
+pub use policy::{Policy, PolicySpec};
+pub use safety::SafetyLimits;

@@ -84,6 +84,9 @@ pub struct Sidecar {
     pub state_features: Vec<String>,
     /// Every column, in file order.
     pub columns: Vec<ColumnInfo>,
+    /// Whether every transition of the run is in the files (false while recording, or
+    /// when a recording was cut short; `rows` then say how far each file goes).
+    pub complete: bool,
     /// The resolved simulation config.
     pub config: SimConfig,
 }
@@ -100,6 +103,44 @@ impl Sidecar {
     pub fn write(&self, dir: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).expect("sidecar serialises") + "\n";
         write_atomically(&dir.join(SIDECAR), text.as_bytes())
+    }
+}
+
+/// File name of a slot's data: `adult_003.csv`, or `adult_003-copy1.csv` with copies.
+pub fn slot_file_name(patient: &crate::params::PatientParams, copy: u32, copies: u32) -> String {
+    if copies <= 1 {
+        format!("{}.csv", patient.file_stem())
+    } else {
+        format!("{}-copy{copy}.csv", patient.file_stem())
+    }
+}
+
+impl Sidecar {
+    /// The sidecar of a run; `generator` names the writer, `controller` the policy.
+    pub fn for_run(
+        generator: String,
+        controller: &str,
+        seed: u64,
+        samples_per_patient: u64,
+        patients: Vec<PatientFile>,
+        complete: bool,
+        config: &SimConfig,
+    ) -> Self {
+        Self {
+            format: "paint-rs transitions".into(),
+            format_version: FORMAT_VERSION,
+            generator,
+            controller: controller.into(),
+            seed,
+            seed_derivation: crate::generate::SEED_DERIVATION.into(),
+            samples_per_patient,
+            step_minutes: crate::config::STEP_MINUTES,
+            patients,
+            state_features: feature_names().to_vec(),
+            columns: columns(),
+            complete,
+            config: config.clone(),
+        }
     }
 }
 
@@ -166,6 +207,8 @@ pub fn columns() -> Vec<ColumnInfo> {
 #[derive(Debug)]
 pub struct CsvTransitionWriter {
     path: PathBuf,
+    /// Whether the file is written under `.partial` and renamed by `finish`.
+    staged: bool,
     out: BufWriter<File>,
     patient: String,
     line: String,
@@ -182,10 +225,21 @@ pub struct CsvTransitionWriter {
 impl CsvTransitionWriter {
     /// Creates `path` (as `path.partial` until `finish`) and writes the header.
     pub fn create(path: &Path, patient: &str) -> Result<Self> {
-        let tmp = partial_path(path);
-        let file = File::create(&tmp).map_err(|source| SimError::Write { path: tmp.clone(), source })?;
+        Self::open(path, patient, true)
+    }
+
+    /// Creates `path` under its final name, for a recorder that flushes as it goes so a
+    /// crash keeps every row up to the last `flush`.
+    pub fn create_streaming(path: &Path, patient: &str) -> Result<Self> {
+        Self::open(path, patient, false)
+    }
+
+    fn open(path: &Path, patient: &str, staged: bool) -> Result<Self> {
+        let target = if staged { partial_path(path) } else { path.to_path_buf() };
+        let file = File::create(&target).map_err(|source| SimError::Write { path: target.clone(), source })?;
         let mut w = Self {
             path: path.to_path_buf(),
+            staged,
             out: BufWriter::with_capacity(1 << 20, file),
             patient: patient.to_owned(),
             line: String::with_capacity(2048),
@@ -199,15 +253,52 @@ impl CsvTransitionWriter {
         Ok(w)
     }
 
-    fn write_line(&mut self, text: &str) -> Result<()> {
-        self.out.write_all(text.as_bytes()).map_err(|source| SimError::Write { path: partial_path(&self.path), source })
+    fn target(&self) -> PathBuf {
+        if self.staged {
+            partial_path(&self.path)
+        } else {
+            self.path.clone()
+        }
     }
 
-    /// Flushes and renames the file to its final name.
+    fn write_line(&mut self, text: &str) -> Result<()> {
+        self.out.write_all(text.as_bytes()).map_err(|source| SimError::Write { path: self.target(), source })
+    }
+
+    /// Pushes every row written so far to the file.
+    pub fn flush(&mut self) -> Result<()> {
+        self.out.flush().map_err(|source| SimError::Write { path: self.target(), source })
+    }
+
+    /// Flushes and gives the file its final name.
     pub fn finish(mut self) -> Result<()> {
-        let tmp = partial_path(&self.path);
-        self.out.flush().map_err(|source| SimError::Write { path: tmp.clone(), source })?;
-        std::fs::rename(&tmp, &self.path).map_err(|source| SimError::Write { path: self.path.clone(), source })
+        self.flush()?;
+        if self.staged {
+            std::fs::rename(self.target(), &self.path)
+                .map_err(|source| SimError::Write { path: self.path.clone(), source })?;
+        }
+        Ok(())
+    }
+
+    /// The sidecar entry of this file.
+    pub fn patient_file(
+        &self,
+        patient: &crate::params::PatientParams,
+        copy: u32,
+        action_max_u_per_min: f64,
+    ) -> PatientFile {
+        PatientFile {
+            patient: patient.name.clone(),
+            copy,
+            file: self.path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
+            rows: self.rows,
+            episodes: self.episodes,
+            terminated_episodes: self.terminated_episodes,
+            body_weight_kg: patient.model.body_weight_kg,
+            basal_u_per_min: patient.basal_u_per_min(),
+            action_max_u_per_min,
+            mean_action_u_per_min: if self.rows == 0 { 0.0 } else { self.action_sum / self.rows as f64 },
+        }
     }
 }
 

@@ -7,11 +7,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::cohort::Cohort;
-use crate::config::{SimConfig, STEP_MINUTES};
-use crate::dataset::{columns, CsvTransitionWriter, PatientFile, Sidecar, FORMAT_VERSION, SIDECAR};
+use crate::config::SimConfig;
+use crate::dataset::{slot_file_name, CsvTransitionWriter, Sidecar, SIDECAR};
 use crate::demonstrator::PidDemonstrator;
 use crate::error::{Result, SimError};
-use crate::features::feature_names;
 use crate::params::{Catalog, PatientParams};
 use crate::rng::SlotSeed;
 
@@ -31,6 +30,9 @@ pub struct GenerateRequest {
     /// Simulation config.
     pub config: SimConfig,
 }
+
+/// The sidecar's name for the demonstrator policy.
+pub const DEMONSTRATOR: &str = "pid-demonstrator (SPEC §2)";
 
 /// Seed derivation, as written in the sidecar.
 pub const SEED_DERIVATION: &str = "ChaCha8 per (run seed, patient row index 0-29, copy, episode, stream); streams: 1 scenario, 2 sensor, 3 bolus, 4 compression lows, 5 demonstrator; seed = splitmix64 chain (sim-server/src/rng.rs)";
@@ -56,46 +58,30 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
         .iter()
         .map(|slot| {
             let p = slot.params();
-            CsvTransitionWriter::create(&request.out_dir.join(format!("{}.csv", p.file_stem())), &p.name)
+            CsvTransitionWriter::create(&request.out_dir.join(slot_file_name(p, 0, 1)), &p.name)
         })
         .collect::<Result<Vec<_>>>()?;
     cohort.run(request.samples, &mut controllers, &mut writers, progress)?;
     let mut files = Vec::new();
     for (slot, writer) in cohort.slots().iter().zip(writers) {
-        let p = slot.params();
-        files.push(PatientFile {
-            patient: p.name.clone(),
-            copy: 0,
-            file: format!("{}.csv", p.file_stem()),
-            rows: writer.rows,
-            episodes: writer.episodes,
-            terminated_episodes: writer.terminated_episodes,
-            body_weight_kg: p.model.body_weight_kg,
-            basal_u_per_min: p.basal_u_per_min(),
-            action_max_u_per_min: slot.action_max_u_per_min(),
-            mean_action_u_per_min: writer.action_sum / writer.rows as f64,
-        });
+        files.push(writer.patient_file(slot.params(), 0, slot.action_max_u_per_min()));
         writer.finish()?;
     }
-    let sidecar = Sidecar {
-        format: "paint-rs transitions".into(),
-        format_version: FORMAT_VERSION,
-        generator: format!("sim-server {} generate", env!("CARGO_PKG_VERSION")),
-        controller: "pid-demonstrator (SPEC §2)".into(),
-        seed: request.seed,
-        seed_derivation: SEED_DERIVATION.into(),
-        samples_per_patient: request.samples,
-        step_minutes: STEP_MINUTES,
-        patients: files,
-        state_features: feature_names().to_vec(),
-        columns: columns(),
-        config: request.config.clone(),
-    };
+    let sidecar = Sidecar::for_run(
+        format!("sim-server {} generate", env!("CARGO_PKG_VERSION")),
+        DEMONSTRATOR,
+        request.seed,
+        request.samples,
+        files,
+        true,
+        &request.config,
+    );
     sidecar.write(&request.out_dir)?;
     Ok(sidecar)
 }
 
-fn prepare_out_dir(dir: &Path, overwrite: bool) -> Result<()> {
+/// Creates `dir`; refuses one that holds a dataset unless `overwrite`.
+pub fn prepare_out_dir(dir: &Path, overwrite: bool) -> Result<()> {
     if dir.join(SIDECAR).exists() && !overwrite {
         return Err(SimError::InvalidInput(format!(
             "{} already holds a dataset ({SIDECAR}); choose another --out or pass --force to replace it",

@@ -16,6 +16,7 @@ pub mod error;
 pub mod features;
 pub mod generate;
 pub mod glucose_trace;
+pub mod ipc_convert;
 pub mod metrics;
 pub mod params;
 pub mod patient;
@@ -23,8 +24,10 @@ pub mod pump;
 pub mod replay;
 pub mod risk;
 pub mod rng;
+pub mod run_config;
 pub mod scenario;
 pub mod sensor;
+pub mod serve;
 pub mod virtual_patient;
 
 pub use cohort::Cohort;

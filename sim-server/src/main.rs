@@ -12,6 +12,8 @@ use sim_server::generate::{generate, with_threads, GenerateRequest};
 use sim_server::glucose_trace::read_glucose_trace;
 use sim_server::metrics::glycemic_metrics;
 use sim_server::replay::{read_inputs, replay, write_records};
+use sim_server::run_config::ServeConfig;
+use sim_server::serve::serve;
 use sim_server::{Catalog, Integrator, SimConfig};
 
 /// The UVA/Padova T1D simulator (a port of simglucose 0.2.11) and PAINT's virtual patients.
@@ -74,6 +76,13 @@ enum Command {
         /// Glucose column (default: the first of cgm_mg_dl, CGM, Gsub_mg_dL, bg_mg_dl, …).
         #[arg(long)]
         column: Option<String>,
+    },
+    /// Run the simulator service: publish observations, wait for doses, step, publish
+    /// transitions, tick after tick (see `controller serve` and `trainer record`).
+    Serve {
+        /// Run config (TOML: [run] and [sim.*] sections); default: built-in.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Closed-loop throughput under the PID demonstrator; the last line is JSON.
     Bench {
@@ -200,6 +209,20 @@ fn run(cli: Cli) -> Result<()> {
             json["blank_rows"] = trace.blank_rows.into();
             json["out_of_range_text_rows"] = trace.out_of_range_text_rows.into();
             println!("{}", serde_json::to_string_pretty(&json)?);
+        }
+        Command::Serve { config } => {
+            let config = match &config {
+                Some(path) => ServeConfig::load(path)?,
+                None => ServeConfig::default(),
+            };
+            let catalog = catalog(config.sim.model.params_dir.as_ref())?;
+            let summary = serve(&catalog, &config)?;
+            eprintln!(
+                "sim-server: {} ticks x {} patients, {} transitions in {:.2} s ({:.0}/s); {} deadline fallbacks, {} rejected dose batches, {} invalid doses, {} transition batches lost",
+                summary.ticks, summary.patients, summary.transitions_published, summary.wall_s, summary.transitions_per_s,
+                summary.deadline_fallback_ticks, summary.rejected_dose_batches, summary.invalid_doses, summary.transition_batches_lost
+            );
+            println!("{}", serde_json::to_string(&summary)?);
         }
         Command::Bench { patients, days, threads, integrator, seed } => {
             let catalog = Catalog::embedded();

@@ -1,5 +1,6 @@
-//! trainer: dataset recording and loading, preference functions, reward model, TD3+BC with
-//! n-step returns, π_priori, safety-constrained tuning, evaluation and sweeps.
-//!
-//! Not built yet: it arrives with the learning and sweep issues. Datasets to learn from are
-//! written today by `sim-server generate` (format in README.md).
+//! trainer: records transitions from the simulator service into datasets, and drives
+//! whole collection runs over the three processes. Reward learning, TD3+BC, π_priori,
+//! tuning, evaluation and sweeps are not built yet (learning and sweep issues).
+
+pub mod collect;
+pub mod record;

@@ -1,0 +1,116 @@
+//! Policies: a batch of observations (one per cohort slot) comes in, one basal dose per
+//! slot (U/min) goes out. The PID demonstrator and the fixed basal are here; the trained
+//! TD3+BC actor (`checkpoint:DIR`) arrives with the learning pipeline.
+
+use std::sync::Arc;
+
+use sim_server::controller::{BasalController, Observation};
+use sim_server::demonstrator::PidDemonstrator;
+use sim_server::rng::SlotSeed;
+use sim_server::run_config::ServeConfig;
+use sim_server::{Catalog, PatientParams};
+
+/// A batched basal policy.
+pub trait Policy: Send {
+    /// Doses for each observation, in the same order, U/min.
+    fn act(&mut self, observations: &[Observation], doses: &mut [f64]);
+    /// A short name for logs.
+    fn name(&self) -> String;
+}
+
+/// Which policy to serve, as written on the command line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PolicySpec {
+    /// The PID demonstrator of SPEC §2 (with its noise, as in the data).
+    Pid,
+    /// The scheduled basal.
+    Basal,
+    /// A trained actor from a checkpoint folder.
+    Checkpoint(std::path::PathBuf),
+}
+
+impl std::str::FromStr for PolicySpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "pid" => Ok(Self::Pid),
+            "basal" => Ok(Self::Basal),
+            _ => match s.strip_prefix("checkpoint:") {
+                Some(dir) if !dir.is_empty() => Ok(Self::Checkpoint(dir.into())),
+                _ => Err(format!("unknown policy '{s}': use pid, basal or checkpoint:DIR")),
+            },
+        }
+    }
+}
+
+/// Each slot's patient and copy, in cohort order.
+pub type Slots = Vec<(Arc<PatientParams>, u32)>;
+
+/// Builds the policy for a run's cohort.
+pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<(Box<dyn Policy>, Slots)> {
+    let slots = config.slots(catalog)?;
+    let action_max = |p: &PatientParams| {
+        (config.sim.features.action_max_basal_multiple * p.basal_u_per_min())
+            .min(catalog.pump(&config.sim.pump.name).map(|p| p.max_basal_u_per_min).unwrap_or(f64::INFINITY))
+    };
+    let policy: Box<dyn Policy> = match spec {
+        PolicySpec::Pid => Box::new(PidBatch(
+            slots
+                .iter()
+                .map(|(p, copy)| {
+                    let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
+                    PidDemonstrator::new(&config.sim.demonstrator, p, seed, action_max(p))
+                })
+                .collect(),
+        )),
+        PolicySpec::Basal => Box::new(ScheduledBasal(slots.iter().map(|(p, _)| p.basal_u_per_min()).collect())),
+        PolicySpec::Checkpoint(dir) => anyhow::bail!(
+            "cannot serve checkpoint {}: trained policies arrive with the learning pipeline (trainer), which is not built yet; use --policy pid or basal",
+            dir.display()
+        ),
+    };
+    Ok((policy, slots))
+}
+
+/// One PID demonstrator per slot.
+struct PidBatch(Vec<PidDemonstrator>);
+
+impl Policy for PidBatch {
+    fn act(&mut self, observations: &[Observation], doses: &mut [f64]) {
+        for ((pid, o), d) in self.0.iter_mut().zip(observations).zip(doses.iter_mut()) {
+            *d = pid.act(o);
+        }
+    }
+    fn name(&self) -> String {
+        "pid".into()
+    }
+}
+
+/// The scheduled basal of each slot.
+struct ScheduledBasal(Vec<f64>);
+
+impl Policy for ScheduledBasal {
+    fn act(&mut self, _observations: &[Observation], doses: &mut [f64]) {
+        doses.copy_from_slice(&self.0);
+    }
+    fn name(&self) -> String {
+        "basal".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_policy_specs() {
+        assert_eq!("pid".parse::<PolicySpec>(), Ok(PolicySpec::Pid));
+        assert_eq!("checkpoint:/x".parse::<PolicySpec>(), Ok(PolicySpec::Checkpoint("/x".into())));
+        assert!("checkpoint:".parse::<PolicySpec>().is_err());
+        assert!("td3".parse::<PolicySpec>().unwrap_err().contains("pid, basal"));
+        let e = build(&PolicySpec::Checkpoint("/x".into()), &ServeConfig::default(), &Catalog::embedded())
+            .err()
+            .map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.contains("not built yet")));
+    }
+}

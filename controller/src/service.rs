@@ -1,0 +1,105 @@
+//! `controller serve`: answers each observation batch with one batched dose computation.
+//! Every dose passes the safety limits before it is sent. A batch from another message
+//! version or another cohort size is a clear error: this controller was started with a
+//! config that does not match the simulator's.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use ipc_types::channel::{wait_for, Channels};
+use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
+use serde::Serialize;
+use sim_server::ipc_convert::observation_from_record;
+use sim_server::run_config::ServeConfig;
+use sim_server::Catalog;
+
+use crate::policy::{build, PolicySpec};
+use crate::safety::SafetyLimits;
+
+/// What the service did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ServiceSummary {
+    /// Policy served.
+    pub policy: String,
+    /// Observation batches answered.
+    pub batches: u64,
+    /// Batches skipped because a newer one was already waiting.
+    pub skipped_batches: u64,
+    /// Doses the safety limits replaced by the scheduled basal.
+    pub doses_replaced: u64,
+}
+
+/// Serves `spec` for the run in `config` until the simulator sends its end-of-run batch.
+pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<ServiceSummary> {
+    let (mut policy, slots) = build(spec, config, catalog)?;
+    let n = slots.len();
+    let scheduled: Vec<f64> = slots.iter().map(|(p, _)| p.basal_u_per_min()).collect();
+    let pump_max = catalog.pump(&config.sim.pump.name)?.max_basal_u_per_min;
+    let max: Vec<f64> =
+        scheduled.iter().map(|b| (b * config.sim.features.action_max_basal_multiple).min(pump_max)).collect();
+    let mut limits = SafetyLimits::new(scheduled, max);
+
+    let ch = Channels::open(&config.run.name, "controller")?;
+    let sub = ch.observation_subscriber()?;
+    let ready = ch.observations_listener()?;
+    let publisher = ch.dose_publisher(n)?;
+    let notify = ch.doses_notifier()?;
+    let spin = Duration::from_micros(config.run.spin_us);
+    let idle = Duration::from_secs_f64(config.run.idle_timeout_s);
+    let mut summary = ServiceSummary { policy: policy.name(), ..Default::default() };
+    let mut doses = vec![0.0; n];
+    loop {
+        let mut skipped = 0u64;
+        let sample = wait_for(&ready, spin, Instant::now() + idle, || {
+            // Answer only the newest batch: older ones are past their deadline.
+            let mut newest = None;
+            while let Ok(Some(s)) = sub.receive() {
+                skipped += u64::from(newest.is_some());
+                newest = Some(s);
+            }
+            newest
+        });
+        summary.skipped_batches += skipped;
+        let Some(sample) = sample else {
+            bail!(
+                "no observation batch for {} s: is `sim-server serve` running with run.name = \"{}\"?",
+                config.run.idle_timeout_s,
+                config.run.name
+            );
+        };
+        let h: BatchHeader = *sample.user_header();
+        if h.version != MESSAGE_VERSION {
+            bail!("observation batch has message version {}, this controller speaks {MESSAGE_VERSION}: run matching paint-rs builds", h.version);
+        }
+        if h.kind == BatchKind::EndOfRun as u32 {
+            return Ok(summary);
+        }
+        if h.cohort_size as usize != n || sample.payload().len() != n {
+            bail!(
+                "the simulator's cohort has {} patients but this controller's config has {n} ({}, {} copies): start both with the same --config",
+                sample.payload().len(),
+                config.run.patients,
+                config.run.copies
+            );
+        }
+        let observations: Vec<_> = sample.payload().iter().map(observation_from_record).collect();
+        drop(sample);
+        policy.act(&observations, &mut doses);
+        summary.doses_replaced += limits.apply(&mut doses) as u64;
+        let mut out =
+            publisher.loan_slice_uninit(n).map_err(|e| anyhow::anyhow!("{e:?}")).context("loaning a dose batch")?;
+        *out.user_header_mut() = BatchHeader {
+            version: MESSAGE_VERSION,
+            kind: BatchKind::Data as u32,
+            tick: h.tick,
+            cohort_size: n as u32,
+            reserved: 0,
+        };
+        out.write_from_fn(|i| DoseRecord { slot: i as u32, reserved: 0, basal_u_per_min: doses[i] })
+            .send()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .context("sending a dose batch")?;
+        let _ = notify.notify();
+        summary.batches += 1;
+    }
+}

@@ -1,0 +1,259 @@
+//! The agreed iceoryx2 services of one run and their quality of service, opened the same
+//! way by every process (an overflow setting that differs would make opening fail). The
+//! run name comes in; publishers, subscribers, notifiers and listeners come out.
+//!
+//! - observations and doses: latest-wins (safe overflow), one message per tick;
+//! - transitions: lossless (no overflow); a slow recorder applies back-pressure, and the
+//!   publisher gives up on it after a timeout so a dead recorder cannot hang the run;
+//! - one event service per direction to wake a blocked peer.
+
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+
+use crate::{BatchHeader, DoseRecord, ObservationRecord, ServiceNames, TransitionRecord};
+
+/// The iceoryx2 service flavour used by every process (inter-process, shared memory).
+pub type Ipc = ipc::Service;
+
+/// Failure to set up or use a service; the message names the service and the cause.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 {what} '{name}': {cause}. If a previous run crashed, its resources are cleaned when the next node starts; check that /dev/shm is writable and that every process uses the same paint-rs version")]
+pub struct ChannelError {
+    /// What failed (node, service, port).
+    pub what: &'static str,
+    /// Service or node name.
+    pub name: String,
+    /// The iceoryx2 error.
+    pub cause: String,
+}
+
+fn err<'a, E: core::fmt::Debug>(what: &'static str, name: &'a str) -> impl FnOnce(E) -> ChannelError + 'a {
+    move |e| ChannelError { what, name: name.to_owned(), cause: format!("{e:?}") }
+}
+
+/// Subscriber queue of the transitions service, in batches (ticks).
+pub const TRANSITION_BUFFER: usize = 64;
+
+type PubSub<P> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [P], BatchHeader>;
+type Event = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+
+/// The services of one run.
+#[derive(Debug)]
+pub struct Channels {
+    /// This process's node.
+    pub node: Node<Ipc>,
+    /// Names of the services.
+    pub names: ServiceNames,
+    observations: PubSub<ObservationRecord>,
+    doses: PubSub<DoseRecord>,
+    transitions: PubSub<TransitionRecord>,
+    observations_ready: Event,
+    doses_ready: Event,
+    transitions_ready: Event,
+}
+
+impl Channels {
+    /// Creates this process's node (`node_name`) and opens or creates the run's services.
+    pub fn open(run: &str, node_name: &str) -> Result<Self, ChannelError> {
+        set_log_level(LogLevel::Error);
+        let names = ServiceNames::new(run);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(node_name).map_err(err("node name", node_name))?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(err("node", node_name))?;
+        // Clean what crashed runs left behind (dead nodes' shared memory and ports).
+        let _ = node.try_cleanup_dead_nodes();
+        let service_name = |n: &str| ServiceName::new(n).map_err(err("service name", n));
+        let latest = |n: &str| -> Result<_, ChannelError> {
+            Ok(node.service_builder(&service_name(n)?).publish_subscribe::<[ObservationRecord]>())
+        };
+        let observations = latest(&names.observations)?
+            .user_header::<BatchHeader>()
+            .max_publishers(2)
+            .max_subscribers(8)
+            .subscriber_max_buffer_size(4)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(err("service", &names.observations))?;
+        let doses = node
+            .service_builder(&service_name(&names.doses)?)
+            .publish_subscribe::<[DoseRecord]>()
+            .user_header::<BatchHeader>()
+            .max_publishers(8)
+            .max_subscribers(2)
+            .subscriber_max_buffer_size(4)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(err("service", &names.doses))?;
+        let transitions = node
+            .service_builder(&service_name(&names.transitions)?)
+            .publish_subscribe::<[TransitionRecord]>()
+            .user_header::<BatchHeader>()
+            .max_publishers(2)
+            .max_subscribers(8)
+            .subscriber_max_buffer_size(TRANSITION_BUFFER)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(err("service", &names.transitions))?;
+        let event = |n: String| -> Result<Event, ChannelError> {
+            node.service_builder(&service_name(&n)?)
+                .event()
+                .max_notifiers(8)
+                .max_listeners(8)
+                .open_or_create()
+                .map_err(err("event service", &n))
+        };
+        let observations_ready = event(format!("{}.ready", names.observations))?;
+        let doses_ready = event(format!("{}.ready", names.doses))?;
+        let transitions_ready = event(format!("{}.ready", names.transitions))?;
+        Ok(Self { node, names, observations, doses, transitions, observations_ready, doses_ready, transitions_ready })
+    }
+
+    /// Subscribers of the observations service now (dead ones count until cleaned up).
+    pub fn observation_subscribers(&self) -> usize {
+        self.observations.dynamic_config().number_of_subscribers()
+    }
+
+    /// Subscribers of the transitions service now.
+    pub fn transition_subscribers(&self) -> usize {
+        self.transitions.dynamic_config().number_of_subscribers()
+    }
+
+    /// Removes the ports of processes that died.
+    pub fn cleanup_dead_peers(&self) -> usize {
+        let state = self.node.try_cleanup_dead_nodes();
+        state.cleanups as usize
+    }
+
+    /// The observations publisher (sim-server).
+    pub fn observation_publisher(
+        &self,
+        cohort_size: usize,
+    ) -> Result<Publisher<Ipc, [ObservationRecord], BatchHeader>, ChannelError> {
+        self.observations
+            .publisher_builder()
+            .initial_max_slice_len(cohort_size)
+            .create()
+            .map_err(err("publisher", &self.names.observations))
+    }
+
+    /// The observations subscriber (controller).
+    pub fn observation_subscriber(&self) -> Result<Subscriber<Ipc, [ObservationRecord], BatchHeader>, ChannelError> {
+        self.observations.subscriber_builder().create().map_err(err("subscriber", &self.names.observations))
+    }
+
+    /// The doses publisher (controller).
+    pub fn dose_publisher(
+        &self,
+        cohort_size: usize,
+    ) -> Result<Publisher<Ipc, [DoseRecord], BatchHeader>, ChannelError> {
+        self.doses
+            .publisher_builder()
+            .initial_max_slice_len(cohort_size)
+            .create()
+            .map_err(err("publisher", &self.names.doses))
+    }
+
+    /// The doses subscriber (sim-server).
+    pub fn dose_subscriber(&self) -> Result<Subscriber<Ipc, [DoseRecord], BatchHeader>, ChannelError> {
+        self.doses.subscriber_builder().create().map_err(err("subscriber", &self.names.doses))
+    }
+
+    /// The transitions publisher (sim-server): waits for a full recorder queue up to
+    /// `give_up_after`, then discards that batch for that recorder (the caller sees it in
+    /// the delivery count and reports the loss).
+    pub fn transition_publisher(
+        &self,
+        cohort_size: usize,
+        give_up_after: Duration,
+    ) -> Result<Publisher<Ipc, [TransitionRecord], BatchHeader>, ChannelError> {
+        self.transitions
+            .publisher_builder()
+            .initial_max_slice_len(cohort_size)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.elapsed_time > give_up_after {
+                    BackpressureAction::DiscardData
+                } else {
+                    std::thread::yield_now();
+                    BackpressureAction::Retry
+                }
+            })
+            .create()
+            .map_err(err("publisher", &self.names.transitions))
+    }
+
+    /// The transitions subscriber (trainer).
+    pub fn transition_subscriber(&self) -> Result<Subscriber<Ipc, [TransitionRecord], BatchHeader>, ChannelError> {
+        self.transitions
+            .subscriber_builder()
+            .buffer_size(TRANSITION_BUFFER)
+            .create()
+            .map_err(err("subscriber", &self.names.transitions))
+    }
+
+    /// Notifier: an observation batch was sent.
+    pub fn observations_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
+        self.observations_ready.notifier_builder().create().map_err(err("notifier", &self.names.observations))
+    }
+
+    /// Listener: wakes when an observation batch was sent.
+    pub fn observations_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
+        self.observations_ready.listener_builder().create().map_err(err("listener", &self.names.observations))
+    }
+
+    /// Notifier: a dose batch was sent.
+    pub fn doses_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
+        self.doses_ready.notifier_builder().create().map_err(err("notifier", &self.names.doses))
+    }
+
+    /// Listener: wakes when a dose batch was sent.
+    pub fn doses_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
+        self.doses_ready.listener_builder().create().map_err(err("listener", &self.names.doses))
+    }
+
+    /// Notifier: a transition batch was sent.
+    pub fn transitions_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
+        self.transitions_ready.notifier_builder().create().map_err(err("notifier", &self.names.transitions))
+    }
+
+    /// Listener: wakes when a transition batch was sent.
+    pub fn transitions_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
+        self.transitions_ready.listener_builder().create().map_err(err("listener", &self.names.transitions))
+    }
+}
+
+/// Waits for `poll` to return `Some`: spins for `spin` first (the peer usually answers in
+/// microseconds), then blocks on `listener` in slices of at most `slice` until `deadline`.
+/// Returns `None` when the deadline passes. Never sleeps in a loop.
+pub fn wait_for<T>(
+    listener: &Listener<Ipc>,
+    spin: Duration,
+    deadline: std::time::Instant,
+    mut poll: impl FnMut() -> Option<T>,
+) -> Option<T> {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(v) = poll() {
+            return Some(v);
+        }
+        let now = std::time::Instant::now();
+        if now >= deadline {
+            return None;
+        }
+        if now.duration_since(start) < spin {
+            std::hint::spin_loop();
+            continue;
+        }
+        // A notification that arrived while spinning is consumed here and the loop polls
+        // again, so none is missed.
+        let _ = listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50)));
+    }
+}

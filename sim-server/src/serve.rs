@@ -1,0 +1,234 @@
+//! `sim-server serve`: the simulator service. Each tick it publishes the cohort's
+//! observation batch, waits (spin, then block on an event) for the dose batch of that
+//! tick, steps every patient in parallel and publishes the transition batch. A dose batch
+//! that is late, stale, malformed or from another cohort is never used: the slot gets its
+//! scheduled basal, and the fallback is counted and logged. A recorder that cannot keep
+//! up is waited for up to a timeout, then its loss is counted and reported.
+
+use std::time::{Duration, Instant};
+
+use ipc_types::channel::{wait_for, ChannelError, Channels};
+use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
+use serde::Serialize;
+
+use crate::cohort::Cohort;
+use crate::error::{Result, SimError};
+use crate::ipc_convert::{observation_record, transition_record};
+use crate::params::Catalog;
+use crate::run_config::{RecorderLoss, ServeConfig};
+
+/// What a run did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ServeSummary {
+    /// Ticks simulated.
+    pub ticks: u64,
+    /// Patients (slots) in the cohort.
+    pub patients: usize,
+    /// Transitions published (ticks × patients).
+    pub transitions_published: u64,
+    /// Transition batches no recorder received (back-pressure timeout or no recorder).
+    pub transition_batches_lost: u64,
+    /// Ticks whose doses came from the scheduled basal because no valid batch arrived
+    /// before the deadline.
+    pub deadline_fallback_ticks: u64,
+    /// Dose batches discarded: stale tick, wrong cohort size, wrong version.
+    pub rejected_dose_batches: u64,
+    /// Single doses replaced by the scheduled basal (not finite or out of range).
+    pub invalid_doses: u64,
+    /// Whether the run stopped early because the recorder was lost.
+    pub stopped_early: bool,
+    /// Wall time of the tick loop, s.
+    pub wall_s: f64,
+    /// Transitions per second.
+    pub transitions_per_s: f64,
+}
+
+fn channel(e: ChannelError) -> SimError {
+    SimError::InvalidInput(e.to_string())
+}
+
+/// What a received dose batch is worth.
+enum DoseBatch {
+    /// The doses of this tick.
+    Valid(Vec<f64>),
+    /// Not usable; the reason is logged.
+    Rejected(String),
+    /// For an earlier tick (a slow controller catching up).
+    Stale,
+}
+
+fn check_doses(header: &BatchHeader, doses: &[DoseRecord], tick: u64, cohort_size: usize) -> DoseBatch {
+    if header.version != MESSAGE_VERSION {
+        return DoseBatch::Rejected(format!(
+            "dose batch has message version {}, this sim-server speaks {MESSAGE_VERSION}: run matching paint-rs builds",
+            header.version
+        ));
+    }
+    if header.tick < tick {
+        return DoseBatch::Stale;
+    }
+    if header.tick > tick {
+        return DoseBatch::Rejected(format!("dose batch for tick {} while at tick {tick}", header.tick));
+    }
+    if doses.len() != cohort_size || header.cohort_size as usize != cohort_size {
+        return DoseBatch::Rejected(format!(
+            "dose batch has {} doses for a cohort of {cohort_size}: is the controller running another config?",
+            doses.len()
+        ));
+    }
+    if doses.iter().enumerate().any(|(i, d)| d.slot as usize != i) {
+        return DoseBatch::Rejected("dose batch slots are out of order".into());
+    }
+    DoseBatch::Valid(doses.iter().map(|d| d.basal_u_per_min).collect())
+}
+
+fn header(kind: BatchKind, tick: u64, cohort_size: usize) -> BatchHeader {
+    BatchHeader { version: MESSAGE_VERSION, kind: kind as u32, tick, cohort_size: cohort_size as u32, reserved: 0 }
+}
+
+/// Runs the service until `run.ticks` ticks are done (or the recorder is lost with
+/// `on_recorder_loss = "stop"`).
+pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
+    let run = &config.run;
+    let patients = catalog.select(&run.patients)?;
+    let mut cohort = Cohort::new(catalog, config.sim.clone(), &patients, run.copies, run.seed)?;
+    let n = cohort.slots().len();
+    let scheduled: Vec<f64> = cohort.slots().iter().map(|s| s.params().basal_u_per_min()).collect();
+
+    let ch = Channels::open(&run.name, "sim-server").map_err(channel)?;
+    let obs_pub = ch.observation_publisher(n).map_err(channel)?;
+    let obs_ready = ch.observations_notifier().map_err(channel)?;
+    let dose_sub = ch.dose_subscriber().map_err(channel)?;
+    let dose_ready = ch.doses_listener().map_err(channel)?;
+    let recorder_timeout = Duration::from_secs_f64(run.recorder_timeout_ms / 1000.0);
+    let tr_pub = ch.transition_publisher(n, recorder_timeout).map_err(channel)?;
+    let tr_ready = ch.transitions_notifier().map_err(channel)?;
+
+    wait_for_peers(&ch, config)?;
+    let deadline = Duration::from_secs_f64(run.dose_deadline_ms / 1000.0);
+    let spin = Duration::from_micros(run.spin_us);
+    let mut summary = ServeSummary { patients: n, ..Default::default() };
+    let mut controller_missing = false;
+    let start = Instant::now();
+    for tick in 0..run.ticks {
+        // 1. observations
+        let observations: Vec<ObservationRecord> = cohort.observations().iter().map(observation_record).collect();
+        let mut sample = obs_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
+        *sample.user_header_mut() = header(BatchKind::Data, tick, n);
+        let sample = sample.write_from_slice(&observations);
+        sample.send().map_err(|e| SimError::InvalidInput(format!("sending observations: {e:?}")))?;
+        let _ = obs_ready.notify();
+
+        // 2. doses, or the scheduled basal past the deadline
+        let doses = wait_for(&dose_ready, spin, Instant::now() + deadline, || loop {
+            match dose_sub.receive() {
+                Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
+                    DoseBatch::Valid(d) => break Some(d),
+                    DoseBatch::Stale => summary.rejected_dose_batches += 1,
+                    DoseBatch::Rejected(why) => {
+                        summary.rejected_dose_batches += 1;
+                        eprintln!("sim-server: tick {tick}: {why}; dosing the scheduled basal if no valid batch comes");
+                    }
+                },
+                Ok(None) | Err(_) => break None,
+            }
+        });
+        let doses = match doses {
+            Some(d) => {
+                if controller_missing {
+                    eprintln!("sim-server: tick {tick}: controller answering again; its doses are used from now on");
+                    controller_missing = false;
+                }
+                d
+            }
+            None => {
+                if !controller_missing {
+                    eprintln!(
+                        "sim-server: tick {tick}: no valid dose batch within {:.1} ms; dosing every patient's scheduled basal until the controller answers",
+                        run.dose_deadline_ms
+                    );
+                    controller_missing = true;
+                    ch.cleanup_dead_peers();
+                }
+                summary.deadline_fallback_ticks += 1;
+                scheduled.clone()
+            }
+        };
+
+        // 3. step
+        let mut transitions = cohort.step(&doses)?;
+        if tick + 1 == run.ticks {
+            for t in &mut transitions {
+                t.truncated |= !t.terminated; // the data ends here
+            }
+        }
+        summary.invalid_doses += transitions.iter().filter(|t| t.dose_fallback).count() as u64;
+
+        // 4. transitions
+        let records: Vec<TransitionRecord> = transitions.iter().map(transition_record).collect();
+        let mut sample = tr_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
+        *sample.user_header_mut() = header(BatchKind::Data, tick, n);
+        let delivered = sample
+            .write_from_slice(&records)
+            .send()
+            .map_err(|e| SimError::InvalidInput(format!("sending transitions: {e:?}")))?;
+        let _ = tr_ready.notify();
+        summary.ticks = tick + 1;
+        summary.transitions_published += n as u64;
+        if delivered == 0 {
+            summary.transition_batches_lost += 1;
+            if summary.transition_batches_lost == 1 {
+                eprintln!("sim-server: tick {tick}: the transition batch reached no recorder (none subscribed, or one stalled {:.0} ms); the loss is counted", run.recorder_timeout_ms);
+                ch.cleanup_dead_peers();
+            }
+            if run.on_recorder_loss == RecorderLoss::Stop {
+                eprintln!("sim-server: stopping at tick {tick} as run.on_recorder_loss = \"stop\"");
+                summary.stopped_early = true;
+                break;
+            }
+        }
+    }
+    summary.wall_s = start.elapsed().as_secs_f64();
+    summary.transitions_per_s = summary.transitions_published as f64 / summary.wall_s;
+    end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
+    let _ = obs_ready.notify();
+    let _ = tr_ready.notify();
+    Ok(summary)
+}
+
+fn end_of_run(
+    obs_pub: &iceoryx2::port::publisher::Publisher<ipc_types::channel::Ipc, [ObservationRecord], BatchHeader>,
+    tr_pub: &iceoryx2::port::publisher::Publisher<ipc_types::channel::Ipc, [TransitionRecord], BatchHeader>,
+    ticks: u64,
+    n: usize,
+) {
+    if let Ok(mut s) = obs_pub.loan_slice_uninit(0) {
+        *s.user_header_mut() = header(BatchKind::EndOfRun, ticks, n);
+        let _ = s.write_from_slice(&[]).send();
+    }
+    if let Ok(mut s) = tr_pub.loan_slice_uninit(0) {
+        *s.user_header_mut() = header(BatchKind::EndOfRun, ticks, n);
+        let _ = s.write_from_slice(&[]).send();
+    }
+}
+
+/// Waits until a controller (and, if required, a recorder) has subscribed: with no
+/// history kept, batches sent before that would be lost.
+fn wait_for_peers(ch: &Channels, config: &ServeConfig) -> Result<()> {
+    let until = Instant::now() + Duration::from_secs_f64(config.run.startup_timeout_s);
+    let listener = ch.doses_listener().map_err(channel)?;
+    let ready = wait_for(&listener, Duration::ZERO, until, || {
+        let controller = ch.observation_subscribers() >= 1;
+        let recorder = !config.run.require_recorder || ch.transition_subscribers() >= 1;
+        (controller && recorder).then_some(())
+    });
+    ready.ok_or_else(|| {
+        SimError::InvalidInput(format!(
+            "no {} subscribed to run '{}' within {} s: start `controller serve --config FILE`{} with the same config",
+            if ch.observation_subscribers() == 0 { "controller" } else { "recorder" },
+            config.run.name,
+            config.run.startup_timeout_s,
+            if config.run.require_recorder { " and `trainer record --config FILE`" } else { "" }
+        ))
+    })
+}
