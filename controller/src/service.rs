@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{wait_for, Channels};
+use ipc_types::channel::{receive, wait_for, Channels};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
 use serde::Serialize;
 use sim_server::ipc_convert::observation_from_record;
@@ -53,9 +53,18 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
         let sample = wait_for(&ready, spin, Instant::now() + idle, || {
             // Answer only the newest batch: older ones are past their deadline.
             let mut newest = None;
-            while let Ok(Some(s)) = sub.receive() {
-                skipped += u64::from(newest.is_some());
-                newest = Some(s);
+            loop {
+                match receive(&ch, &sub) {
+                    Ok(Some(s)) => {
+                        skipped += u64::from(newest.is_some());
+                        newest = Some(s);
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        eprintln!("controller: receiving observations: {e}");
+                        break;
+                    }
+                }
             }
             newest
         });

@@ -68,8 +68,10 @@ impl Channels {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(err("node", node_name))?;
-        // Clean what crashed runs left behind (dead nodes' shared memory and ports).
-        let _ = node.try_cleanup_dead_nodes();
+        // Clean what crashed runs left behind (dead nodes' shared memory and ports) before
+        // any port exists: waiting for a cleanup another process is doing matters, or a
+        // new publisher could connect to a dead subscriber that is about to be removed.
+        let _ = node.blocking_cleanup_dead_nodes(Duration::from_secs(2));
         let service_name = |n: &str| ServiceName::new(n).map_err(err("service name", n));
         let latest = |n: &str| -> Result<_, ChannelError> {
             Ok(node.service_builder(&service_name(n)?).publish_subscribe::<[ObservationRecord]>())
@@ -128,7 +130,7 @@ impl Channels {
 
     /// Removes the ports of processes that died.
     pub fn cleanup_dead_peers(&self) -> usize {
-        let state = self.node.try_cleanup_dead_nodes();
+        let state = self.node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
         state.cleanups as usize
     }
 
@@ -230,6 +232,22 @@ impl Channels {
     }
 }
 
+/// Receives one batch. A receive error means a connection to a publisher that died (its
+/// shared memory is gone): the dead peers are cleaned up so the live publishers are read
+/// again, and the error is returned for the caller to log.
+pub fn receive<P: core::fmt::Debug + ZeroCopySend>(
+    channels: &Channels,
+    subscriber: &Subscriber<Ipc, [P], BatchHeader>,
+) -> Result<Option<iceoryx2::sample::Sample<Ipc, [P], BatchHeader>>, String> {
+    match subscriber.receive() {
+        Ok(sample) => Ok(sample),
+        Err(e) => {
+            let cleaned = channels.cleanup_dead_peers();
+            Err(format!("{e:?} (cleaned up {cleaned} dead peer(s))"))
+        }
+    }
+}
+
 /// Waits for `poll` to return `Some`: spins for `spin` first (the peer usually answers in
 /// microseconds), then blocks on `listener` in slices of at most `slice` until `deadline`.
 /// Returns `None` when the deadline passes. Never sleeps in a loop.
@@ -254,6 +272,6 @@ pub fn wait_for<T>(
         }
         // A notification that arrived while spinning is consumed here and the loop polls
         // again, so none is missed.
-        let _ = listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50)));
+        let _ = listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(10)));
     }
 }

@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::channel::{wait_for, ChannelError, Channels};
+use ipc_types::channel::{receive, wait_for, ChannelError, Channels};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
 use serde::Serialize;
 
@@ -121,7 +121,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
 
         // 2. doses, or the scheduled basal past the deadline
         let doses = wait_for(&dose_ready, spin, Instant::now() + deadline, || loop {
-            match dose_sub.receive() {
+            match receive(&ch, &dose_sub) {
                 Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
                     DoseBatch::Valid(d) => break Some(d),
                     DoseBatch::Stale => summary.rejected_dose_batches += 1,
@@ -130,7 +130,11 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
                         eprintln!("sim-server: tick {tick}: {why}; dosing the scheduled basal if no valid batch comes");
                     }
                 },
-                Ok(None) | Err(_) => break None,
+                Ok(None) => break None,
+                Err(e) => {
+                    eprintln!("sim-server: tick {tick}: receiving doses: {e}");
+                    break None;
+                }
             }
         });
         let doses = match doses {
@@ -231,4 +235,34 @@ fn wait_for_peers(ch: &Channels, config: &ServeConfig) -> Result<()> {
             if config.run.require_recorder { " and `trainer record --config FILE`" } else { "" }
         ))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn doses(n: usize) -> Vec<DoseRecord> {
+        (0..n).map(|i| DoseRecord { slot: i as u32, reserved: 0, basal_u_per_min: 0.02 }).collect()
+    }
+
+    #[test]
+    fn dose_batches_are_checked() {
+        let ok = header(BatchKind::Data, 5, 3);
+        assert!(matches!(check_doses(&ok, &doses(3), 5, 3), DoseBatch::Valid(d) if d == vec![0.02; 3]));
+        assert!(matches!(check_doses(&ok, &doses(3), 6, 3), DoseBatch::Stale));
+        assert!(
+            matches!(check_doses(&ok, &doses(3), 4, 3), DoseBatch::Rejected(m) if m.contains("tick 5 while at tick 4"))
+        );
+        let wrong_version = BatchHeader { version: MESSAGE_VERSION + 1, ..ok };
+        assert!(
+            matches!(check_doses(&wrong_version, &doses(3), 5, 3), DoseBatch::Rejected(m) if m.contains("message version"))
+        );
+        let short = header(BatchKind::Data, 5, 2);
+        assert!(
+            matches!(check_doses(&short, &doses(2), 5, 3), DoseBatch::Rejected(m) if m.contains("2 doses for a cohort of 3"))
+        );
+        let mut shuffled = doses(3);
+        shuffled.swap(0, 1);
+        assert!(matches!(check_doses(&ok, &shuffled, 5, 3), DoseBatch::Rejected(m) if m.contains("out of order")));
+    }
 }

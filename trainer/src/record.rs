@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{wait_for, Channels};
+use ipc_types::channel::{receive, wait_for, Channels};
 use ipc_types::{BatchHeader, BatchKind, MESSAGE_VERSION};
 use serde::Serialize;
 use sim_server::dataset::{slot_file_name, CsvTransitionWriter, Sidecar};
@@ -81,7 +81,14 @@ pub fn record(
     let mut summary = RecordSummary { out_dir: out_dir.to_path_buf(), ..Default::default() };
     let mut next_tick = 0u64;
     let outcome = loop {
-        let Some(sample) = wait_for(&ready, spin, Instant::now() + idle, || sub.receive().ok().flatten()) else {
+        let poll = || match receive(&ch, &sub) {
+            Ok(sample) => sample,
+            Err(e) => {
+                eprintln!("trainer: receiving transitions: {e}");
+                None
+            }
+        };
+        let Some(sample) = wait_for(&ready, spin, Instant::now() + idle, poll) else {
             break Err(anyhow::anyhow!(
                 "no transition batch for {} s after tick {next_tick}: the simulator of run '{}' stopped without ending the run",
                 config.run.idle_timeout_s,

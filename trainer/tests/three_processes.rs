@@ -1,0 +1,315 @@
+//! The three real processes (sim-server serve, controller serve, trainer record) on tiny
+//! budgets: the recorded dataset equals `sim-server generate` byte for byte, and the
+//! faults of the architecture — a controller killed and restarted, a recorder killed, a
+//! whole run killed and started again on its stale shared memory — each behave as
+//! documented.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use sim_server::generate::{generate, GenerateRequest};
+use sim_server::{Catalog, SimConfig};
+
+fn bin(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_trainer")).with_file_name(name)
+}
+
+/// A unique run name per test and process, so parallel tests never share services.
+fn run_name(test: &str) -> String {
+    format!("t{}-{test}", std::process::id())
+}
+
+fn write_config(dir: &Path, body: &str) -> PathBuf {
+    let path = dir.join("run.toml");
+    std::fs::write(&path, body).expect("write config");
+    path
+}
+
+fn spawn(name: &str, args: &[&str]) -> Child {
+    Command::new(bin(name))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {name}: {e}"))
+}
+
+/// Forwards a child's stderr lines to a channel (and keeps them for messages).
+fn watch_stderr(child: &mut Child) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    let stderr = child.stderr.take().expect("stderr");
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn wait_line(rx: &mpsc::Receiver<String>, needle: &str, timeout: Duration, seen: &mut Vec<String>) {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100)) {
+            let hit = line.contains(needle);
+            seen.push(line);
+            if hit {
+                return;
+            }
+        }
+    }
+    panic!("no line containing '{needle}' within {timeout:?}; saw: {seen:#?}");
+}
+
+fn finish(child: Child, timeout: Duration) -> Output {
+    let until = Instant::now() + timeout;
+    let mut child = child;
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            panic!("process did not finish within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn last_json(out: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.lines().last().unwrap_or("null")).expect("summary json")
+}
+
+/// Rows the sidecar says a file holds (what a reader may trust after a crash).
+fn sidecar_rows(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join("dataset.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v["patients"][0]["rows"].as_u64()
+}
+
+fn wait_rows(dir: &Path, at_least: u64, timeout: Duration) {
+    let until = Instant::now() + timeout;
+    while sidecar_rows(dir).unwrap_or(0) < at_least {
+        assert!(Instant::now() < until, "recorder did not reach {at_least} rows in {timeout:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn recorded_dataset_equals_the_in_process_one_byte_for_byte() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("e2e");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adolescent#006,adult#003,child#004\"\nticks = 1200\nseed = 11\nflush_every_ticks = 100\n\n[sim.episode]\ndays = 1\n"),
+    );
+    let out = dir.path().join("ipc");
+    let o = Command::new(bin("trainer"))
+        .args(["collect", "--config", config.to_str().expect("utf8"), "--out", out.to_str().expect("utf8")])
+        .output()
+        .expect("collect");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = last_json(&o);
+    assert_eq!(summary["record"]["transitions_received"], 3600);
+    assert_eq!(summary["record"]["transitions_published"], 3600);
+    assert_eq!(summary["simulator"]["deadline_fallback_ticks"], 0);
+
+    let catalog = Catalog::embedded();
+    let mut sim = SimConfig::default();
+    sim.episode.days = 1;
+    let reference = dir.path().join("inproc");
+    let request = GenerateRequest {
+        patients: catalog.select("adolescent#006,adult#003,child#004").expect("p"),
+        samples: 1200,
+        seed: 11,
+        out_dir: reference.clone(),
+        overwrite: false,
+        config: sim,
+    };
+    generate(&catalog, &request, &|_| {}).expect("generate");
+    for f in ["adolescent_006.csv", "adult_003.csv", "child_004.csv"] {
+        let (a, b) = (std::fs::read(out.join(f)).expect("ipc"), std::fs::read(reference.join(f)).expect("ref"));
+        assert!(a == b, "{f}: the IPC dataset differs from the in-process one");
+    }
+    let sidecar = |d: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).expect("sidecar")).expect("json");
+        v.as_object_mut().expect("object").remove("generator");
+        v
+    };
+    assert_eq!(sidecar(&out), sidecar(&reference));
+}
+
+#[test]
+fn killed_controller_falls_back_to_basal_and_is_taken_back() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("ctl");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\nticks = 40000\ndose_deadline_ms = 5.0\nflush_every_ticks = 50\n"),
+    );
+    let cfg = config.to_str().expect("utf8");
+    let out = dir.path().join("rec");
+    let recorder = spawn("trainer", &["record", "--config", cfg, "--out", out.to_str().expect("utf8")]);
+    let mut sim = spawn("sim-server", &["serve", "--config", cfg]);
+    let sim_log = watch_stderr(&mut sim);
+    let mut controller = spawn("controller", &["serve", "--config", cfg, "--policy", "pid"]);
+    wait_rows(&out, 200, Duration::from_secs(30));
+    controller.kill().expect("kill controller");
+    let _ = controller.wait();
+    let mut seen = Vec::new();
+    wait_line(&sim_log, "no valid dose batch", Duration::from_secs(10), &mut seen);
+    let outage_start = sidecar_rows(&out).unwrap_or(0);
+    wait_rows(&out, outage_start + 100, Duration::from_secs(30));
+    let restarted = spawn("controller", &["serve", "--config", cfg, "--policy", "pid"]);
+    wait_line(&sim_log, "controller answering again", Duration::from_secs(10), &mut seen);
+    let sim_out = finish(sim, Duration::from_secs(120));
+    assert!(sim_out.status.success());
+    let summary = last_json(&sim_out);
+    let fallbacks = summary["deadline_fallback_ticks"].as_u64().expect("count");
+    assert!((20..40000).contains(&fallbacks), "{summary}");
+    assert!(finish(restarted, Duration::from_secs(30)).status.success());
+    let rec = finish(recorder, Duration::from_secs(30));
+    assert!(rec.status.success(), "{}", String::from_utf8_lossy(&rec.stderr));
+    assert_eq!(last_json(&rec)["transitions_received"], 40000);
+    // during the outage the action was the scheduled basal
+    let basal = Catalog::embedded().patient("adult#003").expect("p").basal_u_per_min();
+    let mut rdr = csv::Reader::from_path(out.join("adult_003.csv")).expect("csv");
+    let col = rdr.headers().expect("h").iter().position(|h| h == "action_u_per_min").expect("col");
+    let at_basal = rdr.records().filter(|r| r.as_ref().expect("row")[col].parse::<f64>().ok() == Some(basal)).count();
+    assert!(at_basal as u64 >= fallbacks, "{at_basal} rows at basal, {fallbacks} fallback ticks");
+}
+
+#[test]
+fn killed_recorder_stops_the_run_cleanly_and_keeps_its_data() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("rec");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003,child#004\"\nticks = 200000\nflush_every_ticks = 50\nrecorder_timeout_ms = 300.0\non_recorder_loss = \"stop\"\n"),
+    );
+    let cfg = config.to_str().expect("utf8");
+    let out = dir.path().join("rec");
+    let mut recorder = spawn("trainer", &["record", "--config", cfg, "--out", out.to_str().expect("utf8")]);
+    let sim = spawn("sim-server", &["serve", "--config", cfg]);
+    let controller = spawn("controller", &["serve", "--config", cfg]);
+    wait_rows(&out, 300, Duration::from_secs(30));
+    recorder.kill().expect("kill recorder");
+    let _ = recorder.wait();
+    let sim_out = finish(sim, Duration::from_secs(60));
+    assert!(sim_out.status.success(), "{}", String::from_utf8_lossy(&sim_out.stderr));
+    let summary = last_json(&sim_out);
+    assert_eq!(summary["stopped_early"], true, "{summary}");
+    assert!(summary["transition_batches_lost"].as_u64() >= Some(1));
+    assert!(summary["ticks"].as_u64() < Some(200000));
+    assert!(String::from_utf8_lossy(&sim_out.stderr).contains("reached no recorder"));
+    assert!(finish(controller, Duration::from_secs(30)).status.success());
+    // what was flushed is readable: the sidecar's rows parse, row by row
+    let rows = sidecar_rows(&out).expect("sidecar");
+    assert!(rows >= 300);
+    let mut rdr = csv::Reader::from_path(out.join("adult_003.csv")).expect("csv");
+    let parsed = rdr.records().take(rows as usize).filter(|r| r.as_ref().is_ok_and(|r| r.len() == 54)).count();
+    assert_eq!(parsed as u64, rows);
+}
+
+#[test]
+fn a_run_killed_mid_way_leaves_nothing_that_blocks_the_next() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("stale");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\nticks = 300000\nflush_every_ticks = 50\n"),
+    );
+    let cfg = config.to_str().expect("utf8");
+    let out = dir.path().join("first");
+    let mut procs = [
+        spawn("trainer", &["record", "--config", cfg, "--out", out.to_str().expect("utf8")]),
+        spawn("sim-server", &["serve", "--config", cfg]),
+        spawn("controller", &["serve", "--config", cfg]),
+    ];
+    wait_rows(&out, 100, Duration::from_secs(30));
+    for p in &mut procs {
+        p.kill().expect("kill");
+        let _ = p.wait();
+    }
+    // the same run name again, on the dead run's shared memory
+    let small = write_config(dir.path(), &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\nticks = 300\n"));
+    let again = dir.path().join("second");
+    let o = Command::new(bin("trainer"))
+        .args(["collect", "--config", small.to_str().expect("utf8"), "--out", again.to_str().expect("utf8")])
+        .output()
+        .expect("collect");
+    // The next run starts, runs to its end and accounts for every transition. Known
+    // defect (see the README): right after a crash, one batch is sometimes stalled and
+    // lost at the recorder's queue limit; it is then reported, never silent.
+    let summary = last_json(&o);
+    let record = &summary["record"];
+    let received = record["transitions_received"].as_u64().expect("received");
+    let missed = record["ticks_missed"].as_u64().expect("missed");
+    assert_eq!(record["transitions_published"], 300, "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(received + missed, 300);
+    assert_eq!(o.status.success(), missed == 0, "exit status must say whether data was lost");
+    if missed > 0 {
+        assert!(String::from_utf8_lossy(&o.stderr).contains("recording incomplete"));
+    }
+}
+
+#[test]
+fn mismatched_controller_is_a_clear_error_and_the_simulator_doses_basal() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("mismatch");
+    let sim_cfg = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003,child#004\"\nticks = 30\ndose_deadline_ms = 5.0\nrequire_recorder = false\n"),
+    );
+    let ctl_dir = dir.path().join("ctl");
+    std::fs::create_dir(&ctl_dir).expect("mkdir");
+    let ctl_cfg = write_config(&ctl_dir, &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\n"));
+    let sim = spawn("sim-server", &["serve", "--config", sim_cfg.to_str().expect("utf8")]);
+    let controller = spawn("controller", &["serve", "--config", ctl_cfg.to_str().expect("utf8")]);
+    let ctl_out = finish(controller, Duration::from_secs(30));
+    assert!(!ctl_out.status.success());
+    let e = String::from_utf8_lossy(&ctl_out.stderr);
+    assert!(e.contains("cohort has 2 patients") && e.contains("same --config"), "{e}");
+    let sim_out = finish(sim, Duration::from_secs(30));
+    assert!(sim_out.status.success());
+    assert_eq!(last_json(&sim_out)["deadline_fallback_ticks"], 30);
+}
+
+#[test]
+fn bad_configs_and_missing_peers_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bad = write_config(dir.path(), "[run]\nticks = 0\n");
+    for (exe, args) in [
+        ("sim-server", vec!["serve"]),
+        ("controller", vec!["serve"]),
+        ("trainer", vec!["collect", "--out", "/tmp/never"]),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--config", bad.to_str().expect("utf8")]);
+        let o = Command::new(bin(exe)).args(&a).output().expect("run");
+        assert!(!o.status.success(), "{exe}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("run.ticks"),
+            "{exe}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let lonely =
+        write_config(dir.path(), &format!("[run]\nname = \"{}\"\nstartup_timeout_s = 0.5\n", run_name("lonely")));
+    let o = Command::new(bin("sim-server"))
+        .args(["serve", "--config", lonely.to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no controller subscribed"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
