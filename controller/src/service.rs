@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{receive, wait_for, Channels};
+use ipc_types::channel::{receive, wait_for, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
 use serde::Serialize;
 use sim_server::ipc_convert::observation_from_record;
@@ -39,7 +39,7 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
         scheduled.iter().map(|b| (b * config.sim.features.action_max_basal_multiple).min(pump_max)).collect();
     let mut limits = SafetyLimits::new(scheduled, max);
 
-    let ch = Channels::open(&config.run.name, "controller")?;
+    let ch = Channels::open(&config.run.name, "controller", Role::Controller)?;
     let sub = ch.observation_subscriber()?;
     let ready = ch.observations_listener()?;
     let publisher = ch.dose_publisher(n)?;

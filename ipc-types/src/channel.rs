@@ -43,24 +43,41 @@ pub const TRANSITION_BUFFER: usize = 64;
 type PubSub<P> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [P], BatchHeader>;
 type Event = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
 
-/// The services of one run.
+/// Which side of the run a process is; it opens only the services it uses, so its death
+/// (and the cleanup of its node) never touches the others' services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// sim-server: observations out, doses in, transitions out.
+    Simulator,
+    /// controller: observations in, doses out.
+    Controller,
+    /// trainer recorder: transitions in.
+    Recorder,
+}
+
+/// The services of one run, as far as this process's role needs them.
 #[derive(Debug)]
 pub struct Channels {
     /// This process's node.
     pub node: Node<Ipc>,
     /// Names of the services.
     pub names: ServiceNames,
-    observations: PubSub<ObservationRecord>,
-    doses: PubSub<DoseRecord>,
-    transitions: PubSub<TransitionRecord>,
-    observations_ready: Event,
-    doses_ready: Event,
-    transitions_ready: Event,
+    observations: Option<PubSub<ObservationRecord>>,
+    doses: Option<PubSub<DoseRecord>>,
+    transitions: Option<PubSub<TransitionRecord>>,
+    observations_ready: Option<Event>,
+    doses_ready: Option<Event>,
+    transitions_ready: Option<Event>,
+}
+
+fn missing(what: &'static str, name: &str) -> ChannelError {
+    ChannelError { what, name: name.to_owned(), cause: "not opened for this process's role".into() }
 }
 
 impl Channels {
-    /// Creates this process's node (`node_name`) and opens or creates the run's services.
-    pub fn open(run: &str, node_name: &str) -> Result<Self, ChannelError> {
+    /// Creates this process's node (`node_name`) and opens or creates the services `role`
+    /// uses.
+    pub fn open(run: &str, node_name: &str, role: Role) -> Result<Self, ChannelError> {
         set_log_level(LogLevel::Error);
         let names = ServiceNames::new(run);
         let node = NodeBuilder::new()
@@ -69,63 +86,97 @@ impl Channels {
             .create::<Ipc>()
             .map_err(err("node", node_name))?;
         // Clean what crashed runs left behind (dead nodes' shared memory and ports) before
-        // any port exists: waiting for a cleanup another process is doing matters, or a
-        // new publisher could connect to a dead subscriber that is about to be removed.
+        // any port exists, waiting for a cleanup another process is doing.
         let _ = node.blocking_cleanup_dead_nodes(Duration::from_secs(2));
         let service_name = |n: &str| ServiceName::new(n).map_err(err("service name", n));
-        let latest = |n: &str| -> Result<_, ChannelError> {
-            Ok(node.service_builder(&service_name(n)?).publish_subscribe::<[ObservationRecord]>())
+        let (sim, ctl, rec) = (role == Role::Simulator, role == Role::Controller, role == Role::Recorder);
+        let observations = if sim || ctl {
+            Some(
+                node.service_builder(&service_name(&names.observations)?)
+                    .publish_subscribe::<[ObservationRecord]>()
+                    .user_header::<BatchHeader>()
+                    .max_publishers(2)
+                    .max_subscribers(8)
+                    .subscriber_max_buffer_size(4)
+                    .enable_safe_overflow(true)
+                    .open_or_create()
+                    .map_err(err("service", &names.observations))?,
+            )
+        } else {
+            None
         };
-        let observations = latest(&names.observations)?
-            .user_header::<BatchHeader>()
-            .max_publishers(2)
-            .max_subscribers(8)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(err("service", &names.observations))?;
-        let doses = node
-            .service_builder(&service_name(&names.doses)?)
-            .publish_subscribe::<[DoseRecord]>()
-            .user_header::<BatchHeader>()
-            .max_publishers(8)
-            .max_subscribers(2)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(err("service", &names.doses))?;
-        let transitions = node
-            .service_builder(&service_name(&names.transitions)?)
-            .publish_subscribe::<[TransitionRecord]>()
-            .user_header::<BatchHeader>()
-            .max_publishers(2)
-            .max_subscribers(8)
-            .subscriber_max_buffer_size(TRANSITION_BUFFER)
-            .enable_safe_overflow(false)
-            .open_or_create()
-            .map_err(err("service", &names.transitions))?;
-        let event = |n: String| -> Result<Event, ChannelError> {
+        let doses = if sim || ctl {
+            Some(
+                node.service_builder(&service_name(&names.doses)?)
+                    .publish_subscribe::<[DoseRecord]>()
+                    .user_header::<BatchHeader>()
+                    .max_publishers(8)
+                    .max_subscribers(2)
+                    .subscriber_max_buffer_size(4)
+                    .enable_safe_overflow(true)
+                    .open_or_create()
+                    .map_err(err("service", &names.doses))?,
+            )
+        } else {
+            None
+        };
+        let transitions = if sim || rec {
+            Some(
+                node.service_builder(&service_name(&names.transitions)?)
+                    .publish_subscribe::<[TransitionRecord]>()
+                    .user_header::<BatchHeader>()
+                    .max_publishers(2)
+                    .max_subscribers(8)
+                    .subscriber_max_buffer_size(TRANSITION_BUFFER)
+                    .enable_safe_overflow(false)
+                    .open_or_create()
+                    .map_err(err("service", &names.transitions))?,
+            )
+        } else {
+            None
+        };
+        let event = |open: bool, n: String| -> Result<Option<Event>, ChannelError> {
+            if !open {
+                return Ok(None);
+            }
             node.service_builder(&service_name(&n)?)
                 .event()
                 .max_notifiers(8)
                 .max_listeners(8)
                 .open_or_create()
+                .map(Some)
                 .map_err(err("event service", &n))
         };
-        let observations_ready = event(format!("{}.ready", names.observations))?;
-        let doses_ready = event(format!("{}.ready", names.doses))?;
-        let transitions_ready = event(format!("{}.ready", names.transitions))?;
+        let observations_ready = event(sim || ctl, format!("{}.ready", names.observations))?;
+        let doses_ready = event(sim || ctl, format!("{}.ready", names.doses))?;
+        let transitions_ready = event(sim || rec, format!("{}.ready", names.transitions))?;
         Ok(Self { node, names, observations, doses, transitions, observations_ready, doses_ready, transitions_ready })
+    }
+
+    fn obs(&self) -> Result<&PubSub<ObservationRecord>, ChannelError> {
+        self.observations.as_ref().ok_or_else(|| missing("service", &self.names.observations))
+    }
+
+    fn dose(&self) -> Result<&PubSub<DoseRecord>, ChannelError> {
+        self.doses.as_ref().ok_or_else(|| missing("service", &self.names.doses))
+    }
+
+    fn tr(&self) -> Result<&PubSub<TransitionRecord>, ChannelError> {
+        self.transitions.as_ref().ok_or_else(|| missing("service", &self.names.transitions))
+    }
+
+    fn ready<'a>(&self, e: &'a Option<Event>, name: &str) -> Result<&'a Event, ChannelError> {
+        e.as_ref().ok_or_else(|| missing("event service", name))
     }
 
     /// Subscribers of the observations service now (dead ones count until cleaned up).
     pub fn observation_subscribers(&self) -> usize {
-        self.observations.dynamic_config().number_of_subscribers()
+        self.observations.as_ref().map_or(0, |s| s.dynamic_config().number_of_subscribers())
     }
 
     /// Subscribers of the transitions service now.
     pub fn transition_subscribers(&self) -> usize {
-        self.transitions.dynamic_config().number_of_subscribers()
+        self.transitions.as_ref().map_or(0, |s| s.dynamic_config().number_of_subscribers())
     }
 
     /// Removes the ports of processes that died.
@@ -139,7 +190,7 @@ impl Channels {
         &self,
         cohort_size: usize,
     ) -> Result<Publisher<Ipc, [ObservationRecord], BatchHeader>, ChannelError> {
-        self.observations
+        self.obs()?
             .publisher_builder()
             .initial_max_slice_len(cohort_size)
             .create()
@@ -148,7 +199,7 @@ impl Channels {
 
     /// The observations subscriber (controller).
     pub fn observation_subscriber(&self) -> Result<Subscriber<Ipc, [ObservationRecord], BatchHeader>, ChannelError> {
-        self.observations.subscriber_builder().create().map_err(err("subscriber", &self.names.observations))
+        self.obs()?.subscriber_builder().create().map_err(err("subscriber", &self.names.observations))
     }
 
     /// The doses publisher (controller).
@@ -156,7 +207,7 @@ impl Channels {
         &self,
         cohort_size: usize,
     ) -> Result<Publisher<Ipc, [DoseRecord], BatchHeader>, ChannelError> {
-        self.doses
+        self.dose()?
             .publisher_builder()
             .initial_max_slice_len(cohort_size)
             .create()
@@ -165,7 +216,7 @@ impl Channels {
 
     /// The doses subscriber (sim-server).
     pub fn dose_subscriber(&self) -> Result<Subscriber<Ipc, [DoseRecord], BatchHeader>, ChannelError> {
-        self.doses.subscriber_builder().create().map_err(err("subscriber", &self.names.doses))
+        self.dose()?.subscriber_builder().create().map_err(err("subscriber", &self.names.doses))
     }
 
     /// The transitions publisher (sim-server): waits for a full recorder queue up to
@@ -176,7 +227,7 @@ impl Channels {
         cohort_size: usize,
         give_up_after: Duration,
     ) -> Result<Publisher<Ipc, [TransitionRecord], BatchHeader>, ChannelError> {
-        self.transitions
+        self.tr()?
             .publisher_builder()
             .initial_max_slice_len(cohort_size)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
@@ -194,7 +245,7 @@ impl Channels {
 
     /// The transitions subscriber (trainer).
     pub fn transition_subscriber(&self) -> Result<Subscriber<Ipc, [TransitionRecord], BatchHeader>, ChannelError> {
-        self.transitions
+        self.tr()?
             .subscriber_builder()
             .buffer_size(TRANSITION_BUFFER)
             .create()
@@ -203,32 +254,50 @@ impl Channels {
 
     /// Notifier: an observation batch was sent.
     pub fn observations_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
-        self.observations_ready.notifier_builder().create().map_err(err("notifier", &self.names.observations))
+        self.ready(&self.observations_ready, &self.names.observations)?
+            .notifier_builder()
+            .create()
+            .map_err(err("notifier", &self.names.observations))
     }
 
     /// Listener: wakes when an observation batch was sent.
     pub fn observations_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
-        self.observations_ready.listener_builder().create().map_err(err("listener", &self.names.observations))
+        self.ready(&self.observations_ready, &self.names.observations)?
+            .listener_builder()
+            .create()
+            .map_err(err("listener", &self.names.observations))
     }
 
     /// Notifier: a dose batch was sent.
     pub fn doses_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
-        self.doses_ready.notifier_builder().create().map_err(err("notifier", &self.names.doses))
+        self.ready(&self.doses_ready, &self.names.doses)?
+            .notifier_builder()
+            .create()
+            .map_err(err("notifier", &self.names.doses))
     }
 
     /// Listener: wakes when a dose batch was sent.
     pub fn doses_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
-        self.doses_ready.listener_builder().create().map_err(err("listener", &self.names.doses))
+        self.ready(&self.doses_ready, &self.names.doses)?
+            .listener_builder()
+            .create()
+            .map_err(err("listener", &self.names.doses))
     }
 
     /// Notifier: a transition batch was sent.
     pub fn transitions_notifier(&self) -> Result<Notifier<Ipc>, ChannelError> {
-        self.transitions_ready.notifier_builder().create().map_err(err("notifier", &self.names.transitions))
+        self.ready(&self.transitions_ready, &self.names.transitions)?
+            .notifier_builder()
+            .create()
+            .map_err(err("notifier", &self.names.transitions))
     }
 
     /// Listener: wakes when a transition batch was sent.
     pub fn transitions_listener(&self) -> Result<Listener<Ipc>, ChannelError> {
-        self.transitions_ready.listener_builder().create().map_err(err("listener", &self.names.transitions))
+        self.ready(&self.transitions_ready, &self.names.transitions)?
+            .listener_builder()
+            .create()
+            .map_err(err("listener", &self.names.transitions))
     }
 }
 

@@ -19,6 +19,8 @@ use crate::rng::SlotSeed;
 pub struct GenerateRequest {
     /// Patients, one slot each.
     pub patients: Vec<Arc<PatientParams>>,
+    /// Copies of each patient (independent draws; files `<patient>-copy<k>.csv` when > 1).
+    pub copies: u32,
     /// Transitions per patient.
     pub samples: u64,
     /// Run seed.
@@ -43,13 +45,14 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
         return Err(SimError::InvalidInput("--samples must be at least 1".into()));
     }
     prepare_out_dir(&request.out_dir, request.overwrite)?;
-    let mut cohort = Cohort::new(catalog, request.config.clone(), &request.patients, 1, request.seed)?;
+    let mut cohort =
+        Cohort::new(catalog, request.config.clone(), &request.patients, request.copies.max(1), request.seed)?;
     let mut controllers: Vec<PidDemonstrator> = cohort
         .slots()
         .iter()
         .map(|slot| {
             let p = slot.params();
-            let seed = SlotSeed { run_seed: request.seed, patient_index: p.index, copy: 0 };
+            let seed = SlotSeed { run_seed: request.seed, patient_index: p.index, copy: slot.copy() };
             PidDemonstrator::new(&request.config.demonstrator, p, seed, slot.action_max_u_per_min())
         })
         .collect();
@@ -58,13 +61,13 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
         .iter()
         .map(|slot| {
             let p = slot.params();
-            CsvTransitionWriter::create(&request.out_dir.join(slot_file_name(p, 0, 1)), &p.name)
+            CsvTransitionWriter::create(&request.out_dir.join(slot_file_name(p, slot.copy(), request.copies)), &p.name)
         })
         .collect::<Result<Vec<_>>>()?;
     cohort.run(request.samples, &mut controllers, &mut writers, progress)?;
     let mut files = Vec::new();
     for (slot, writer) in cohort.slots().iter().zip(writers) {
-        files.push(writer.patient_file(slot.params(), 0, slot.action_max_u_per_min()));
+        files.push(writer.patient_file(slot.params(), slot.copy(), slot.action_max_u_per_min()));
         writer.finish()?;
     }
     let sidecar = Sidecar::for_run(

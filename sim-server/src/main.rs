@@ -49,6 +49,9 @@ enum Command {
         /// Transitions (3-minute steps) per patient.
         #[arg(long, default_value_t = 100_000)]
         samples: u64,
+        /// Copies of each patient (independent draws).
+        #[arg(long, default_value_t = 1)]
+        copies: u32,
         /// Run seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -151,7 +154,7 @@ fn run(cli: Cli) -> Result<()> {
                 None => write_records(&mut std::io::stdout().lock(), &records).context("writing to standard output")?,
             }
         }
-        Command::Generate { patients, samples, seed, out, config, threads, force, params_dir } => {
+        Command::Generate { patients, samples, copies, seed, out, config, threads, force, params_dir } => {
             let mut config = match &config {
                 Some(path) => SimConfig::load(path)?,
                 None => SimConfig::default(),
@@ -162,13 +165,14 @@ fn run(cli: Cli) -> Result<()> {
             let catalog = catalog(config.model.params_dir.as_ref())?;
             let request = GenerateRequest {
                 patients: catalog.select(&patients)?,
+                copies,
                 samples,
                 seed,
                 out_dir: out,
                 overwrite: force,
                 config,
             };
-            let total = samples * request.patients.len() as u64;
+            let total = samples * request.patients.len() as u64 * u64::from(copies.max(1));
             let bar = indicatif::ProgressBar::new(total).with_style(
                 indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} transitions, {per_sec}, ETA {eta}")
                     .expect("template"),
@@ -195,7 +199,7 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             println!(
-                "wrote {} transitions in {secs:.1} s to {} (sidecar dataset.json)",
+                "wrote {} transitions in {secs:.3} s to {} (sidecar dataset.json)",
                 done.load(Ordering::Relaxed),
                 request.out_dir.display()
             );

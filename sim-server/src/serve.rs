@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::channel::{receive, wait_for, ChannelError, Channels};
+use ipc_types::channel::{receive, wait_for, ChannelError, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
 use serde::Serialize;
 
@@ -28,6 +28,8 @@ pub struct ServeSummary {
     pub transitions_published: u64,
     /// Transition batches no recorder received (back-pressure timeout or no recorder).
     pub transition_batches_lost: u64,
+    /// Transition batches sent again because a subscribed recorder did not get them.
+    pub transition_batches_resent: u64,
     /// Ticks whose doses came from the scheduled basal because no valid batch arrived
     /// before the deadline.
     pub deadline_fallback_ticks: u64,
@@ -41,6 +43,21 @@ pub struct ServeSummary {
     pub wall_s: f64,
     /// Transitions per second.
     pub transitions_per_s: f64,
+    /// Observation → dose round trip (send of the observations to receipt of the valid
+    /// dose batch, controller compute included), median over the answered ticks, µs.
+    pub round_trip_p50_us: f64,
+    /// The same, 99th percentile, µs.
+    pub round_trip_p99_us: f64,
+}
+
+/// The `q`-quantile (0–1) of `values` (sorted in place), nearest rank; 0 when empty.
+fn quantile(values: &mut [f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    let rank = ((q * values.len() as f64).ceil() as usize).clamp(1, values.len());
+    values[rank - 1]
 }
 
 fn channel(e: ChannelError) -> SimError {
@@ -95,7 +112,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let n = cohort.slots().len();
     let scheduled: Vec<f64> = cohort.slots().iter().map(|s| s.params().basal_u_per_min()).collect();
 
-    let ch = Channels::open(&run.name, "sim-server").map_err(channel)?;
+    let ch = Channels::open(&run.name, "sim-server", Role::Simulator).map_err(channel)?;
     let obs_pub = ch.observation_publisher(n).map_err(channel)?;
     let obs_ready = ch.observations_notifier().map_err(channel)?;
     let dose_sub = ch.dose_subscriber().map_err(channel)?;
@@ -109,6 +126,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let spin = Duration::from_micros(run.spin_us);
     let mut summary = ServeSummary { patients: n, ..Default::default() };
     let mut controller_missing = false;
+    let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
     let start = Instant::now();
     for tick in 0..run.ticks {
         // 1. observations
@@ -116,6 +134,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
         let mut sample = obs_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
         *sample.user_header_mut() = header(BatchKind::Data, tick, n);
         let sample = sample.write_from_slice(&observations);
+        let sent_at = Instant::now();
         sample.send().map_err(|e| SimError::InvalidInput(format!("sending observations: {e:?}")))?;
         let _ = obs_ready.notify();
 
@@ -139,6 +158,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
         });
         let doses = match doses {
             Some(d) => {
+                round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
                 if controller_missing {
                     eprintln!("sim-server: tick {tick}: controller answering again; its doses are used from now on");
                     controller_missing = false;
@@ -170,12 +190,22 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
 
         // 4. transitions
         let records: Vec<TransitionRecord> = transitions.iter().map(transition_record).collect();
-        let mut sample = tr_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
-        *sample.user_header_mut() = header(BatchKind::Data, tick, n);
-        let delivered = sample
-            .write_from_slice(&records)
-            .send()
-            .map_err(|e| SimError::InvalidInput(format!("sending transitions: {e:?}")))?;
+        let give_up = Instant::now() + recorder_timeout;
+        let delivered = loop {
+            let mut sample = tr_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
+            *sample.user_header_mut() = header(BatchKind::Data, tick, n);
+            let delivered = sample
+                .write_from_slice(&records)
+                .send()
+                .map_err(|e| SimError::InvalidInput(format!("sending transitions: {e:?}")))?;
+            if delivered > 0 || ch.transition_subscribers() == 0 || Instant::now() >= give_up {
+                break delivered;
+            }
+            // A recorder is subscribed but this batch did not reach it: its connection was
+            // being rebuilt (a dead peer's cleanup). Send again; it drops duplicates by tick.
+            summary.transition_batches_resent += 1;
+            std::thread::yield_now();
+        };
         let _ = tr_ready.notify();
         summary.ticks = tick + 1;
         summary.transitions_published += n as u64;
@@ -194,6 +224,8 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     }
     summary.wall_s = start.elapsed().as_secs_f64();
     summary.transitions_per_s = summary.transitions_published as f64 / summary.wall_s;
+    summary.round_trip_p50_us = quantile(&mut round_trips_us, 0.5);
+    summary.round_trip_p99_us = quantile(&mut round_trips_us, 0.99);
     end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
     let _ = obs_ready.notify();
     let _ = tr_ready.notify();
@@ -243,6 +275,14 @@ mod tests {
 
     fn doses(n: usize) -> Vec<DoseRecord> {
         (0..n).map(|i| DoseRecord { slot: i as u32, reserved: 0, basal_u_per_min: 0.02 }).collect()
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let mut v = vec![5.0, 1.0, 4.0, 2.0, 3.0];
+        assert_eq!(quantile(&mut v, 0.5), 3.0);
+        assert_eq!(quantile(&mut v, 0.99), 5.0);
+        assert_eq!(quantile(&mut [], 0.5), 0.0);
     }
 
     #[test]

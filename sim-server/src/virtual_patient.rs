@@ -168,6 +168,11 @@ impl VirtualPatient {
         self.action_max_u_per_min
     }
 
+    /// Copy number of this patient in the cohort.
+    pub fn copy(&self) -> u32 {
+        self.seed.copy
+    }
+
     /// Doses replaced by the scheduled basal so far.
     pub fn dose_fallbacks(&self) -> u64 {
         self.dose_fallbacks

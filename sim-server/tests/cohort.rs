@@ -127,6 +127,7 @@ fn dataset_bytes_identical_with_one_and_two_threads() {
     let run = |threads: usize, name: &str| {
         let request = GenerateRequest {
             patients: catalog.select("adolescent#006,adult#003,child#004").expect("p"),
+            copies: 1,
             samples: 1500,
             seed: 7,
             out_dir: dir.path().join(name),
@@ -149,6 +150,7 @@ fn dataset_bytes_identical_with_one_and_two_threads() {
     // rerunning into a folder that holds a dataset is refused
     let again = GenerateRequest {
         patients: catalog.select("adult#003").expect("p"),
+        copies: 1,
         samples: 10,
         seed: 7,
         out_dir: a.clone(),

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{receive, wait_for, Channels};
+use ipc_types::channel::{receive, wait_for, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, MESSAGE_VERSION};
 use serde::Serialize;
 use sim_server::dataset::{slot_file_name, CsvTransitionWriter, Sidecar};
@@ -72,7 +72,7 @@ pub fn record(
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
 
-    let ch = Channels::open(&config.run.name, "trainer-record")?;
+    let ch = Channels::open(&config.run.name, "trainer-record", Role::Recorder)?;
     let sub = ch.transition_subscriber()?;
     let ready = ch.transitions_listener()?;
     on_subscribed()?;

@@ -125,6 +125,7 @@ fn recorded_dataset_equals_the_in_process_one_byte_for_byte() {
     let reference = dir.path().join("inproc");
     let request = GenerateRequest {
         patients: catalog.select("adolescent#006,adult#003,child#004").expect("p"),
+        copies: 1,
         samples: 1200,
         seed: 11,
         out_dir: reference.clone(),
@@ -244,19 +245,10 @@ fn a_run_killed_mid_way_leaves_nothing_that_blocks_the_next() {
         .args(["collect", "--config", small.to_str().expect("utf8"), "--out", again.to_str().expect("utf8")])
         .output()
         .expect("collect");
-    // The next run starts, runs to its end and accounts for every transition. Known
-    // defect (see the README): right after a crash, one batch is sometimes stalled and
-    // lost at the recorder's queue limit; it is then reported, never silent.
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary = last_json(&o);
-    let record = &summary["record"];
-    let received = record["transitions_received"].as_u64().expect("received");
-    let missed = record["ticks_missed"].as_u64().expect("missed");
-    assert_eq!(record["transitions_published"], 300, "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(received + missed, 300);
-    assert_eq!(o.status.success(), missed == 0, "exit status must say whether data was lost");
-    if missed > 0 {
-        assert!(String::from_utf8_lossy(&o.stderr).contains("recording incomplete"));
-    }
+    assert_eq!(summary["record"]["transitions_received"], 300);
+    assert_eq!(summary["record"]["complete"], true);
 }
 
 #[test]
