@@ -16,6 +16,9 @@ use crate::params::{Catalog, PatientParams};
 use crate::rng::SlotSeed;
 use crate::virtual_patient::{Transition, VirtualPatient, World};
 
+/// Cohorts up to this size are stepped on the calling thread in lockstep mode.
+const SEQUENTIAL_SLOTS: usize = 4;
+
 /// Receives one slot's transitions in order.
 pub trait TransitionSink: Send {
     /// Called once per transition.
@@ -92,17 +95,20 @@ impl Cohort {
     /// their next episode, so the next `observations` are ready.
     pub fn step(&mut self, doses: &[f64]) -> Result<Vec<Transition>> {
         assert_eq!(doses.len(), self.slots.len(), "one dose per slot");
-        self.slots
-            .par_iter_mut()
-            .zip(doses.par_iter())
-            .map(|(slot, &dose)| {
-                let t = slot.step(dose)?;
-                if t.terminated || t.truncated {
-                    slot.start_episode(slot.episode() + 1);
-                }
-                Ok(t)
-            })
-            .collect()
+        let step_one = |(slot, &dose): (&mut VirtualPatient, &f64)| {
+            let t = slot.step(dose)?;
+            if t.terminated || t.truncated {
+                slot.start_episode(slot.episode() + 1);
+            }
+            Ok(t)
+        };
+        // Handing a few slots to the pool costs more than stepping them here (a
+        // cross-thread wake-up per tick); the results are the same either way.
+        if self.slots.len() <= SEQUENTIAL_SLOTS {
+            self.slots.iter_mut().zip(doses).map(step_one).collect()
+        } else {
+            self.slots.par_iter_mut().zip(doses.par_iter()).map(step_one).collect()
+        }
     }
 
     /// Runs every slot for `ticks` steps with its own controller and sink, in parallel.

@@ -76,7 +76,9 @@ pub fn record(
     let sub = ch.transition_subscriber()?;
     let ready = ch.transitions_listener()?;
     on_subscribed()?;
-    let spin = Duration::from_micros(config.run.spin_us);
+    // The recorder never spins: its queue absorbs latency, and on two cores a third
+    // spinning process would take CPU from the simulator and the controller.
+    let spin = Duration::ZERO;
     let idle = Duration::from_secs_f64(config.run.idle_timeout_s);
     let mut summary = RecordSummary { out_dir: out_dir.to_path_buf(), ..Default::default() };
     let mut next_tick = 0u64;
