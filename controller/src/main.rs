@@ -6,7 +6,6 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use controller::PolicySpec;
 use sim_server::run_config::ServeConfig;
-use sim_server::Catalog;
 
 /// Insulin controller: answers the simulator's observation batches with basal doses.
 #[derive(Parser)]
@@ -42,14 +41,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Serve { policy, config } => {
-            let config = match &config {
-                Some(path) => ServeConfig::load(path)?,
-                None => ServeConfig::default(),
-            };
-            let catalog = match &config.sim.model.params_dir {
-                Some(dir) => Catalog::from_dir(dir)?,
-                None => Catalog::embedded(),
-            };
+            let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = controller::service::serve(&policy, &config, &catalog)?;
             eprintln!(
                 "controller: served {} batches with '{}', {} doses replaced by the scheduled basal, {} stale batches skipped",

@@ -49,19 +49,15 @@ pub type Slots = Vec<(Arc<PatientParams>, u32)>;
 /// Builds the policy for a run's cohort.
 pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<(Box<dyn Policy>, Slots)> {
     let slots = config.slots(catalog)?;
-    let action_max = |p: &PatientParams| {
-        (config.sim.features.action_max_basal_multiple * p.basal_u_per_min())
-            .min(catalog.pump(&config.sim.pump.name).map(|p| p.max_basal_u_per_min).unwrap_or(f64::INFINITY))
-    };
     let policy: Box<dyn Policy> = match spec {
         PolicySpec::Pid => Box::new(PidBatch(
             slots
                 .iter()
                 .map(|(p, copy)| {
                     let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
-                    PidDemonstrator::new(&config.sim.demonstrator, p, seed, action_max(p))
+                    Ok(PidDemonstrator::new(&config.sim.demonstrator, p, seed, config.action_max_u_per_min(catalog, p)?))
                 })
-                .collect(),
+                .collect::<anyhow::Result<_>>()?,
         )),
         PolicySpec::Basal => Box::new(ScheduledBasal(slots.iter().map(|(p, _)| p.basal_u_per_min()).collect())),
         PolicySpec::Checkpoint(dir) => anyhow::bail!(

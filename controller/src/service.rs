@@ -34,9 +34,7 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
     let (mut policy, slots) = build(spec, config, catalog)?;
     let n = slots.len();
     let scheduled: Vec<f64> = slots.iter().map(|(p, _)| p.basal_u_per_min()).collect();
-    let pump_max = catalog.pump(&config.sim.pump.name)?.max_basal_u_per_min;
-    let max: Vec<f64> =
-        scheduled.iter().map(|b| (b * config.sim.features.action_max_basal_multiple).min(pump_max)).collect();
+    let max = slots.iter().map(|(p, _)| config.action_max_u_per_min(catalog, p)).collect::<Result<Vec<f64>, _>>()?;
     let mut limits = SafetyLimits::new(scheduled, max);
 
     let ch = Channels::open(&config.run.name, "controller", Role::Controller)?;

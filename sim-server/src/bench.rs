@@ -9,10 +9,8 @@ use serde::Serialize;
 
 use crate::cohort::{Cohort, CountingSink};
 use crate::config::{SimConfig, STEPS_PER_DAY, STEP_MINUTES};
-use crate::demonstrator::PidDemonstrator;
 use crate::error::Result;
 use crate::params::{Catalog, PatientParams};
-use crate::rng::SlotSeed;
 
 /// Result of one benchmark run.
 #[derive(Debug, Clone, Serialize)]
@@ -44,19 +42,7 @@ pub fn bench(
     seed: u64,
 ) -> Result<BenchReport> {
     let mut cohort = Cohort::new(catalog, config.clone(), patients, 1, seed)?;
-    let mut controllers: Vec<PidDemonstrator> = cohort
-        .slots()
-        .iter()
-        .map(|s| {
-            let p = s.params();
-            PidDemonstrator::new(
-                &config.demonstrator,
-                p,
-                SlotSeed { run_seed: seed, patient_index: p.index, copy: 0 },
-                s.action_max_u_per_min(),
-            )
-        })
-        .collect();
+    let mut controllers = cohort.demonstrators();
     let mut sinks = vec![CountingSink::default(); patients.len()];
     let ticks = u64::from(days * STEPS_PER_DAY);
     let start = Instant::now();

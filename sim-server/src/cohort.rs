@@ -11,6 +11,7 @@ use rayon::prelude::*;
 
 use crate::config::SimConfig;
 use crate::controller::{BasalController, Observation};
+use crate::demonstrator::PidDemonstrator;
 use crate::error::Result;
 use crate::params::{Catalog, PatientParams};
 use crate::rng::SlotSeed;
@@ -84,6 +85,17 @@ impl Cohort {
     /// The slots.
     pub fn slots(&self) -> &[VirtualPatient] {
         &self.slots
+    }
+
+    /// One PID demonstrator per slot (SPEC §2), seeded like the slot, with the cohort's
+    /// demonstrator config: the in-process controllers of `generate` and `bench`.
+    pub fn demonstrators(&self) -> Vec<PidDemonstrator> {
+        self.slots
+            .iter()
+            .map(|s| {
+                PidDemonstrator::new(&self.world.config.demonstrator, s.params(), s.seed(), s.action_max_u_per_min())
+            })
+            .collect()
     }
 
     /// Every slot's observation, in slot order.

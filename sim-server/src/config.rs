@@ -233,6 +233,13 @@ impl Default for FeatureConfig {
     }
 }
 
+impl FeatureConfig {
+    /// Largest basal action for a patient with this scheduled basal, U/min.
+    pub fn action_max_u_per_min(&self, basal_u_per_min: f64, pump_max_u_per_min: f64) -> f64 {
+        (self.action_max_basal_multiple * basal_u_per_min).min(pump_max_u_per_min)
+    }
+}
+
 impl SimConfig {
     /// Parses a TOML config; unknown keys are errors.
     pub fn from_toml(path: &std::path::Path, text: &str) -> Result<Self> {

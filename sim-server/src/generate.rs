@@ -9,10 +9,8 @@ use std::sync::Arc;
 use crate::cohort::Cohort;
 use crate::config::SimConfig;
 use crate::dataset::{slot_file_name, CsvTransitionWriter, Sidecar, SIDECAR};
-use crate::demonstrator::PidDemonstrator;
 use crate::error::{Result, SimError};
 use crate::params::{Catalog, PatientParams};
-use crate::rng::SlotSeed;
 
 /// What to generate.
 #[derive(Debug, Clone)]
@@ -47,15 +45,7 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
     prepare_out_dir(&request.out_dir, request.overwrite)?;
     let mut cohort =
         Cohort::new(catalog, request.config.clone(), &request.patients, request.copies.max(1), request.seed)?;
-    let mut controllers: Vec<PidDemonstrator> = cohort
-        .slots()
-        .iter()
-        .map(|slot| {
-            let p = slot.params();
-            let seed = SlotSeed { run_seed: request.seed, patient_index: p.index, copy: slot.copy() };
-            PidDemonstrator::new(&request.config.demonstrator, p, seed, slot.action_max_u_per_min())
-        })
-        .collect();
+    let mut controllers = cohort.demonstrators();
     let mut writers = cohort
         .slots()
         .iter()

@@ -215,11 +215,7 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&json)?);
         }
         Command::Serve { config } => {
-            let config = match &config {
-                Some(path) => ServeConfig::load(path)?,
-                None => ServeConfig::default(),
-            };
-            let catalog = catalog(config.sim.model.params_dir.as_ref())?;
+            let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = serve(&catalog, &config)?;
             eprintln!(
                 "sim-server: {} ticks x {} patients, {} transitions in {:.2} s ({:.0}/s); {} deadline fallbacks, {} rejected dose batches, {} invalid doses, {} transition batches lost",

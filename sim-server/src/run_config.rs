@@ -96,6 +96,19 @@ impl ServeConfig {
         Ok(config)
     }
 
+    /// The config at `path` (or the built-in default) and the parameter tables it names.
+    pub fn load_with_catalog(path: Option<&Path>) -> Result<(Self, Catalog)> {
+        let config = match path {
+            Some(p) => Self::load(p)?,
+            None => Self::default(),
+        };
+        let catalog = match &config.sim.model.params_dir {
+            Some(dir) => Catalog::from_dir(dir)?,
+            None => Catalog::embedded(),
+        };
+        Ok((config, catalog))
+    }
+
     /// The config as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises")
@@ -120,6 +133,13 @@ impl ServeConfig {
             return bad("run.dose_deadline_ms, startup_timeout_s, recorder_timeout_ms and idle_timeout_s must be > 0");
         }
         Ok(())
+    }
+
+    /// Largest basal action of `patient`, U/min: min(multiple × basal, the pump's maximum)
+    /// (SPEC §2), exactly as the simulator's fail-safe computes it.
+    pub fn action_max_u_per_min(&self, catalog: &Catalog, patient: &PatientParams) -> Result<f64> {
+        let pump = catalog.pump(&self.sim.pump.name)?;
+        Ok(self.sim.features.action_max_u_per_min(patient.basal_u_per_min(), pump.max_basal_u_per_min))
     }
 
     /// The cohort's patients, one per slot, in slot order (patient-major, copies inner),

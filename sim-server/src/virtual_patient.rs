@@ -113,7 +113,7 @@ impl VirtualPatient {
     /// Slot `slot` of a cohort: `patient`, copy `seed.copy`, at the start of episode 0.
     pub fn new(slot: u32, patient: Arc<PatientParams>, seed: SlotSeed, world: Arc<World>) -> Self {
         let c = &world.config;
-        let action_max = c.features.action_max_basal_multiple * patient.basal_u_per_min();
+        let action_max = c.features.action_max_u_per_min(patient.basal_u_per_min(), world.pump.max_basal_u_per_min());
         let model = PatientModel::new(Arc::clone(&patient), c.model.integrator);
         let placeholder = seed.rng(0, Stream::Scenario);
         let mut vp = Self {
@@ -129,7 +129,7 @@ impl VirtualPatient {
             step: 0,
             cgm_mg_dl: 0.0,
             flags: 0,
-            action_max_u_per_min: action_max.min(world.pump.max_basal_u_per_min()),
+            action_max_u_per_min: action_max,
             dose_fallbacks: 0,
             world,
         };
@@ -171,6 +171,11 @@ impl VirtualPatient {
     /// Copy number of this patient in the cohort.
     pub fn copy(&self) -> u32 {
         self.seed.copy
+    }
+
+    /// The slot's seed identity (run seed, patient, copy).
+    pub fn seed(&self) -> SlotSeed {
+        self.seed
     }
 
     /// Doses replaced by the scheduled basal so far.

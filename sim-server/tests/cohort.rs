@@ -3,27 +3,8 @@
 
 use sim_server::cohort::Cohort;
 use sim_server::controller::{BasalController, FLAG_EPISODE_START};
-use sim_server::demonstrator::PidDemonstrator;
 use sim_server::generate::{generate, with_threads, GenerateRequest};
-use sim_server::rng::SlotSeed;
 use sim_server::{Catalog, SimConfig, Transition};
-
-fn pids(cohort: &Cohort, seed: u64) -> Vec<PidDemonstrator> {
-    cohort
-        .slots()
-        .iter()
-        .map(|s| {
-            let p = s.params();
-            let copy = 0;
-            PidDemonstrator::new(
-                &cohort.config().demonstrator,
-                p,
-                SlotSeed { run_seed: seed, patient_index: p.index, copy },
-                s.action_max_u_per_min(),
-            )
-        })
-        .collect()
-}
 
 fn short_episodes() -> SimConfig {
     let mut c = SimConfig::default();
@@ -36,7 +17,7 @@ fn free_running(threads: usize, ticks: u64) -> Vec<Vec<Transition>> {
     let patients = catalog.select("adolescent#006,adult#003,child#004,child#009").expect("patients");
     with_threads(Some(threads), || {
         let mut cohort = Cohort::new(&catalog, short_episodes(), &patients, 1, 42).expect("cohort");
-        let mut controllers = pids(&cohort, 42);
+        let mut controllers = cohort.demonstrators();
         let mut sinks = vec![Vec::new(); patients.len()];
         cohort.run(ticks, &mut controllers, &mut sinks, &|_| {}).expect("run");
         sinks
@@ -63,7 +44,7 @@ fn lockstep_equals_free_running() {
     let catalog = Catalog::embedded();
     let patients = catalog.select("adolescent#006,adult#003,child#004,child#009").expect("patients");
     let mut cohort = Cohort::new(&catalog, short_episodes(), &patients, 1, 42).expect("cohort");
-    let mut controllers = pids(&cohort, 42);
+    let mut controllers = cohort.demonstrators();
     let mut lockstep = vec![Vec::new(); patients.len()];
     for tick in 0..700 {
         let obs = cohort.observations();

@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use sim_server::run_config::ServeConfig;
-use sim_server::Catalog;
 use trainer::record::check_complete;
 
 /// PAINT trainer: records datasets from the simulator service (learning comes later).
@@ -48,18 +47,6 @@ enum Command {
     },
 }
 
-fn load(config: Option<&PathBuf>) -> Result<(ServeConfig, Catalog)> {
-    let config = match config {
-        Some(path) => ServeConfig::load(path)?,
-        None => ServeConfig::default(),
-    };
-    let catalog = match &config.sim.model.params_dir {
-        Some(dir) => Catalog::from_dir(dir)?,
-        None => Catalog::embedded(),
-    };
-    Ok((config, catalog))
-}
-
 fn main() -> std::process::ExitCode {
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -73,7 +60,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Record { out, config, force } => {
-            let (config, catalog) = load(config.as_ref())?;
+            let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = trainer::record::record(&config, &catalog, &out, force, || {
                 eprintln!("trainer: recording run '{}' into {}", config.run.name, out.display());
                 Ok(())
@@ -88,7 +75,7 @@ fn run(cli: Cli) -> Result<()> {
             check_complete(&summary)?;
         }
         Command::Collect { config, out, force, policy } => {
-            let (config, catalog) = load(config.as_ref())?;
+            let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let s = trainer::collect::collect(&config, &catalog, &out, force, &policy)?;
             let sim = &s.simulator;
             println!(

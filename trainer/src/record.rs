@@ -57,7 +57,6 @@ pub fn record(
     prepare_out_dir(out_dir, overwrite)?;
     let slots = config.slots(catalog)?;
     let n = slots.len();
-    let pump_max = catalog.pump(&config.sim.pump.name)?.max_basal_u_per_min;
     let mut writers = slots
         .iter()
         .map(|(p, copy)| {
@@ -65,8 +64,7 @@ pub fn record(
             Ok(SlotWriter {
                 patient: Arc::clone(p),
                 copy: *copy,
-                action_max_u_per_min: (config.sim.features.action_max_basal_multiple * p.basal_u_per_min())
-                    .min(pump_max),
+                action_max_u_per_min: config.action_max_u_per_min(catalog, p)?,
                 writer: CsvTransitionWriter::create_streaming(&path, &p.name)?,
             })
         })
