@@ -26,8 +26,8 @@ TOML
   "$bin/trainer" collect --config "$work/$4.toml" --out "$work/$4" --force 2>/dev/null | tail -n 1
 }
 
-printf "%-9s %-7s %14s %14s %7s %12s %12s\n" patients ticks "in-process/s" "3-process/s" ratio "rtt p50 us" "rtt p99 us"
-for spec in "1 20000" "64 2000" "1024 200"; do
+printf "%-9s %-7s %13s %13s %7s %13s %7s %11s %11s\n" patients ticks "in-process/s" "3-proc wall/s" ratio "3-proc loop/s" ratio "rtt p50 us" "rtt p99 us"
+for spec in "1 20000" "64 2000" "1024 600"; do
   set -- $spec
   n=$1; ticks=$2
   inproc=$("$bin/sim-server" generate --patients adult#003 --copies "$n" --samples "$ticks" --out "$work/inproc-$n" --force | tail -n 1)
@@ -38,8 +38,9 @@ n, ticks, inproc, ipc = sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.ar
 m = re.search(r"wrote (\d+) transitions in ([0-9.]+) s", inproc)
 base = int(m.group(1)) / float(m.group(2))
 sim = ipc["simulator"]
-print(f"{n:<9} {ticks:<7} {base:14.0f} {ipc['transitions_per_s']:14.0f} {ipc['transitions_per_s'] / base:7.2f} "
-      f"{sim['round_trip_p50_us']:12.1f} {sim['round_trip_p99_us']:12.1f}")
+wall, loop = ipc['transitions_per_s'], sim['transitions_per_s']
+print(f"{n:<9} {ticks:<7} {base:13.0f} {wall:13.0f} {wall / base:7.2f} {loop:13.0f} {loop / base:7.2f} "
+      f"{sim['round_trip_p50_us']:11.1f} {sim['round_trip_p99_us']:11.1f}")
 PY
 done
 echo "-- blocking only (run.spin_us = 0): round trip"
@@ -48,4 +49,5 @@ for spec in "1 5000" "64 2000"; do
   ipc=$(run_ipc "$1" "$2" 0 "block-$1")
   python3 -c "import json,sys; s=json.loads(sys.argv[1])['simulator']; print(f\"{sys.argv[2]:<9} p50 {s['round_trip_p50_us']:.1f} us, p99 {s['round_trip_p99_us']:.1f} us\")" "$ipc" "$1"
 done
-echo "(in-process = sim-server generate wall time for its stepping and writing; 3-process = trainer collect wall time, process start included)"
+echo "(in-process: sim-server generate, stepping + writing, timed inside the process; 3-proc wall: trainer collect"
+echo " wall time, process starts included; 3-proc loop: the simulator's tick loop, first observation to last transition sent)"
