@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{receive, wait_for, Channels, Role};
+use ipc_types::channel::{receive, wait_for, AdaptiveSpin, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
 use serde::Serialize;
 use sim_server::ipc_convert::observation_from_record;
@@ -42,13 +42,14 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
     let ready = ch.observations_listener()?;
     let publisher = ch.dose_publisher(n)?;
     let notify = ch.doses_notifier()?;
-    let spin = Duration::from_micros(config.run.spin_us);
+    let mut spin = AdaptiveSpin::new(Duration::from_micros(config.run.spin_us));
     let idle = Duration::from_secs_f64(config.run.idle_timeout_s);
     let mut summary = ServiceSummary { policy: policy.name(), ..Default::default() };
     let mut doses = vec![0.0; n];
     loop {
         let mut skipped = 0u64;
-        let sample = wait_for(&ready, spin, Instant::now() + idle, || {
+        let waiting_since = Instant::now();
+        let sample = wait_for(&ready, spin.next(), waiting_since + idle, || {
             // Answer only the newest batch: older ones are past their deadline.
             let mut newest = None;
             loop {
@@ -66,6 +67,7 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
             }
             newest
         });
+        spin.record(waiting_since.elapsed());
         summary.skipped_batches += skipped;
         let Some(sample) = sample else {
             bail!(

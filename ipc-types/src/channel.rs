@@ -317,6 +317,37 @@ pub fn receive<P: core::fmt::Debug + ZeroCopySend>(
     }
 }
 
+/// A spin budget that adapts to the peer: spin only while the last wait ended within the
+/// budget. A peer that answers in microseconds is caught spinning (low latency); one that
+/// takes longer than the budget (a large cohort stepping) is waited for blocking, so the
+/// spinning does not take the CPU the peer needs on a two-core machine.
+#[derive(Debug, Clone, Copy)]
+pub struct AdaptiveSpin {
+    budget: Duration,
+    last_wait: Duration,
+}
+
+impl AdaptiveSpin {
+    /// A budget of `budget` (0 = always block).
+    pub fn new(budget: Duration) -> Self {
+        Self { budget, last_wait: Duration::ZERO }
+    }
+
+    /// The spin for the next wait.
+    pub fn next(&self) -> Duration {
+        if self.last_wait <= self.budget {
+            self.budget
+        } else {
+            Duration::ZERO
+        }
+    }
+
+    /// Records how long the last wait took.
+    pub fn record(&mut self, waited: Duration) {
+        self.last_wait = waited;
+    }
+}
+
 /// Waits for `poll` to return `Some`: spins for `spin` first (the peer usually answers in
 /// microseconds), then blocks on `listener` in slices of at most `slice` until `deadline`.
 /// Returns `None` when the deadline passes. Never sleeps in a loop.
@@ -342,5 +373,23 @@ pub fn wait_for<T>(
         // A notification that arrived while spinning is consumed here and the loop polls
         // again, so none is missed.
         let _ = listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(10)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adaptive_spin_stops_spinning_for_slow_peers() {
+        let mut s = AdaptiveSpin::new(Duration::from_micros(200));
+        assert_eq!(s.next(), Duration::from_micros(200));
+        s.record(Duration::from_micros(30));
+        assert_eq!(s.next(), Duration::from_micros(200));
+        s.record(Duration::from_micros(900));
+        assert_eq!(s.next(), Duration::ZERO);
+        s.record(Duration::from_micros(50));
+        assert_eq!(s.next(), Duration::from_micros(200));
+        assert_eq!(AdaptiveSpin::new(Duration::ZERO).next(), Duration::ZERO);
     }
 }

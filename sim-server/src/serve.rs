@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::channel::{receive, wait_for, ChannelError, Channels, Role};
+use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
 use serde::Serialize;
 
@@ -123,7 +123,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
 
     wait_for_peers(&ch, config)?;
     let deadline = Duration::from_secs_f64(run.dose_deadline_ms / 1000.0);
-    let spin = Duration::from_micros(run.spin_us);
+    let mut spin = AdaptiveSpin::new(Duration::from_micros(run.spin_us));
     let mut summary = ServeSummary { patients: n, ..Default::default() };
     let mut controller_missing = false;
     let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
@@ -139,7 +139,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
         let _ = obs_ready.notify();
 
         // 2. doses, or the scheduled basal past the deadline
-        let doses = wait_for(&dose_ready, spin, Instant::now() + deadline, || loop {
+        let doses = wait_for(&dose_ready, spin.next(), sent_at + deadline, || loop {
             match receive(&ch, &dose_sub) {
                 Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
                     DoseBatch::Valid(d) => break Some(d),
@@ -156,6 +156,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
                 }
             }
         });
+        spin.record(sent_at.elapsed());
         let doses = match doses {
             Some(d) => {
                 round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
