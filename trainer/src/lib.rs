@@ -1,6 +1,11 @@
-//! trainer: records transitions from the simulator service into datasets, and drives
-//! whole collection runs over the three processes. Reward learning, TD3+BC, π_priori,
-//! tuning, evaluation and sweeps are not built yet (learning and sweep issues).
+//! trainer: records transitions from the simulator service into datasets, drives whole
+//! collection runs over the three processes, and holds the data side of learning:
+//! dataset loading, normalisation, n-step targets and stratified sampling. The reward
+//! model, TD3+BC, π_priori, tuning, evaluation and sweeps are not built yet.
 
 pub mod collect;
+pub mod dataset;
+pub mod normalization;
+pub mod nstep;
 pub mod record;
+pub mod stratified;
