@@ -7,5 +7,6 @@ pub mod collect;
 pub mod dataset;
 pub mod normalization;
 pub mod nstep;
+pub mod preferences;
 pub mod record;
 pub mod stratified;
