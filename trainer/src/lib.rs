@@ -5,6 +5,7 @@
 
 pub mod collect;
 pub mod dataset;
+pub mod labelling;
 pub mod normalization;
 pub mod nstep;
 pub mod preferences;
