@@ -6,6 +6,7 @@
 pub mod collect;
 pub mod dataset;
 pub mod labelling;
+pub mod labels_file;
 pub mod normalization;
 pub mod nstep;
 pub mod preferences;

@@ -30,6 +30,36 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Label a dataset with a simulated preference (SPEC §4) into a labels file.
+    Label {
+        /// Dataset folder (from `sim-server generate` or `trainer record`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset, e.g. adult#003.
+        #[arg(long)]
+        patient: String,
+        /// Preference: tir1-3, tbr1-3, cov1-3, target<T>, meal or compression.
+        #[arg(long)]
+        preference: trainer::preferences::Preference,
+        /// Labelled samples.
+        #[arg(long, default_value_t = 10_000)]
+        labels: usize,
+        /// Length of each contiguous labelled segment, steps.
+        #[arg(long, default_value_t = 480)]
+        segment_steps: usize,
+        /// Fraction of labels replaced by the negated preference.
+        #[arg(long, default_value_t = 0.0)]
+        negated: f64,
+        /// Gaussian label noise, in units of the labels' SD.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// Seed of the segment choice and the faults.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output labels file (CSV: patient,episode,step,reward).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Launch sim-server and controller, record their run, and summarise it.
     Collect {
         /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).
@@ -73,6 +103,28 @@ fn run(cli: Cli) -> Result<()> {
             );
             println!("{}", serde_json::to_string(&summary)?);
             check_complete(&summary)?;
+        }
+        Command::Label { data, patient, preference, labels, segment_steps, negated, noise, seed, out } => {
+            if !((0.0..=1.0).contains(&negated) && noise >= 0.0 && noise.is_finite()) {
+                anyhow::bail!("--negated must be in [0, 1] and --noise >= 0");
+            }
+            let t = trainer::dataset::load_patient(&data, &patient)?;
+            let config = trainer::labelling::LabelConfig {
+                preference,
+                label_count: labels,
+                segment_steps,
+                faults: trainer::preferences::LabelFaults { negated_fraction: negated, noise_sd: noise },
+                seed,
+            };
+            let l = trainer::labelling::label(&t, &config)?;
+            trainer::labels_file::write_labels(&out, &t, &l)?;
+            println!(
+                "labelled {} of {} samples of {} with {preference:?} into {}",
+                l.rows.len(),
+                t.len(),
+                t.patient,
+                out.display()
+            );
         }
         Command::Collect { config, out, force, policy } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;

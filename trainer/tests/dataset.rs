@@ -62,3 +62,27 @@ fn bad_datasets_are_clear_errors() {
     let e = load_patient(empty.path(), "adult#003").expect_err("no sidecar").to_string();
     assert!(e.contains("dataset.json") && e.contains("not a dataset folder"), "{e}");
 }
+
+#[test]
+fn label_command_writes_a_labels_file() {
+    let dir = tempfile::tempdir().expect("tmp");
+    small_dataset(dir.path());
+    let out = dir.path().join("labels.csv");
+    let exe = env!("CARGO_BIN_EXE_trainer");
+    let data = dir.path().to_str().expect("utf8");
+    let o = std::process::Command::new(exe)
+        .args(["label", "--data", data, "--patient", "adult#003", "--preference", "tir2", "--labels", "700"])
+        .args(["--out", out.to_str().expect("utf8")])
+        .output()
+        .expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let labels = trainer::labels_file::read_labels(&out, false).expect("labels");
+    assert_eq!(labels.len(), 700);
+    assert!(labels.iter().all(|l| l.patient == "adult#003" && (l.reward == 1.0 || l.reward == -1.0)));
+    let o = std::process::Command::new(exe)
+        .args(["label", "--data", data, "--patient", "adult#003", "--preference", "tir9", "--out", "/tmp/x.csv"])
+        .output()
+        .expect("run");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown preference 'tir9'"));
+}
