@@ -146,7 +146,13 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
                     DoseBatch::Stale => summary.rejected_dose_batches += 1,
                     DoseBatch::Rejected(why) => {
                         summary.rejected_dose_batches += 1;
-                        eprintln!("sim-server: tick {tick}: {why}; dosing the scheduled basal if no valid batch comes");
+                        // the first and then every 1,000th, so a misbehaving peer cannot flood the log
+                        if summary.rejected_dose_batches % 1000 == 1 {
+                            eprintln!(
+                                "sim-server: tick {tick}: {why}; dosing the scheduled basal if no valid batch comes ({} rejected so far)",
+                                summary.rejected_dose_batches
+                            );
+                        }
                     }
                 },
                 Ok(None) => break None,

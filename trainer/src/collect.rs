@@ -12,7 +12,7 @@ use serde::Serialize;
 use sim_server::run_config::ServeConfig;
 use sim_server::Catalog;
 
-use crate::record::{record, RecordSummary};
+use crate::record::{controller_label, record, RecordSummary};
 
 /// What a collection run did.
 #[derive(Debug, Clone, Serialize)]
@@ -121,7 +121,8 @@ pub fn collect(
         Ok(Guard(Some(child)))
     };
     let mut children: Option<(Guard, Guard)> = None;
-    let record = record(config, catalog, out_dir, overwrite, || {
+    let label = controller_label(policy);
+    let record = record(config, catalog, out_dir, overwrite, &label, || {
         children = Some((spawn(&sim, &["serve"])?, spawn(&ctl, &["serve", "--policy", policy])?));
         Ok(())
     })?;

@@ -29,6 +29,9 @@ enum Command {
         /// Replace a dataset already in --out.
         #[arg(long)]
         force: bool,
+        /// The policy the controller serves, for the sidecar: pid, basal or a name.
+        #[arg(long, default_value = "pid")]
+        controller: String,
     },
     /// Label a dataset with a simulated preference (SPEC §4) into a labels file.
     Label {
@@ -89,9 +92,10 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Record { out, config, force } => {
+        Command::Record { out, config, force, controller } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
-            let summary = trainer::record::record(&config, &catalog, &out, force, || {
+            let label = trainer::record::controller_label(&controller);
+            let summary = trainer::record::record(&config, &catalog, &out, force, &label, || {
                 eprintln!("trainer: recording run '{}' into {}", config.run.name, out.display());
                 Ok(())
             })?;

@@ -44,7 +44,18 @@ struct SlotWriter {
     writer: CsvTransitionWriter,
 }
 
-/// Records the run of `config` into `out_dir`. `on_subscribed` is called once the
+/// The sidecar's name for the policy a controller serves (`pid` is the demonstrator, as
+/// `sim-server generate` names it).
+pub fn controller_label(policy: &str) -> String {
+    match policy {
+        "pid" => DEMONSTRATOR.to_owned(),
+        "basal" => "scheduled basal".to_owned(),
+        other => other.to_owned(),
+    }
+}
+
+/// Records the run of `config` into `out_dir`; `controller` names the policy in the
+/// sidecar (see `controller_label`). `on_subscribed` is called once the
 /// subscriber exists (the simulator waits for it before its first tick); an error from it
 /// ends the recording at once.
 pub fn record(
@@ -52,6 +63,7 @@ pub fn record(
     catalog: &Catalog,
     out_dir: &Path,
     overwrite: bool,
+    controller: &str,
     on_subscribed: impl FnOnce() -> anyhow::Result<()>,
 ) -> anyhow::Result<RecordSummary> {
     prepare_out_dir(out_dir, overwrite)?;
@@ -125,13 +137,13 @@ pub fn record(
         summary.transitions_received += n as u64;
         next_tick = h.tick + 1;
         if next_tick % config.run.flush_every_ticks == 0 {
-            checkpoint(&mut writers, config, out_dir, false)?;
+            checkpoint(&mut writers, config, out_dir, controller, false)?;
         }
     };
     summary.complete = outcome.is_ok()
         && summary.ticks_missed == 0
         && summary.transitions_published == Some(summary.transitions_received);
-    checkpoint(&mut writers, config, out_dir, summary.complete)?;
+    checkpoint(&mut writers, config, out_dir, controller, summary.complete)?;
     for w in writers {
         w.writer.finish()?;
     }
@@ -139,7 +151,13 @@ pub fn record(
 }
 
 /// Flushes every file and rewrites the sidecar to match them.
-fn checkpoint(writers: &mut [SlotWriter], config: &ServeConfig, out_dir: &Path, complete: bool) -> anyhow::Result<()> {
+fn checkpoint(
+    writers: &mut [SlotWriter],
+    config: &ServeConfig,
+    out_dir: &Path,
+    controller: &str,
+    complete: bool,
+) -> anyhow::Result<()> {
     let mut files = Vec::with_capacity(writers.len());
     for w in writers.iter_mut() {
         w.writer.flush()?;
@@ -147,7 +165,7 @@ fn checkpoint(writers: &mut [SlotWriter], config: &ServeConfig, out_dir: &Path, 
     }
     let sidecar = Sidecar::for_run(
         format!("trainer {} record", env!("CARGO_PKG_VERSION")),
-        DEMONSTRATOR,
+        controller,
         config.run.seed,
         config.run.ticks,
         files,
