@@ -109,9 +109,7 @@ impl Cohort {
         assert_eq!(doses.len(), self.slots.len(), "one dose per slot");
         let step_one = |(slot, &dose): (&mut VirtualPatient, &f64)| {
             let t = slot.step(dose)?;
-            if t.terminated || t.truncated {
-                slot.start_episode(slot.episode() + 1);
-            }
+            slot.continue_after(&t);
             Ok(t)
         };
         // Handing a few slots to the pool costs more than stepping them here (a
@@ -147,9 +145,7 @@ impl Cohort {
                         t.truncated |= !t.terminated;
                     }
                     sink.record(&t)?;
-                    if t.terminated || t.truncated {
-                        slot.start_episode(slot.episode() + 1);
-                    }
+                    slot.continue_after(&t);
                     if (tick + 1) % 1000 == 0 {
                         progress(1000);
                     }

@@ -9,8 +9,8 @@ pub const FLAG_COMPRESSION: u8 = 2;
 /// Observation flag: first observation of an episode.
 pub const FLAG_EPISODE_START: u8 = 4;
 
-/// Number of state features (SPEC §3).
-pub const N_FEATURES: usize = 21;
+/// Number of state features (SPEC §3); one constant with the shared-memory records.
+pub use ipc_types::N_FEATURES;
 
 /// What a controller sees of one patient before a control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,21 +39,4 @@ pub trait BasalController: Send {
 
     /// A short name for reports.
     fn name(&self) -> &'static str;
-}
-
-/// Doses the scheduled basal, always.
-#[derive(Debug, Clone, Copy)]
-pub struct FixedBasal {
-    /// The rate, U/min.
-    pub basal_u_per_min: f64,
-}
-
-impl BasalController for FixedBasal {
-    fn act(&mut self, _observation: &Observation) -> f64 {
-        self.basal_u_per_min
-    }
-
-    fn name(&self) -> &'static str {
-        "basal"
-    }
 }

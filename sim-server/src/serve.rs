@@ -7,7 +7,8 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Role};
+use iceoryx2::port::listener::Listener;
+use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
 use serde::Serialize;
 
@@ -121,7 +122,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let tr_pub = ch.transition_publisher(n, recorder_timeout).map_err(channel)?;
     let tr_ready = ch.transitions_notifier().map_err(channel)?;
 
-    wait_for_peers(&ch, config)?;
+    wait_for_peers(&ch, &dose_ready, config)?;
     let deadline = Duration::from_secs_f64(run.dose_deadline_ms / 1000.0);
     let mut spin = AdaptiveSpin::new(Duration::from_micros(run.spin_us));
     let mut summary = ServeSummary { patients: n, ..Default::default() };
@@ -240,8 +241,8 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
 }
 
 fn end_of_run(
-    obs_pub: &iceoryx2::port::publisher::Publisher<ipc_types::channel::Ipc, [ObservationRecord], BatchHeader>,
-    tr_pub: &iceoryx2::port::publisher::Publisher<ipc_types::channel::Ipc, [TransitionRecord], BatchHeader>,
+    obs_pub: &iceoryx2::port::publisher::Publisher<Ipc, [ObservationRecord], BatchHeader>,
+    tr_pub: &iceoryx2::port::publisher::Publisher<Ipc, [TransitionRecord], BatchHeader>,
     ticks: u64,
     n: usize,
 ) {
@@ -257,10 +258,9 @@ fn end_of_run(
 
 /// Waits until a controller (and, if required, a recorder) has subscribed: with no
 /// history kept, batches sent before that would be lost.
-fn wait_for_peers(ch: &Channels, config: &ServeConfig) -> Result<()> {
+fn wait_for_peers(ch: &Channels, listener: &Listener<Ipc>, config: &ServeConfig) -> Result<()> {
     let until = Instant::now() + Duration::from_secs_f64(config.run.startup_timeout_s);
-    let listener = ch.doses_listener().map_err(channel)?;
-    let ready = wait_for(&listener, Duration::ZERO, until, || {
+    let ready = wait_for(listener, Duration::ZERO, until, || {
         let controller = ch.observation_subscribers() >= 1;
         let recorder = !config.run.require_recorder || ch.transition_subscribers() >= 1;
         (controller && recorder).then_some(())

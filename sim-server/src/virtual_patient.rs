@@ -158,6 +158,14 @@ impl VirtualPatient {
         self.flags = FLAG_EPISODE_START | if drop > 0.0 { FLAG_COMPRESSION } else { 0 };
     }
 
+    /// After a transition that ended the episode (terminated or truncated), starts the
+    /// next one, so the next observation is ready.
+    pub fn continue_after(&mut self, t: &Transition) {
+        if t.terminated || t.truncated {
+            self.start_episode(self.episode + 1);
+        }
+    }
+
     /// The patient's parameters.
     pub fn params(&self) -> &Arc<PatientParams> {
         self.model.params()

@@ -2,10 +2,11 @@
 //! unlabelled samples absent. Written by `trainer label` (simulated feedback) and, later,
 //! by the sketch tool; read back with every value checked, errors naming the file and line.
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context};
+
+use sim_server::dataset::write_atomically;
 
 use crate::dataset::Transitions;
 use crate::labelling::Labels;
@@ -29,11 +30,7 @@ pub fn write_labels(path: &Path, t: &Transitions, labels: &Labels) -> anyhow::Re
     for (&r, &v) in labels.rows.iter().zip(&labels.values) {
         text.push_str(&format!("{},{},{},{}\n", t.patient, t.episode[r], t.step[r], v));
     }
-    let tmp = path.with_extension("partial");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(text.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
-    f.sync_all().ok();
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    Ok(write_atomically(path, text.as_bytes())?)
 }
 
 /// Reads a labels file; `allow_outside_unit` accepts values beyond [−1, 1] (simulated
