@@ -2,6 +2,7 @@
 //! dose passes, and the controller service that answers observation batches with dose
 //! batches over iceoryx2.
 
+pub mod checkpoint;
 pub mod policy;
 pub mod safety;
 pub mod service;

@@ -1,7 +1,8 @@
 //! Policies: a batch of observations (one per cohort slot) comes in, one basal dose per
 //! slot (U/min) goes out. The PID demonstrator and the fixed basal are here; the trained
-//! TD3+BC actor (`checkpoint:DIR`) arrives with the learning pipeline.
+//! TD3+BC actor (`checkpoint:DIR`) runs from its checkpoint folder.
 
+use std::path::Path;
 use std::sync::Arc;
 
 use sim_server::controller::{BasalController, Observation};
@@ -9,6 +10,8 @@ use sim_server::demonstrator::PidDemonstrator;
 use sim_server::rng::SlotSeed;
 use sim_server::run_config::ServeConfig;
 use sim_server::{Catalog, PatientParams};
+
+use crate::checkpoint::Checkpoint;
 
 /// A batched basal policy.
 pub trait Policy: Send {
@@ -55,17 +58,67 @@ pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
                 .iter()
                 .map(|(p, copy)| {
                     let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
-                    Ok(PidDemonstrator::new(&config.sim.demonstrator, p, seed, config.action_max_u_per_min(catalog, p)?))
+                    Ok(PidDemonstrator::new(
+                        &config.sim.demonstrator,
+                        p,
+                        seed,
+                        config.action_max_u_per_min(catalog, p)?,
+                    ))
                 })
                 .collect::<anyhow::Result<_>>()?,
         )),
         PolicySpec::Basal => Box::new(ScheduledBasal(slots.iter().map(|(p, _)| p.basal_u_per_min()).collect())),
-        PolicySpec::Checkpoint(dir) => anyhow::bail!(
-            "cannot serve checkpoint {}: trained policies arrive with the learning pipeline (trainer), which is not built yet; use --policy pid or basal",
-            dir.display()
-        ),
+        PolicySpec::Checkpoint(dir) => {
+            let checkpoint = Checkpoint::load(dir)?;
+            for (k, (p, _)) in slots.iter().enumerate() {
+                check_serves(&checkpoint, dir, k, p, config.action_max_u_per_min(catalog, p)?)?;
+            }
+            Box::new(CheckpointPolicy(checkpoint))
+        }
     };
     Ok((policy, slots))
+}
+
+/// Refuses a checkpoint trained for another patient or another action range.
+pub fn check_serves(
+    checkpoint: &Checkpoint,
+    dir: &Path,
+    slot: usize,
+    patient: &PatientParams,
+    action_max_u_per_min: f64,
+) -> anyhow::Result<()> {
+    let m = &checkpoint.meta;
+    if m.patient != patient.name {
+        anyhow::bail!(
+            "checkpoint {} was trained for patient {}, but slot {slot} is {}; serve each patient its own checkpoint",
+            dir.display(),
+            m.patient,
+            patient.name
+        );
+    }
+    let max = m.action.max_u_per_min;
+    if (max - action_max_u_per_min).abs() > 1e-9 * max.abs().max(1e-12) {
+        anyhow::bail!(
+            "checkpoint {} maps actions onto 0..{max} U/min, but this run's pump and features config give {} 0..{action_max_u_per_min}; use the config the policy was trained with",
+            dir.display(),
+            patient.name
+        );
+    }
+    Ok(())
+}
+
+/// A trained actor: the same dose for every slot's own state.
+struct CheckpointPolicy(Checkpoint);
+
+impl Policy for CheckpointPolicy {
+    fn act(&mut self, observations: &[Observation], doses: &mut [f64]) {
+        for (o, d) in observations.iter().zip(doses.iter_mut()) {
+            *d = self.0.act_u_per_min(&o.state);
+        }
+    }
+    fn name(&self) -> String {
+        format!("checkpoint {} λ={}", self.0.meta.kind, self.0.meta.lambda)
+    }
 }
 
 /// One PID demonstrator per slot.
@@ -107,6 +160,24 @@ mod tests {
         let e = build(&PolicySpec::Checkpoint("/x".into()), &ServeConfig::default(), &Catalog::embedded())
             .err()
             .map(|e| e.to_string());
-        assert!(e.is_some_and(|e| e.contains("not built yet")));
+        assert!(e.is_some_and(|e| e.contains("not a checkpoint folder")));
+    }
+
+    #[test]
+    fn checkpoint_serves_only_its_patient_and_action_range() {
+        let catalog = Catalog::embedded();
+        let config = ServeConfig::default();
+        let slots = config.slots(&catalog).expect("slots");
+        let (p, _) = &slots[0];
+        let max = config.action_max_u_per_min(&catalog, p).expect("max");
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut c = crate::checkpoint::tests::tiny(&p.name);
+        c.meta.action.max_u_per_min = max;
+        assert!(check_serves(&c, dir.path(), 0, p, max).is_ok());
+        let e = check_serves(&c, dir.path(), 0, p, max * 2.0).unwrap_err().to_string();
+        assert!(e.contains("maps actions onto"), "{e}");
+        c.meta.patient = "child#001".into();
+        let e = check_serves(&c, dir.path(), 0, p, max).unwrap_err().to_string();
+        assert!(e.contains("trained for patient child#001"), "{e}");
     }
 }

@@ -8,14 +8,14 @@ fn controller(args: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn unknown_and_unbuilt_policies_are_clear_errors() {
+fn unknown_policies_and_missing_checkpoints_are_clear_errors() {
     let o = controller(&["serve", "--policy", "td3"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("use pid, basal or checkpoint:DIR"));
     let o = controller(&["serve", "--policy", "checkpoint:/nowhere"]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("/nowhere") && e.contains("not built yet"), "{e}");
+    assert!(e.contains("/nowhere") && e.contains("not a checkpoint folder"), "{e}");
     let o = controller(&["serve", "--config", "/nonexistent/run.toml"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("/nonexistent/run.toml"));
 }

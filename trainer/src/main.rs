@@ -1,14 +1,17 @@
-//! `trainer`: dataset recording and collection runs. Arguments are parsed here; the
-//! library does the work.
+//! `trainer`: dataset recording and collection runs, and the learning commands (π_priori,
+//! labels, reward model, tuning, evaluation, the whole pipeline). Arguments are parsed
+//! here; the library does the work.
 
 use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use sim_server::run_config::ServeConfig;
+use trainer::evaluate::{evaluate, write_report, EvalPolicy, EVAL_SEED_OFFSET};
 use trainer::record::check_complete;
+use trainer::train::{load_data, Profile, TrainConfig};
 
-/// PAINT trainer: records datasets from the simulator service (learning comes later).
+/// PAINT trainer: records datasets from the simulator service and learns PAINT's policies.
 #[derive(Parser)]
 #[command(name = "trainer", version, about)]
 struct Cli {
@@ -63,6 +66,138 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Train π_priori (TD3+BC on the Magni reward) and write its checkpoint.
+    TrainPrior {
+        #[command(flatten)]
+        common: Common,
+        /// Epochs over the dataset (default: the profile's).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Checkpoint folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train the reward model on a labels file (simulated or sketched) and write its folder.
+    TrainReward {
+        #[command(flatten)]
+        common: Common,
+        /// Labels file (patient,episode,step,reward).
+        #[arg(long)]
+        labels: PathBuf,
+        /// Accept labels outside [-1, 1] (simulated label noise).
+        #[arg(long)]
+        allow_outside_unit: bool,
+        /// Reward-model folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Tune π_priori towards the reward model's labels with the safety slider λ.
+    Tune {
+        #[command(flatten)]
+        common: Common,
+        /// π_priori checkpoint folder.
+        #[arg(long)]
+        prior: PathBuf,
+        /// Reward-model folder.
+        #[arg(long)]
+        reward_model: PathBuf,
+        /// λ >= 0: how far the policy may move from π_priori (0 gives π_priori back).
+        #[arg(long)]
+        lambda: f64,
+        /// Epochs over the dataset (default: the profile's).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Checkpoint folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate policies in closed loop (SPEC §7) and write evaluation.csv and evaluation.md.
+    Evaluate {
+        /// Dataset the policies were trained on (its sim config and seed are used).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient.
+        #[arg(long)]
+        patient: String,
+        /// Policies: pid (the data's PID target), pid:TARGET, basal, checkpoint:DIR; repeatable.
+        #[arg(long = "policy", required = true)]
+        policies: Vec<String>,
+        /// Episodes.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Training seed (the evaluation seed is 0x5EED00000000 + this).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The whole chain for one patient: (data) → π_priori → labels → reward model → tuning → evaluation.
+    Pipeline {
+        /// Dataset folder; default: generate the demonstrator's data for --patient.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Transitions to collect without --data.
+        #[arg(long, default_value_t = 100_000)]
+        samples: u64,
+        /// Without --data: generate in this process instead of through the three processes.
+        #[arg(long)]
+        in_process: bool,
+        /// Patient.
+        #[arg(long, default_value = "adult#003")]
+        patient: String,
+        /// Epoch budget.
+        #[arg(long, value_enum, default_value = "quick")]
+        profile: Profile,
+        /// Preference (simulated feedback).
+        #[arg(long, default_value = "tir2")]
+        preference: trainer::preferences::Preference,
+        /// Labelled samples.
+        #[arg(long, default_value_t = 10_000)]
+        labels: usize,
+        /// Fraction of labels negated.
+        #[arg(long, default_value_t = 0.0)]
+        negated: f64,
+        /// Label noise in units of the labels' SD.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// λ values (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "1")]
+        lambda: Vec<f64>,
+        /// Training seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Evaluation episodes.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per evaluation episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Training config (TOML: profile, td3bc, prior_epochs, tune_epochs, reward_model); overrides --profile.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Reuse this π_priori checkpoint (trained on the same --data) instead of training one.
+        #[arg(long)]
+        prior: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/pipeline")]
+        out: PathBuf,
+    },
+    /// Time TD3+BC updates (the paper's networks, batch 256); prints one JSON line.
+    BenchTd3 {
+        /// Timed updates.
+        #[arg(long, default_value_t = 2000)]
+        updates: u64,
+        /// Warm-up updates.
+        #[arg(long, default_value_t = 200)]
+        warmup: u64,
+        /// rayon threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
     /// Launch sim-server and controller, record their run, and summarise it.
     Collect {
         /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).
@@ -78,6 +213,52 @@ enum Command {
         #[arg(long, default_value = "pid")]
         policy: String,
     },
+}
+
+/// Arguments every training command takes.
+#[derive(clap::Args)]
+struct Common {
+    /// Dataset folder (from `sim-server generate` or `trainer record`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Patient in the dataset.
+    #[arg(long)]
+    patient: String,
+    /// Epoch budget.
+    #[arg(long, value_enum, default_value = "quick")]
+    profile: Profile,
+    /// Training config (TOML); overrides --profile.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn train_config(profile: Profile, file: Option<&std::path::Path>) -> Result<TrainConfig> {
+    let Some(path) = file else { return Ok(TrainConfig::for_profile(profile)) };
+    let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+    let config: TrainConfig = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    config.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(config)
+}
+
+fn eval_policy(spec: &str, data_pid_target: f64) -> Result<EvalPolicy> {
+    Ok(match spec {
+        "pid" => EvalPolicy::Pid { target_mg_dl: data_pid_target },
+        "basal" => EvalPolicy::Basal,
+        _ => {
+            if let Some(t) = spec.strip_prefix("pid:") {
+                let target: f64 = t.parse().map_err(|_| anyhow::anyhow!("--policy {spec}: '{t}' is not a number"))?;
+                EvalPolicy::Pid { target_mg_dl: target }
+            } else if let Some(dir) = spec.strip_prefix("checkpoint:") {
+                let checkpoint = controller::checkpoint::Checkpoint::load(std::path::Path::new(dir))?;
+                EvalPolicy::Checkpoint { name: dir.to_string(), checkpoint: std::sync::Arc::new(checkpoint) }
+            } else {
+                anyhow::bail!("unknown policy '{spec}': use pid, pid:TARGET, basal or checkpoint:DIR");
+            }
+        }
+    })
 }
 
 fn main() -> std::process::ExitCode {
@@ -129,6 +310,128 @@ fn run(cli: Cli) -> Result<()> {
                 t.patient,
                 out.display()
             );
+        }
+        Command::TrainPrior { common, epochs, out } => {
+            let mut config = train_config(common.profile, common.config.as_deref())?;
+            config.prior_epochs = epochs.unwrap_or(config.prior_epochs);
+            let data = load_data(&common.data, &common.patient)?;
+            let s = trainer::train::train_prior(&data, &config, common.seed, &out)?;
+            println!(
+                "π_priori for {}: {} updates in {:.1} s ({:.0} updates/s) → {}",
+                data.transitions.patient,
+                s.updates,
+                s.wall_s,
+                s.updates_per_s,
+                out.display()
+            );
+        }
+        Command::TrainReward { common, labels, allow_outside_unit, out } => {
+            let config = train_config(common.profile, common.config.as_deref())?;
+            let data = load_data(&common.data, &common.patient)?;
+            let rows = trainer::labels_file::read_labels(&labels, allow_outside_unit)?;
+            let (rows, values) = trainer::train::label_rows(&data.transitions, &rows, &labels)?;
+            let source = labels.display().to_string();
+            let m = trainer::train::train_reward(&data, &rows, &values, &config, common.seed, &source, &out)?;
+            let tr = &m.meta.training;
+            println!(
+                "reward model for {}: {} labels, best held-out MSE {:.5} at epoch {} of {} ({:.1} s) → {}",
+                data.transitions.patient,
+                rows.len(),
+                tr.best_holdout_mse,
+                tr.best_epoch,
+                tr.epochs,
+                tr.wall_s,
+                out.display()
+            );
+        }
+        Command::Tune { common, prior, reward_model, lambda, epochs, out } => {
+            let mut config = train_config(common.profile, common.config.as_deref())?;
+            config.tune_epochs = epochs.unwrap_or(config.tune_epochs);
+            if !(lambda.is_finite() && lambda >= 0.0) {
+                anyhow::bail!("--lambda {lambda}: λ must be a number >= 0");
+            }
+            let data = load_data(&common.data, &common.patient)?;
+            let model = trainer::reward_model::RewardModel::load(&reward_model)?;
+            let rewards = model.label_all(&data.transitions)?;
+            let s = trainer::train::tune(&data, &prior, &rewards, lambda, &config, common.seed, &out)?;
+            println!(
+                "tuned {} with λ = {lambda}: {} updates in {:.1} s ({:.0} updates/s) → {}",
+                data.transitions.patient,
+                s.updates,
+                s.wall_s,
+                s.updates_per_s,
+                out.display()
+            );
+        }
+        Command::Evaluate { data, patient, policies, episodes, days, seed, out } => {
+            let d = load_data(&data, &patient)?;
+            let policies =
+                policies.iter().map(|p| eval_policy(p, d.sim.demonstrator.target_mg_dl)).collect::<Result<Vec<_>>>()?;
+            let eval_seed = EVAL_SEED_OFFSET + seed;
+            if eval_seed == d.data_seed {
+                anyhow::bail!("the evaluation seed {eval_seed} equals the dataset's seed; use another --seed");
+            }
+            let catalog = sim_server::Catalog::embedded();
+            let results = evaluate(&catalog, &d.sim, days, &d.transitions.patient, eval_seed, episodes, &policies)?;
+            let title =
+                format!("{}: {episodes} episodes of {days} days on evaluation seed {eval_seed}", d.transitions.patient);
+            let summaries = write_report(&out, &title, &results)?;
+            print!("{}", trainer::evaluate::markdown(&title, &summaries));
+            println!("\nwrote {}/evaluation.csv and evaluation.md", out.display());
+        }
+        Command::Pipeline {
+            data,
+            samples,
+            in_process,
+            patient,
+            profile,
+            preference,
+            labels,
+            negated,
+            noise,
+            lambda,
+            seed,
+            episodes,
+            days,
+            config,
+            prior,
+            out,
+        } => {
+            if !((0.0..=1.0).contains(&negated) && noise >= 0.0 && noise.is_finite()) {
+                anyhow::bail!("--negated must be in [0, 1] and --noise >= 0");
+            }
+            let request = trainer::pipeline::PipelineRequest {
+                data,
+                generate_samples: samples,
+                in_process,
+                patient,
+                config: train_config(profile, config.as_deref())?,
+                preference,
+                label_count: labels,
+                segment_steps: 480,
+                faults: trainer::preferences::LabelFaults { negated_fraction: negated, noise_sd: noise },
+                lambdas: lambda,
+                seed,
+                eval_episodes: episodes,
+                eval_days: days,
+                prior,
+                out: out.clone(),
+            };
+            let catalog = sim_server::Catalog::embedded();
+            let s = trainer::pipeline::run(&catalog, &request)?;
+            let text = std::fs::read_to_string(out.join("evaluation.md"))?;
+            print!("{text}");
+            let [d, p, r, t, e] = s.stage_wall_s;
+            let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
+            println!(
+                "\nstages: data {d:.1} s, π_priori {p:.1} s ({rate}), labels + reward model {r:.1} s, tuning {t:.1} s, evaluation {e:.1} s"
+            );
+            println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", out.display());
+        }
+        Command::BenchTd3 { updates, warmup, threads } => {
+            let r = trainer::td3bc::bench(updates, warmup, threads)?;
+            eprintln!("burn flex: {:.0} TD3+BC updates/s ({} threads)", r.updates_per_s, r.threads);
+            println!("{}", serde_json::to_string(&r)?);
         }
         Command::Collect { config, out, force, policy } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;

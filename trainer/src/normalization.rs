@@ -2,51 +2,33 @@
 //! standard deviation; a constant feature (sd = 0) is centred and not divided. The
 //! statistics are saved beside every checkpoint.
 
-use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
-/// Per-feature mean and standard deviation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Normalization {
-    /// Mean of each feature.
-    pub mean: Vec<f32>,
-    /// Population standard deviation of each feature (0 for a constant one).
-    pub std: Vec<f32>,
-}
+/// Per-feature mean and standard deviation (the checkpoint's type, applied by the
+/// controller with the same code).
+pub use controller::checkpoint::StateNormalization as Normalization;
 
-impl Normalization {
-    /// Statistics of `states` (at least one row).
-    pub fn fit(states: &[[f32; N_FEATURES]]) -> Self {
-        assert!(!states.is_empty(), "no states to fit");
-        let n = states.len() as f64;
-        let mut mean = [0.0f64; N_FEATURES];
-        for s in states {
-            for (m, &v) in mean.iter_mut().zip(s) {
-                *m += f64::from(v);
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n);
-        let mut var = [0.0f64; N_FEATURES];
-        for s in states {
-            for ((q, &v), m) in var.iter_mut().zip(s).zip(&mean) {
-                let d = f64::from(v) - m;
-                *q += d * d;
-            }
-        }
-        Self {
-            mean: mean.iter().map(|&m| m as f32).collect(),
-            std: var.iter().map(|&q| (q / n).sqrt() as f32).collect(),
+/// Statistics of `states` (at least one row): mean and population standard deviation.
+pub fn fit(states: &[[f32; N_FEATURES]]) -> Normalization {
+    assert!(!states.is_empty(), "no states to fit");
+    let n = states.len() as f64;
+    let mut mean = [0.0f64; N_FEATURES];
+    for s in states {
+        for (m, &v) in mean.iter_mut().zip(s) {
+            *m += f64::from(v);
         }
     }
-
-    /// The normalised state.
-    pub fn apply(&self, state: &[f32; N_FEATURES]) -> [f32; N_FEATURES] {
-        let mut out = [0.0f32; N_FEATURES];
-        for (i, o) in out.iter_mut().enumerate() {
-            let centred = state[i] - self.mean[i];
-            *o = if self.std[i] > 0.0 { centred / self.std[i] } else { centred };
+    mean.iter_mut().for_each(|m| *m /= n);
+    let mut var = [0.0f64; N_FEATURES];
+    for s in states {
+        for ((q, &v), m) in var.iter_mut().zip(s).zip(&mean) {
+            let d = f64::from(v) - m;
+            *q += d * d;
         }
-        out
+    }
+    Normalization {
+        mean: mean.iter().map(|&m| m as f32).collect(),
+        std: var.iter().map(|&q| (q / n).sqrt() as f32).collect(),
     }
 }
 
@@ -62,7 +44,7 @@ mod tests {
         b[0] = 200.0;
         a[19] = 80.0;
         b[19] = 80.0;
-        let n = Normalization::fit(&[a, b]);
+        let n = fit(&[a, b]);
         assert_eq!((n.mean[0], n.std[0]), (150.0, 50.0));
         assert_eq!((n.mean[19], n.std[19]), (80.0, 0.0));
         let z = n.apply(&a);

@@ -10,7 +10,7 @@ use rand_distr::{Distribution, StandardNormal};
 use sim_server::risk::magni_risk;
 
 /// A preference function.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub enum Preference {
     /// TIR 1: −(g − 125)⁴.
     Tir1,
@@ -134,7 +134,7 @@ pub fn scale_to_unit(values: &[f64]) -> Vec<f32> {
 }
 
 /// Label faults of the robustness experiments (SPEC §4).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct LabelFaults {
     /// Fraction of labels replaced by the negated preference, in [0, 1].
     pub negated_fraction: f64,

@@ -1,0 +1,343 @@
+//! Trained policies on disk (SPEC §5 "Checkpoint"): one folder holds everything needed to
+//! serve the actor with no other input: `checkpoint.json` (format, patient, state layout,
+//! normalisation statistics, action range, network shapes, the resolved training config)
+//! and `actor.bin` (the actor's weights, little-endian f32). The trainer also writes its
+//! burn records beside them to resume training; serving needs only these two files.
+//!
+//! The actor runs here in plain Rust, not through burn: one observation costs a few
+//! microseconds with no tensor set-up, and the controller service and the in-process
+//! evaluator share this one forward pass, so they cannot disagree.
+
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use serde::{Deserialize, Serialize};
+use sim_server::controller::N_FEATURES;
+
+/// `checkpoint.json`'s format tag.
+pub const FORMAT: &str = "paint-rs checkpoint";
+/// Layout version of the checkpoint folder.
+pub const FORMAT_VERSION: u32 = 1;
+/// The state the actor expects: SPEC §3's 21 features in sim-server's order.
+pub const STATE_LAYOUT: &str =
+    "paint-state-v1 (SPEC §3: cgm, 8 cgm windows, 8 insulin windows, iob, cob, weight, mean basal)";
+/// Metadata file.
+pub const META_FILE: &str = "checkpoint.json";
+/// Actor weights file.
+pub const ACTOR_FILE: &str = "actor.bin";
+/// Twin-critic weights file (training only).
+pub const CRITIC_FILE: &str = "critic.bin";
+
+/// z-score statistics of the state (a feature with sd 0 is centred only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateNormalization {
+    /// Mean of each feature.
+    pub mean: Vec<f32>,
+    /// Standard deviation of each feature.
+    pub std: Vec<f32>,
+}
+
+impl StateNormalization {
+    /// The normalised state.
+    pub fn apply(&self, state: &[f32; N_FEATURES]) -> [f32; N_FEATURES] {
+        let mut out = [0.0f32; N_FEATURES];
+        for (i, o) in out.iter_mut().enumerate() {
+            let centred = state[i] - self.mean[i];
+            *o = if self.std[i] > 0.0 { centred / self.std[i] } else { centred };
+        }
+        out
+    }
+}
+
+/// Basal action range; the actor's tanh output −1…1 maps linearly onto it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActionRange {
+    /// Lower bound, U/min (0).
+    pub min_u_per_min: f64,
+    /// Upper bound, U/min.
+    pub max_u_per_min: f64,
+}
+
+impl ActionRange {
+    /// U/min → −1…1.
+    pub fn normalize(&self, a: f64) -> f64 {
+        2.0 * (a - self.min_u_per_min) / (self.max_u_per_min - self.min_u_per_min) - 1.0
+    }
+    /// −1…1 → U/min.
+    pub fn denormalize(&self, a: f64) -> f64 {
+        self.min_u_per_min + (a + 1.0) * 0.5 * (self.max_u_per_min - self.min_u_per_min)
+    }
+}
+
+/// One dense layer: `weight` is `inputs × outputs`, row-major (burn's `Linear` layout).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    /// Inputs.
+    pub inputs: usize,
+    /// Outputs.
+    pub outputs: usize,
+    /// Weights, `inputs × outputs`.
+    pub weight: Vec<f32>,
+    /// Biases, `outputs`.
+    pub bias: Vec<f32>,
+}
+
+impl Dense {
+    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        out.extend_from_slice(&self.bias);
+        for (xi, row) in x.iter().zip(self.weight.chunks_exact(self.outputs)) {
+            for (o, w) in out.iter_mut().zip(row) {
+                *o += xi * w;
+            }
+        }
+    }
+}
+
+/// The actor: dense layers with ReLU between them and tanh after the last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorNet {
+    /// Layers, input first.
+    pub layers: Vec<Dense>,
+}
+
+impl ActorNet {
+    /// The tanh output (−1…1) for a normalised state.
+    pub fn forward(&self, x: &[f32]) -> f32 {
+        let mut a = x.to_vec();
+        let mut b = Vec::new();
+        for (i, layer) in self.layers.iter().enumerate() {
+            layer.forward(&a, &mut b);
+            if i + 1 < self.layers.len() {
+                b.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        a[0].tanh()
+    }
+
+    /// Layer shapes `[inputs, outputs]`.
+    pub fn shapes(&self) -> Vec<[usize; 2]> {
+        self.layers.iter().map(|l| [l.inputs, l.outputs]).collect()
+    }
+}
+
+/// `checkpoint.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointMeta {
+    /// [`FORMAT`].
+    pub format: String,
+    /// [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// [`STATE_LAYOUT`].
+    pub state_layout: String,
+    /// State features the actor takes.
+    pub n_features: usize,
+    /// Patient the policy was trained for.
+    pub patient: String,
+    /// `prior` (π_priori) or `tuned`.
+    pub kind: String,
+    /// λ of the tuning (α = 2.5 for π_priori).
+    pub lambda: f64,
+    /// State normalisation.
+    pub normalization: StateNormalization,
+    /// Action range.
+    pub action: ActionRange,
+    /// Actor layer shapes `[inputs, outputs]`, input first.
+    pub actor_layers: Vec<[usize; 2]>,
+    /// Layer shapes of each twin critic in `critic.bin` (Q₁'s layers, then Q₂'s), kept to
+    /// resume training; serving does not read them.
+    #[serde(default)]
+    pub critic_layers: Vec<[usize; 2]>,
+    /// What wrote it.
+    pub created_by: String,
+    /// The resolved training configuration and a summary of the training.
+    pub training: serde_json::Value,
+}
+
+/// A loaded checkpoint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    /// Metadata.
+    pub meta: CheckpointMeta,
+    /// The actor.
+    pub actor: ActorNet,
+}
+
+impl Checkpoint {
+    /// The basal dose for a raw (unnormalised) state, U/min, inside the action range.
+    pub fn act_u_per_min(&self, state: &[f64; N_FEATURES]) -> f64 {
+        let s: [f32; N_FEATURES] = std::array::from_fn(|i| state[i] as f32);
+        let x = self.meta.normalization.apply(&s);
+        self.meta.action.denormalize(f64::from(self.actor.forward(&x)))
+    }
+
+    /// Writes `dir/checkpoint.json` and `dir/actor.bin` (each atomically).
+    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating checkpoint folder {}", dir.display()))?;
+        write_layers(&dir.join(ACTOR_FILE), &self.actor.layers)?;
+        let mut meta = self.meta.clone();
+        meta.actor_layers = self.actor.shapes();
+        let json = serde_json::to_vec_pretty(&meta)?;
+        sim_server::dataset::write_atomically(&dir.join(META_FILE), &json)?;
+        Ok(())
+    }
+
+    /// Reads a checkpoint folder, checking its format, state layout and weights.
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let meta_path = dir.join(META_FILE);
+        if !meta_path.is_file() {
+            bail!(
+                "{} is not a checkpoint folder: {META_FILE} is missing (train one with `trainer train-prior` or `trainer tune`)",
+                dir.display()
+            );
+        }
+        let text = std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
+        let meta: CheckpointMeta = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a valid checkpoint", meta_path.display()))?;
+        if meta.format != FORMAT || meta.format_version != FORMAT_VERSION {
+            bail!(
+                "{}: format '{}' version {}, this build reads '{FORMAT}' version {FORMAT_VERSION}; retrain the policy",
+                meta_path.display(),
+                meta.format,
+                meta.format_version
+            );
+        }
+        if meta.state_layout != STATE_LAYOUT || meta.n_features != N_FEATURES {
+            bail!(
+                "{}: trained on state layout '{}' ({} features), this build builds '{STATE_LAYOUT}' ({N_FEATURES}); retrain on data from this build",
+                meta_path.display(),
+                meta.state_layout,
+                meta.n_features
+            );
+        }
+        let bad_norm = meta.normalization.mean.len() != N_FEATURES
+            || meta.normalization.std.len() != N_FEATURES
+            || meta.normalization.mean.iter().chain(&meta.normalization.std).any(|v| !v.is_finite());
+        let a = meta.action;
+        if bad_norm
+            || !(a.min_u_per_min.is_finite() && a.max_u_per_min.is_finite() && a.max_u_per_min > a.min_u_per_min)
+        {
+            bail!("{}: the normalisation statistics or the action range are invalid", meta_path.display());
+        }
+        let shapes = &meta.actor_layers;
+        let chained = shapes.windows(2).all(|w| w[0][1] == w[1][0]);
+        if shapes.is_empty() || shapes[0][0] != N_FEATURES || shapes[shapes.len() - 1][1] != 1 || !chained {
+            bail!("{}: actor layers {shapes:?} do not map {N_FEATURES} features to one action", meta_path.display());
+        }
+        let layers = read_layers(&dir.join(ACTOR_FILE), shapes)?;
+        Ok(Self { meta, actor: ActorNet { layers } })
+    }
+}
+
+/// Writes layers as little-endian f32 (each layer's weights, then its biases), atomically.
+pub fn write_layers(path: &Path, layers: &[Dense]) -> anyhow::Result<()> {
+    let mut bytes = Vec::new();
+    for l in layers {
+        for v in l.weight.iter().chain(&l.bias) {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    Ok(sim_server::dataset::write_atomically(path, &bytes)?)
+}
+
+/// Reads layers of these `[inputs, outputs]` shapes written by [`write_layers`]; a file of
+/// the wrong size or with non-finite values is an error naming it.
+pub fn read_layers(path: &Path, shapes: &[[usize; 2]]) -> anyhow::Result<Vec<Dense>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let expected: usize = shapes.iter().map(|[i, o]| (i + 1) * o * 4).sum();
+    if bytes.len() != expected {
+        bail!(
+            "{}: {} bytes, the layers in {META_FILE} need {expected}; the checkpoint is damaged",
+            path.display(),
+            bytes.len()
+        );
+    }
+    let mut floats = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+    let layers: Vec<Dense> = shapes
+        .iter()
+        .map(|&[inputs, outputs]| Dense {
+            inputs,
+            outputs,
+            weight: floats.by_ref().take(inputs * outputs).collect(),
+            bias: floats.by_ref().take(outputs).collect(),
+        })
+        .collect();
+    if layers.iter().any(|l| l.weight.iter().chain(&l.bias).any(|v| !v.is_finite())) {
+        bail!("{}: the weights hold NaN or infinite values; retrain the policy", path.display());
+    }
+    Ok(layers)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    pub(crate) fn tiny(patient: &str) -> Checkpoint {
+        let layer = |inputs: usize, outputs: usize, scale: f32| Dense {
+            inputs,
+            outputs,
+            weight: (0..inputs * outputs).map(|k| ((k % 7) as f32 - 3.0) * scale).collect(),
+            bias: (0..outputs).map(|k| k as f32 * 0.01).collect(),
+        };
+        Checkpoint {
+            meta: CheckpointMeta {
+                format: FORMAT.into(),
+                format_version: FORMAT_VERSION,
+                state_layout: STATE_LAYOUT.into(),
+                n_features: N_FEATURES,
+                patient: patient.into(),
+                kind: "prior".into(),
+                lambda: 2.5,
+                normalization: StateNormalization { mean: vec![1.0; N_FEATURES], std: vec![2.0; N_FEATURES] },
+                action: ActionRange { min_u_per_min: 0.0, max_u_per_min: 0.1 },
+                actor_layers: vec![],
+                critic_layers: vec![],
+                created_by: "test".into(),
+                training: serde_json::json!({}),
+            },
+            actor: ActorNet { layers: vec![layer(N_FEATURES, 4, 0.01), layer(4, 1, 0.1)] },
+        }
+    }
+
+    #[test]
+    fn forward_pass_by_hand() {
+        let c = tiny("adult#003");
+        let x = [0.5f32; N_FEATURES];
+        let mut h = [0.0f32; 4];
+        for (j, hj) in h.iter_mut().enumerate() {
+            *hj = j as f32 * 0.01 + (0..N_FEATURES).map(|i| 0.5 * c.actor.layers[0].weight[i * 4 + j]).sum::<f32>();
+            *hj = hj.max(0.0);
+        }
+        let out: f32 = h.iter().enumerate().map(|(j, v)| v * c.actor.layers[1].weight[j]).sum();
+        assert!((c.actor.forward(&x) - out.tanh()).abs() < 1e-6);
+        let dose = c.act_u_per_min(&[2.0; N_FEATURES]);
+        assert!((0.0..=0.1).contains(&dose));
+    }
+
+    #[test]
+    fn save_and_load_round_trip_and_damage_is_named() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let c = tiny("adult#003");
+        c.save(dir.path()).expect("save");
+        let back = Checkpoint::load(dir.path()).expect("load");
+        assert_eq!(back.actor, c.actor);
+        assert_eq!(back.meta.actor_layers, vec![[N_FEATURES, 4], [4, 1]]);
+
+        let weights = dir.path().join(ACTOR_FILE);
+        std::fs::write(&weights, [0u8; 12]).expect("damage");
+        let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("actor.bin") && e.contains("damaged"), "{e}");
+
+        c.save(dir.path()).expect("save");
+        let meta = dir.path().join(META_FILE);
+        let text = std::fs::read_to_string(&meta).expect("read").replace("paint-state-v1", "paint-state-v0");
+        std::fs::write(&meta, text).expect("write");
+        let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("state layout") && e.contains("checkpoint.json"), "{e}");
+
+        let e = Checkpoint::load(&dir.path().join("missing")).unwrap_err().to_string();
+        assert!(e.contains("not a checkpoint folder"), "{e}");
+    }
+}
