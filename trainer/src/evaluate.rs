@@ -222,7 +222,7 @@ pub fn median(v: &mut [f64]) -> f64 {
 }
 
 /// One policy's summary over its episodes.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct PolicySummary {
     /// Policy.
     pub policy: String,

@@ -16,5 +16,6 @@ pub mod preferences;
 pub mod record;
 pub mod reward_model;
 pub mod stratified;
+pub mod sweep;
 pub mod td3bc;
 pub mod train;

@@ -186,6 +186,43 @@ enum Command {
         #[arg(long, default_value = "runs/pipeline")]
         out: PathBuf,
     },
+    /// Run a sweep file's grid of trials on a local process pool (resumable), or emit it for Slurm.
+    Sweep {
+        /// Sweep file (TOML; see sweeps/).
+        file: PathBuf,
+        /// Epoch budget (a `[train]` table in the file overrides it).
+        #[arg(long, value_enum, default_value = "quick")]
+        profile: Profile,
+        /// Parallel trials (default: one per core; each trial trains on one thread).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Sweep folder (results, cache, trial configs); default runs/sweep-<name>.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Restrict the grid to these patients (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        patients: Option<Vec<String>>,
+        /// Restrict the grid to these seeds (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        seeds: Option<Vec<u64>>,
+        /// Instead of running: `--emit slurm DIR` writes one config per trial and a job-array script into DIR.
+        #[arg(long, num_args = 2, value_names = ["ENGINE", "DIR"])]
+        emit: Option<Vec<String>>,
+    },
+    /// Run one trial from its resolved config (what each sweep worker or Slurm task runs).
+    Trial {
+        /// Trial config (JSON, written by `trainer sweep`).
+        config: PathBuf,
+    },
+    /// Merge the results of sweep folders (from any number of machines) into tables.
+    SweepReport {
+        /// Sweep folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Report folder (trials.csv, report.md).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Time TD3+BC updates (the paper's networks, batch 256); prints one JSON line.
     BenchTd3 {
         /// Timed updates.
@@ -427,6 +464,66 @@ fn run(cli: Cli) -> Result<()> {
                 "\nstages: data {d:.1} s, π_priori {p:.1} s ({rate}), labels + reward model {r:.1} s, tuning {t:.1} s, evaluation {e:.1} s"
             );
             println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", out.display());
+        }
+        Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
+            let mut sweep = trainer::sweep::SweepFile::load(&file)?;
+            if let Some(p) = patients {
+                sweep.grid.patients = p;
+            }
+            if let Some(s) = seeds {
+                sweep.grid.seeds = s;
+            }
+            sweep.validate()?;
+            let exe = std::env::current_exe()?;
+            match emit {
+                Some(e) => {
+                    if e[0] != "slurm" {
+                        anyhow::bail!("--emit {}: the engine must be slurm", e[0]);
+                    }
+                    let dir = std::path::absolute(&e[1])?;
+                    let trials = sweep.expand(&dir, profile);
+                    let script = trainer::sweep::emit_slurm(&dir, &trials, &exe)?;
+                    println!(
+                        "wrote {} trial configs and {}; submit with: sbatch {}",
+                        trials.len(),
+                        script.display(),
+                        script.display()
+                    );
+                }
+                None => {
+                    let dir = std::path::absolute(
+                        out.unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", sweep.name))),
+                    )?;
+                    let trials = sweep.expand(&dir, profile);
+                    let workers =
+                        workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                    let start = std::time::Instant::now();
+                    let ran = trainer::sweep::run_local(&dir, &trials, workers, &exe)?;
+                    let hours = start.elapsed().as_secs_f64() / 3600.0;
+                    let rows = trainer::sweep::report(std::slice::from_ref(&dir), &dir.join("report"))?;
+                    println!(
+                        "ran {ran} trials in {:.1} min ({:.1} trials/hour on {workers} workers); {} rows; report in {}",
+                        hours * 60.0,
+                        if hours > 0.0 { ran as f64 / hours } else { 0.0 },
+                        rows.len(),
+                        dir.join("report").display()
+                    );
+                }
+            }
+        }
+        Command::Trial { config } => {
+            let text =
+                std::fs::read_to_string(&config).map_err(|e| anyhow::anyhow!("reading {}: {e}", config.display()))?;
+            let trial: trainer::sweep::Trial = serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("{} is not a trial config (write them with `trainer sweep`): {e}", config.display())
+            })?;
+            let row = trainer::sweep::run_trial(&trial)?;
+            println!("{}", serde_json::to_string(&row)?);
+        }
+        Command::SweepReport { dirs, out } => {
+            let rows = trainer::sweep::report(&dirs, &out)?;
+            print!("{}", std::fs::read_to_string(out.join("report.md"))?);
+            println!("\n{} trials → {}/trials.csv and report.md", rows.len(), out.display());
         }
         Command::BenchTd3 { updates, warmup, threads } => {
             let r = trainer::td3bc::bench(updates, warmup, threads)?;

@@ -136,7 +136,7 @@ pub fn record(
         summary.ticks_received += 1;
         summary.transitions_received += n as u64;
         next_tick = h.tick + 1;
-        if next_tick % config.run.flush_every_ticks == 0 {
+        if next_tick.is_multiple_of(config.run.flush_every_ticks) {
             checkpoint(&mut writers, config, out_dir, controller, false)?;
         }
     };

@@ -313,7 +313,7 @@ impl Agent {
         self.updates += 1;
 
         let mut actor_loss_value = None;
-        if self.updates % c.policy_delay == 0 {
+        if self.updates.is_multiple_of(c.policy_delay) {
             let pi = self.actor.forward(s.clone());
             let q = self.critic.q1(s, pi.clone());
             let anchor = match &self.prior {

@@ -128,14 +128,35 @@ pub fn load_data(dir: &Path, patient: &str) -> anyhow::Result<PatientData> {
     })
 }
 
-/// Prints one epoch's line.
+/// A progress bar over a stage's epochs on stderr (drawn only on a terminal); log lines
+/// go through it so they do not tear the bar.
+pub fn epoch_bar(stage: &str, epochs: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(epochs as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{prefix} {bar:30} epoch {pos}/{len}, ETA {eta}") {
+        bar.set_style(style);
+    }
+    bar.set_prefix(stage.to_string());
+    bar
+}
+
+/// Prints one epoch's line (and advances the stage's bar).
 pub fn log_epoch(stage: &str, epochs: usize) -> impl FnMut(&EpochLog) {
     let stage = stage.to_string();
+    let bar = epoch_bar(&stage, epochs);
     move |l: &EpochLog| {
-        eprintln!(
+        let line = format!(
             "{stage} epoch {}/{epochs}: critic loss {:.5}, actor loss {:.4}, mean |Q| {:.3}, {:.1} s",
             l.epoch, l.critic_loss, l.actor_loss, l.mean_abs_q, l.wall_s
         );
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+        bar.inc(1);
+        if l.epoch == epochs {
+            bar.finish_and_clear();
+        }
     }
 }
 
@@ -339,6 +360,7 @@ pub fn train_reward(
     let t = &data.transitions;
     let norm = fit(&t.state);
     let max = config.reward_model.max_epochs;
+    let bar = epoch_bar("reward model", max);
     let model = single_threaded(|| {
         RewardModel::train(
             t,
@@ -350,12 +372,19 @@ pub fn train_reward(
             seed,
             labels_source,
             &mut |epoch, train_mse, holdout_mse, wall_s| {
-                eprintln!(
+                let line = format!(
                     "reward model epoch {epoch}/{max}: train MSE {train_mse:.5}, held-out MSE {holdout_mse:.5}, {wall_s:.1} s"
                 );
+                if bar.is_hidden() {
+                    eprintln!("{line}");
+                } else {
+                    bar.println(line);
+                }
+                bar.inc(1);
             },
         )
     })?;
+    bar.finish_and_clear();
     model.save(out)?;
     Ok(model)
 }

@@ -1,0 +1,138 @@
+//! Sweeps through the real commands on a tiny grid: the local pool, a sweep killed and
+//! resumed, and the emitted Slurm array run locally by looping SLURM_ARRAY_TASK_ID all give
+//! the same table.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn trainer() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_trainer"))
+}
+
+fn ok(o: Output) -> String {
+    assert!(
+        o.status.success(),
+        "failed:\n{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+const SWEEP: &str = r#"format_version = 1
+name = "tiny"
+samples = 2000
+episodes = 1
+days = 1
+[grid]
+patients = ["adult#003"]
+seeds = [0]
+preferences = ["tir2", "target120"]
+lambdas = [0, 1]
+label_counts = [960]
+pid_targets = [120, 140]
+[train]
+profile = "quick"
+prior_epochs = 2
+tune_epochs = 1
+[train.td3bc]
+hidden = [16, 16]
+[train.reward_model]
+hidden = [16, 16, 16]
+max_epochs = 2
+patience = 1
+"#;
+
+/// trials.csv without the wall-time columns.
+fn table(report: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(report.join("trials.csv")).expect("trials.csv");
+    text.lines().map(|l| l.split(',').take(23).collect::<Vec<_>>().join(",")).collect()
+}
+
+fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
+    ok(Command::new(trainer()).arg("sweep-report").arg(dir).arg("--out").arg(out).output().expect("report"));
+    (table(out), std::fs::read_to_string(out.join("report.md")).expect("report.md"))
+}
+
+fn rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("results.jsonl")).map_or(0, |t| t.lines().count())
+}
+
+#[test]
+fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("tiny.toml");
+    std::fs::write(&file, SWEEP).expect("sweep file");
+
+    // the local pool, two workers
+    let a = tmp.path().join("a");
+    let o = ok(Command::new(trainer())
+        .arg("sweep")
+        .arg(&file)
+        .args(["--workers", "2", "--out"])
+        .arg(&a)
+        .output()
+        .expect("sweep"));
+    assert!(o.contains("ran 6 trials"), "{o}");
+    let (table_a, md_a) = report(&a, &tmp.path().join("ra"));
+    assert_eq!(table_a.len(), 1 + 6);
+    assert!(
+        md_a.contains("## Preference tir2") && md_a.contains("## PID benchmark") && md_a.contains("## BG targets"),
+        "{md_a}"
+    );
+    // a rerun has nothing left to do
+    let o = ok(Command::new(trainer())
+        .arg("sweep")
+        .arg(&file)
+        .args(["--workers", "2", "--out"])
+        .arg(&a)
+        .output()
+        .expect("rerun"));
+    assert!(o.contains("ran 0 trials"), "{o}");
+
+    // killed after its first finished trial, then resumed
+    let b = tmp.path().join("b");
+    let mut child = Command::new(trainer())
+        .arg("sweep")
+        .arg(&file)
+        .args(["--workers", "1", "--out"])
+        .arg(&b)
+        .spawn()
+        .expect("start");
+    let until = Instant::now() + Duration::from_secs(120);
+    while rows(&b) < 1 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().expect("kill");
+    child.wait().expect("reap");
+    assert!(rows(&b) < 6, "the sweep was killed before it finished");
+    ok(Command::new(trainer())
+        .arg("sweep")
+        .arg(&file)
+        .args(["--workers", "2", "--out"])
+        .arg(&b)
+        .output()
+        .expect("resume"));
+    let (table_b, md_b) = report(&b, &tmp.path().join("rb"));
+    assert_eq!(table_b, table_a);
+    assert_eq!(md_b, md_a);
+
+    // the Slurm array, run here by looping over its task ids
+    let c = tmp.path().join("c");
+    let o =
+        ok(Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
+    assert!(o.contains("6 trial configs"), "{o}");
+    let script = std::fs::read_to_string(c.join("sweep.sbatch")).expect("script");
+    assert!(script.contains("#SBATCH --array=0-5") && script.contains("trial"), "{script}");
+    for task in 0..6 {
+        ok(Command::new("bash")
+            .arg(c.join("sweep.sbatch"))
+            .env("SLURM_ARRAY_TASK_ID", task.to_string())
+            .output()
+            .expect("task"));
+    }
+    let (table_c, md_c) = report(&c, &tmp.path().join("rc"));
+    assert_eq!(table_c, table_a);
+    assert_eq!(md_c, md_a);
+}
