@@ -173,6 +173,33 @@ impl Checkpoint {
         self.meta.action.denormalize(f64::from(self.actor.forward(&x)))
     }
 
+    /// Refuses to act for another patient or another action range: `dir` is where the
+    /// checkpoint came from and `what` names what it is asked to serve (for the message).
+    pub fn check_matches(
+        &self,
+        dir: &Path,
+        what: &str,
+        patient: &str,
+        action_max_u_per_min: f64,
+    ) -> anyhow::Result<()> {
+        let m = &self.meta;
+        if m.patient != patient {
+            bail!(
+                "checkpoint {} was trained for patient {}, but {what} is {patient}'s; use that patient's own checkpoint",
+                dir.display(),
+                m.patient
+            );
+        }
+        let max = m.action.max_u_per_min;
+        if (max - action_max_u_per_min).abs() > 1e-9 * max.abs().max(1e-12) {
+            bail!(
+                "checkpoint {} maps actions onto 0..{max} U/min, but {what} gives 0..{action_max_u_per_min}; use the pump and features config it was trained with",
+                dir.display()
+            );
+        }
+        Ok(())
+    }
+
     /// Writes `dir/checkpoint.json` and `dir/actor.bin` (each atomically).
     pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating checkpoint folder {}", dir.display()))?;

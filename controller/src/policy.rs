@@ -2,7 +2,6 @@
 //! slot (U/min) goes out. The PID demonstrator and the fixed basal are here; the trained
 //! TD3+BC actor (`checkpoint:DIR`) runs from its checkpoint folder.
 
-use std::path::Path;
 use std::sync::Arc;
 
 use sim_server::controller::{BasalController, Observation};
@@ -71,40 +70,17 @@ pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
         PolicySpec::Checkpoint(dir) => {
             let checkpoint = Checkpoint::load(dir)?;
             for (k, (p, _)) in slots.iter().enumerate() {
-                check_serves(&checkpoint, dir, k, p, config.action_max_u_per_min(catalog, p)?)?;
+                checkpoint.check_matches(
+                    dir,
+                    &format!("slot {k}"),
+                    &p.name,
+                    config.action_max_u_per_min(catalog, p)?,
+                )?;
             }
             Box::new(CheckpointPolicy(checkpoint))
         }
     };
     Ok((policy, slots))
-}
-
-/// Refuses a checkpoint trained for another patient or another action range.
-pub fn check_serves(
-    checkpoint: &Checkpoint,
-    dir: &Path,
-    slot: usize,
-    patient: &PatientParams,
-    action_max_u_per_min: f64,
-) -> anyhow::Result<()> {
-    let m = &checkpoint.meta;
-    if m.patient != patient.name {
-        anyhow::bail!(
-            "checkpoint {} was trained for patient {}, but slot {slot} is {}; serve each patient its own checkpoint",
-            dir.display(),
-            m.patient,
-            patient.name
-        );
-    }
-    let max = m.action.max_u_per_min;
-    if (max - action_max_u_per_min).abs() > 1e-9 * max.abs().max(1e-12) {
-        anyhow::bail!(
-            "checkpoint {} maps actions onto 0..{max} U/min, but this run's pump and features config give {} 0..{action_max_u_per_min}; use the config the policy was trained with",
-            dir.display(),
-            patient.name
-        );
-    }
-    Ok(())
 }
 
 /// A trained actor: the same dose for every slot's own state.
@@ -173,11 +149,11 @@ mod tests {
         let dir = tempfile::tempdir().expect("tmp");
         let mut c = crate::checkpoint::tests::tiny(&p.name);
         c.meta.action.max_u_per_min = max;
-        assert!(check_serves(&c, dir.path(), 0, p, max).is_ok());
-        let e = check_serves(&c, dir.path(), 0, p, max * 2.0).unwrap_err().to_string();
+        assert!(c.check_matches(dir.path(), "slot 0", &p.name, max).is_ok());
+        let e = c.check_matches(dir.path(), "slot 0", &p.name, max * 2.0).unwrap_err().to_string();
         assert!(e.contains("maps actions onto"), "{e}");
         c.meta.patient = "child#001".into();
-        let e = check_serves(&c, dir.path(), 0, p, max).unwrap_err().to_string();
+        let e = c.check_matches(dir.path(), "slot 0", &p.name, max).unwrap_err().to_string();
         assert!(e.contains("trained for patient child#001"), "{e}");
     }
 }

@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use controller::checkpoint::Checkpoint;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -189,16 +189,15 @@ pub fn evaluate(
     policies: &[EvalPolicy],
 ) -> anyhow::Result<Vec<EpisodeResult>> {
     let p = catalog.patient(patient)?;
-    for policy in policies {
-        if let EvalPolicy::Checkpoint { checkpoint, name } = policy {
-            if checkpoint.meta.patient != p.name {
-                bail!("policy {name} was trained for {}, not {}", checkpoint.meta.patient, p.name);
-            }
-        }
-    }
     let mut config = sim.clone();
     config.episode.days = days;
     let world = Arc::new(World::new(catalog, config)?);
+    let action_max = world.config.features.action_max_u_per_min(p.basal_u_per_min(), world.pump.max_basal_u_per_min());
+    for policy in policies {
+        if let EvalPolicy::Checkpoint { checkpoint, name } = policy {
+            checkpoint.check_matches(Path::new(name), "the evaluation", &p.name, action_max)?;
+        }
+    }
     let seed = SlotSeed { run_seed: eval_seed, patient_index: p.index, copy: 0 };
     let jobs: Vec<(usize, u32)> = (0..policies.len()).flat_map(|k| (0..episodes).map(move |e| (k, e))).collect();
     Ok(jobs

@@ -8,9 +8,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::Serialize;
-use sim_server::generate::{generate, GenerateRequest};
 use sim_server::run_config::ServeConfig;
-use sim_server::{Catalog, SimConfig};
+use sim_server::Catalog;
 
 use crate::evaluate::{evaluate, write_report, EvalPolicy, PolicySummary, EVAL_SEED_OFFSET};
 use crate::labelling::{label, LabelConfig};
@@ -107,16 +106,13 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
                     req.patient,
                     dir.display()
                 );
-                let request = GenerateRequest {
-                    patients,
-                    copies: 1,
-                    samples: req.generate_samples,
-                    seed: req.seed,
-                    out_dir: dir.clone(),
-                    overwrite: true,
-                    config: SimConfig::default(),
-                };
-                generate(catalog, &request, &|_| {})?;
+                crate::train::generate_demonstrator_data(
+                    catalog,
+                    &patients[0].name,
+                    req.generate_samples,
+                    req.seed,
+                    &dir,
+                )?;
             } else {
                 eprintln!(
                     "pipeline: collecting {} demonstrator transitions of {} through sim-server serve, controller serve and the recorder into {}",

@@ -17,7 +17,6 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
-use sim_server::generate::{generate, GenerateRequest};
 use sim_server::{Catalog, SimConfig};
 
 use crate::evaluate::{evaluate, summarize, EvalPolicy, PolicySummary, EVAL_SEED_OFFSET};
@@ -390,19 +389,7 @@ pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     let catalog = Catalog::embedded();
     let cache = t.sweep_dir.join("cache");
     let data_dir = cache.join(format!("data-{}", data_key(&t.patient, t.seed, t.samples)));
-    cached(&data_dir, |dir| {
-        let request = GenerateRequest {
-            patients: catalog.select(&t.patient)?,
-            copies: 1,
-            samples: t.samples,
-            seed: t.seed,
-            out_dir: dir.to_path_buf(),
-            overwrite: true,
-            config: SimConfig::default(),
-        };
-        generate(&catalog, &request, &|_| {})?;
-        Ok(())
-    })?;
+    cached(&data_dir, |dir| crate::train::generate_demonstrator_data(&catalog, &t.patient, t.samples, t.seed, dir))?;
     let data = load_data(&data_dir, &t.patient)?;
     let eval_seed = EVAL_SEED_OFFSET + t.seed;
     let mut wall = [0.0; 3];
@@ -639,6 +626,20 @@ const PAPER_BG_TARGETS: [(f64, f64, f64); 6] = [
     (200.0, -35_940.0, -34_190.0),
 ];
 
+/// `n | reward | TIR | TBR | CoV | mean BG` cells: medians over `sel`.
+fn metric_cells(sel: &[&ResultRow]) -> String {
+    let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
+    format!(
+        "{} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1}",
+        sel.len(),
+        m(|r| r.summary.reward_median),
+        m(|r| r.summary.tir_pct),
+        m(|r| r.summary.tbr_pct),
+        m(|r| r.summary.cov_pct),
+        m(|r| r.summary.mean_bg_mg_dl)
+    )
+}
+
 fn markdown_report(rows: &[ResultRow]) -> String {
     use std::fmt::Write as _;
     let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials.\n\n");
@@ -679,20 +680,14 @@ fn markdown_report(rows: &[ResultRow]) -> String {
                         && t.noise.unwrap_or(0.0).to_bits() == k.3
                 })
                 .collect();
-            let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                "| {} | {} | {} | {} | {} |",
                 f64::from_bits(k.0),
                 k.1,
                 f64::from_bits(k.2),
                 f64::from_bits(k.3),
-                sel.len(),
-                m(|r| r.summary.reward_median),
-                m(|r| r.summary.tir_pct),
-                m(|r| r.summary.tbr_pct),
-                m(|r| r.summary.cov_pct),
-                m(|r| r.summary.mean_bg_mg_dl)
+                metric_cells(&sel)
             );
         }
         s.push('\n');
@@ -705,17 +700,7 @@ fn markdown_report(rows: &[ResultRow]) -> String {
         s.push_str("## PID benchmark\n\n| target | n | reward | TIR % | TBR % | CoV % | mean BG |\n|---|---|---|---|---|---|---|\n");
         for &t in &targets {
             let sel: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target == Some(t)).collect();
-            let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
-            let _ = writeln!(
-                s,
-                "| {t} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                sel.len(),
-                m(|r| r.summary.reward_median),
-                m(|r| r.summary.tir_pct),
-                m(|r| r.summary.tbr_pct),
-                m(|r| r.summary.cov_pct),
-                m(|r| r.summary.mean_bg_mg_dl)
-            );
+            let _ = writeln!(s, "| {t} | {} |", metric_cells(&sel));
         }
         s.push('\n');
     }

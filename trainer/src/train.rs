@@ -111,6 +111,28 @@ pub struct PatientData {
     pub dir: PathBuf,
 }
 
+/// Writes the PID demonstrator's dataset for `patient` (default simulation config) into
+/// `dir`, in this process, replacing one already there.
+pub fn generate_demonstrator_data(
+    catalog: &sim_server::Catalog,
+    patient: &str,
+    samples: u64,
+    seed: u64,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    let request = sim_server::generate::GenerateRequest {
+        patients: catalog.select(patient)?,
+        copies: 1,
+        samples,
+        seed,
+        out_dir: dir.to_path_buf(),
+        overwrite: true,
+        config: sim_server::SimConfig::default(),
+    };
+    sim_server::generate::generate(catalog, &request, &|_| {})?;
+    Ok(())
+}
+
 /// Loads `patient` from dataset `dir`.
 pub fn load_data(dir: &Path, patient: &str) -> anyhow::Result<PatientData> {
     let sidecar = load_sidecar(dir)?;
@@ -260,27 +282,10 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Actor, TwinCriti
     Ok((checkpoint, actor, critic))
 }
 
-/// Checks that a checkpoint was trained for this patient and action range.
+/// Checks that a checkpoint was trained for this dataset's patient and action range.
 pub fn check_same_patient(checkpoint: &Checkpoint, dir: &Path, data: &PatientData) -> anyhow::Result<()> {
-    let m = &checkpoint.meta;
-    if m.patient != data.transitions.patient {
-        bail!(
-            "checkpoint {} was trained for patient {}, but the dataset is {}'s ({}); use that patient's π_priori",
-            dir.display(),
-            m.patient,
-            data.transitions.patient,
-            data.transitions.file.display()
-        );
-    }
-    if (m.action.max_u_per_min - data.action.max_u_per_min).abs() > 1e-9 * data.action.max_u_per_min {
-        bail!(
-            "checkpoint {} maps actions onto 0..{} U/min, the dataset onto 0..{}; use data made with the same pump and features config",
-            dir.display(),
-            m.action.max_u_per_min,
-            data.action.max_u_per_min
-        );
-    }
-    Ok(())
+    let what = format!("the dataset {}", data.transitions.file.display());
+    checkpoint.check_matches(dir, &what, &data.transitions.patient, data.action.max_u_per_min)
 }
 
 /// PAINT's tuning: from π_priori (`prior_dir`), critics on `rewards` (the reward model's

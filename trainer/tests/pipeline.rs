@@ -4,6 +4,8 @@
 //! and the errors for bad inputs.
 
 use std::path::{Path, PathBuf};
+mod common;
+use common::ok;
 use std::process::{Command, Output};
 
 fn bin(name: &str) -> PathBuf {
@@ -17,16 +19,6 @@ fn run(name: &str, args: &[&str]) -> Output {
 /// Runs `name` with a whitespace-separated argument line (temporary paths hold no spaces).
 fn cmd(name: &str, line: &str) -> Output {
     run(name, &line.split_whitespace().collect::<Vec<_>>())
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "failed:\n{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 fn err(o: &Output) -> String {

@@ -3,21 +3,13 @@
 //! the same table.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::ok;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn trainer() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_trainer"))
-}
-
-fn ok(o: Output) -> String {
-    assert!(
-        o.status.success(),
-        "failed:\n{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 const SWEEP: &str = r#"format_version = 1
@@ -51,7 +43,7 @@ fn table(report: &Path) -> Vec<String> {
 }
 
 fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
-    ok(Command::new(trainer()).arg("sweep-report").arg(dir).arg("--out").arg(out).output().expect("report"));
+    ok(&Command::new(trainer()).arg("sweep-report").arg(dir).arg("--out").arg(out).output().expect("report"));
     (table(out), std::fs::read_to_string(out.join("report.md")).expect("report.md"))
 }
 
@@ -67,7 +59,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
 
     // the local pool, two workers
     let a = tmp.path().join("a");
-    let o = ok(Command::new(trainer())
+    let o = ok(&Command::new(trainer())
         .arg("sweep")
         .arg(&file)
         .args(["--workers", "2", "--out"])
@@ -82,7 +74,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
         "{md_a}"
     );
     // a rerun has nothing left to do
-    let o = ok(Command::new(trainer())
+    let o = ok(&Command::new(trainer())
         .arg("sweep")
         .arg(&file)
         .args(["--workers", "2", "--out"])
@@ -107,7 +99,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     child.kill().expect("kill");
     child.wait().expect("reap");
     assert!(rows(&b) < 6, "the sweep was killed before it finished");
-    ok(Command::new(trainer())
+    ok(&Command::new(trainer())
         .arg("sweep")
         .arg(&file)
         .args(["--workers", "2", "--out"])
@@ -121,12 +113,12 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     // the Slurm array, run here by looping over its task ids
     let c = tmp.path().join("c");
     let o =
-        ok(Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
+        ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
     assert!(o.contains("6 trial configs"), "{o}");
     let script = std::fs::read_to_string(c.join("sweep.sbatch")).expect("script");
     assert!(script.contains("#SBATCH --array=0-5") && script.contains("trial"), "{script}");
     for task in 0..6 {
-        ok(Command::new("bash")
+        ok(&Command::new("bash")
             .arg(c.join("sweep.sbatch"))
             .env("SLURM_ARRAY_TASK_ID", task.to_string())
             .output()
