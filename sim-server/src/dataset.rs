@@ -148,7 +148,10 @@ impl Sidecar {
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = partial_path(path);
     let err = |source| SimError::Write { path: path.to_path_buf(), source };
-    std::fs::write(&tmp, bytes).map_err(err)?;
+    let mut file = std::fs::File::create(&tmp).map_err(err)?;
+    std::io::Write::write_all(&mut file, bytes).map_err(err)?;
+    file.sync_all().map_err(err)?; // the bytes are on disk before the name points at them
+    drop(file);
     std::fs::rename(&tmp, path).map_err(err)
 }
 

@@ -34,6 +34,10 @@ pub struct Transitions {
     pub truncated: Vec<bool>,
     /// CGM after the step, mg/dL.
     pub cgm_mg_dl: Vec<f32>,
+    /// Carbohydrate announced during the step, g.
+    pub carbs_g: Vec<f32>,
+    /// Meal bolus given during the step, U.
+    pub bolus_u: Vec<f32>,
 }
 
 impl Transitions {
@@ -130,6 +134,8 @@ pub fn load_patient(dir: &Path, patient: &str) -> anyhow::Result<Transitions> {
         t.terminated.push(num(flags_at)? != 0.0);
         t.truncated.push(num(flags_at + 1)? != 0.0);
         t.cgm_mg_dl.push(num(flags_at + 3)? as f32);
+        t.carbs_g.push(num(flags_at + 4)? as f32);
+        t.bolus_u.push(num(flags_at + 6)? as f32);
     }
     if (t.len() as u64) < entry.rows {
         bail!(

@@ -235,6 +235,38 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         threads: usize,
     },
+    /// Draw reward labels over a glucose history in the browser (SPEC §6); the labels file
+    /// feeds `train-reward --labels`.
+    Sketch {
+        /// Dataset folder to label (default: the demo, three weeks of a simulated patient).
+        #[arg(long, conflicts_with = "nightscout")]
+        data: Option<PathBuf>,
+        /// A Nightscout entries export (JSON: `sgv`, `date`) to label.
+        #[arg(long)]
+        nightscout: Option<PathBuf>,
+        /// The Nightscout treatments export (JSON: insulin, carbs, temp basals).
+        #[arg(long, requires = "nightscout")]
+        treatments: Option<PathBuf>,
+        /// Units of the entries' `sgv`.
+        #[arg(long, value_enum, default_value_t = trainer::nightscout::Units::Auto)]
+        units: trainer::nightscout::Units,
+        /// Patient: one of --data's (default: its only one), or the name for --nightscout records.
+        #[arg(long)]
+        patient: Option<String>,
+        /// Labels file, read back if it exists and saved as you draw [default: sketch-labels.csv;
+        /// the demo's: DEMO_DIR/labels.csv].
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// Folder the demo's dataset is generated into.
+        #[arg(long, default_value = "sketch-demo")]
+        demo_dir: PathBuf,
+        /// Port (0 picks a free one).
+        #[arg(long, default_value_t = 8787)]
+        port: u16,
+        /// Address to listen on; the default keeps the page on this machine.
+        #[arg(long, default_value = "127.0.0.1")]
+        bind: std::net::IpAddr,
+    },
     /// Launch sim-server and controller, record their run, and summarise it.
     Collect {
         /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).
@@ -530,6 +562,9 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("burn flex: {:.0} TD3+BC updates/s ({} threads)", r.updates_per_s, r.threads);
             println!("{}", serde_json::to_string(&r)?);
         }
+        Command::Sketch { data, nightscout, treatments, units, patient, labels, demo_dir, port, bind } => {
+            sketch(SketchArgs { data, nightscout, treatments, units, patient, labels, demo_dir, port, bind })?;
+        }
         Command::Collect { config, out, force, policy } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let s = trainer::collect::collect(&config, &catalog, &out, force, &policy)?;
@@ -557,4 +592,68 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+struct SketchArgs {
+    data: Option<PathBuf>,
+    nightscout: Option<PathBuf>,
+    treatments: Option<PathBuf>,
+    units: trainer::nightscout::Units,
+    patient: Option<String>,
+    labels: Option<PathBuf>,
+    demo_dir: PathBuf,
+    port: u16,
+    bind: std::net::IpAddr,
+}
+
+fn sketch(a: SketchArgs) -> Result<()> {
+    use std::io::Write;
+    use trainer::sketch::{bind, serve, write_demo, LabelStore, Series};
+    let (series, default_labels) = match (&a.data, &a.nightscout) {
+        (Some(dir), _) => (Series::from_dataset(dir, a.patient.as_deref())?, PathBuf::from("sketch-labels.csv")),
+        (None, Some(entries)) => {
+            let import = trainer::nightscout::import(entries, a.treatments.as_deref(), a.units)?;
+            let r = &import.report;
+            eprintln!(
+                "sketch: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped) onto {} steps of 3 min, {} of them gaps",
+                r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
+                r.duplicate_treatments, r.skipped_treatments, import.len(), r.gap_steps
+            );
+            let name = a.patient.clone().unwrap_or_else(|| "nightscout".into());
+            let source = format!("{name} ({} steps from {})", import.len(), entries.display());
+            (Series::from_import(&import, &name, source), PathBuf::from("sketch-labels.csv"))
+        }
+        (None, None) => {
+            let dir = a.demo_dir.join("data");
+            eprintln!(
+                "sketch: generating the demo, {} days of {} under the PID demonstrator, into {}",
+                trainer::sketch::DEMO_SAMPLES / 480,
+                trainer::sketch::DEMO_PATIENT,
+                dir.display()
+            );
+            write_demo(&dir)?;
+            (Series::from_dataset(&dir, None)?, a.demo_dir.join("labels.csv"))
+        }
+    };
+    let labels_path = a.labels.unwrap_or(default_labels);
+    let mut store = LabelStore::open(&labels_path, &series)?;
+    let listener = bind(a.bind, a.port)?;
+    let addr = listener.local_addr()?;
+    println!(
+        "sketch: open http://{addr}/ to label {}; {} labels so far, saved to {} as you draw (Ctrl+C stops)",
+        series.source,
+        store.count(),
+        labels_path.display()
+    );
+    if let Some(hint) = &series.train_hint {
+        println!("sketch: then train the reward model: {}", hint.replace("LABELS", &labels_path.display().to_string()));
+    }
+    std::io::stdout().flush()?;
+    if !a.bind.is_loopback() {
+        eprintln!(
+            "sketch: warning: listening on {} — anyone who can reach this machine can read and change these records",
+            a.bind
+        );
+    }
+    serve(listener, &series, &mut store)
 }
