@@ -13,6 +13,7 @@ pub mod nightscout;
 pub mod normalization;
 pub mod nstep;
 pub mod pipeline;
+pub mod plots;
 pub mod preferences;
 pub mod record;
 pub mod reward_model;

@@ -91,6 +91,14 @@ pub struct SweepFile {
     /// Training config overriding the profile's (optional).
     #[serde(default)]
     pub train: Option<TrainConfig>,
+    /// Simulation config of the data and the evaluation (default: SPEC's); the
+    /// compression-lows case study sets `[sim.compression_lows]`.
+    #[serde(default)]
+    pub sim: SimConfig,
+}
+
+fn is_default_sim(sim: &SimConfig) -> bool {
+    *sim == SimConfig::default()
 }
 
 fn default_samples() -> u64 {
@@ -151,6 +159,10 @@ pub struct Trial {
     pub days: u32,
     /// Training config.
     pub train: TrainConfig,
+    /// Simulation config (left out of the file, and of the id, when it is the default, so
+    /// earlier sweeps keep their ids).
+    #[serde(default, skip_serializing_if = "is_default_sim")]
+    pub sim: SimConfig,
 }
 
 /// FNV-1a 64 of a value's JSON (serde_json writes struct fields in declaration order, so
@@ -166,20 +178,20 @@ pub fn hash_of<T: Serialize>(value: &T) -> String {
 }
 
 /// Cache key of a dataset: patient, seed, size and the simulation config.
-pub fn data_key(patient: &str, seed: u64, samples: u64) -> String {
-    hash_of(&("data", patient, seed, samples, SimConfig::default()))
+pub fn data_key(patient: &str, seed: u64, samples: u64, sim: &SimConfig) -> String {
+    hash_of(&("data", patient, seed, samples, sim))
 }
 
 /// Cache key of π_priori: its dataset, the TD3+BC config and the epochs.
 pub fn prior_key(t: &Trial) -> String {
-    hash_of(&("prior", data_key(&t.patient, t.seed, t.samples), &t.train.td3bc, t.train.prior_epochs))
+    hash_of(&("prior", data_key(&t.patient, t.seed, t.samples, &t.sim), &t.train.td3bc, t.train.prior_epochs))
 }
 
 /// Cache key of a reward model: its dataset, the labels' config and the model's config.
 pub fn reward_key(t: &Trial) -> String {
     hash_of(&(
         "reward",
-        data_key(&t.patient, t.seed, t.samples),
+        data_key(&t.patient, t.seed, t.samples, &t.sim),
         &t.preference,
         t.label_count,
         t.negated.map(f64::to_bits),
@@ -241,6 +253,7 @@ impl SweepFile {
         if let Some(t) = &self.train {
             t.validate()?;
         }
+        self.sim.validate().map_err(|e| anyhow::anyhow!("[sim]: {e}"))?;
         if self.expand(Path::new("."), Profile::Quick).is_empty() {
             bail!(
                 "the grid is empty: it needs patients and seeds, and preferences with lambdas (PAINT trials) or pid_targets"
@@ -281,6 +294,7 @@ impl SweepFile {
             episodes: self.episodes,
             days: self.days,
             train: train.clone(),
+            sim: self.sim.clone(),
         };
         for patient in &patients {
             for &seed in &g.seeds {
@@ -388,8 +402,10 @@ pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
 pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     let catalog = Catalog::embedded();
     let cache = t.sweep_dir.join("cache");
-    let data_dir = cache.join(format!("data-{}", data_key(&t.patient, t.seed, t.samples)));
-    cached(&data_dir, |dir| crate::train::generate_demonstrator_data(&catalog, &t.patient, t.samples, t.seed, dir))?;
+    let data_dir = cache.join(format!("data-{}", data_key(&t.patient, t.seed, t.samples, &t.sim)));
+    cached(&data_dir, |dir| {
+        crate::train::generate_demonstrator_data_with(&catalog, &t.patient, t.samples, t.seed, t.sim.clone(), dir)
+    })?;
     let data = load_data(&data_dir, &t.patient)?;
     let eval_seed = EVAL_SEED_OFFSET + t.seed;
     let mut wall = [0.0; 3];
@@ -574,6 +590,13 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
         "cov_pct",
         "mean_bg_mg_dl",
         "mean_basal_u_per_min",
+        "post_meal_tir_pct",
+        "pre_meal_basal_u_per_min",
+        "post_meal_basal_u_per_min",
+        "compressions",
+        "post_compression_basal_u_per_min",
+        "post_compression_cov_pct",
+        "compression_lows_p",
         "reward_model_s",
         "tune_s",
         "evaluate_s",
@@ -605,6 +628,13 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
             r.summary.cov_pct.to_string(),
             r.summary.mean_bg_mg_dl.to_string(),
             r.summary.mean_basal_u_per_min.to_string(),
+            opt(r.summary.case.post_meal_tir_pct.map(|v| v.to_string())),
+            opt(r.summary.case.pre_meal_basal_u_per_min.map(|v| v.to_string())),
+            opt(r.summary.case.post_meal_basal_u_per_min.map(|v| v.to_string())),
+            r.summary.case.compressions.to_string(),
+            opt(r.summary.case.post_compression_basal_u_per_min.map(|v| v.to_string())),
+            opt(r.summary.case.post_compression_cov_pct.map(|v| v.to_string())),
+            t.sim.compression_lows.probability_per_step.to_string(),
             r.wall_s[0].to_string(),
             r.wall_s[1].to_string(),
             r.wall_s[2].to_string(),
@@ -612,7 +642,15 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
     }
     let csv_bytes = w.into_inner().context("writing trials.csv")?;
     sim_server::dataset::write_atomically(&out.join("trials.csv"), &csv_bytes)?;
-    sim_server::dataset::write_atomically(&out.join("report.md"), markdown_report(&rows).as_bytes())?;
+    let mut md = markdown_report(&rows);
+    let figs = figures(&rows, out)?;
+    if !figs.is_empty() {
+        md.push_str("## Figures\n\n");
+        for (file, caption) in figs {
+            md.push_str(&format!("![{caption}]({file})\n\n{caption}.\n\n"));
+        }
+    }
+    sim_server::dataset::write_atomically(&out.join("report.md"), md.as_bytes())?;
     Ok(rows)
 }
 
@@ -626,13 +664,27 @@ const PAPER_BG_TARGETS: [(f64, f64, f64); 6] = [
     (200.0, -35_940.0, -34_190.0),
 ];
 
-/// `n | reward | TIR | TBR | CoV | mean BG` cells: medians over `sel`.
+/// The median reward of `sel`, with the range over its trials (patients, seeds) when
+/// there are several.
+fn reward_cell(sel: &[&ResultRow]) -> String {
+    let v: Vec<f64> = sel.iter().map(|r| r.summary.reward_median).collect();
+    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let m = median(v);
+    if sel.len() > 1 {
+        format!("{m:.0} ({lo:.0} … {hi:.0})")
+    } else {
+        format!("{m:.0}")
+    }
+}
+
+/// `n | reward | TIR | TBR | CoV | mean BG` cells: medians over `sel` (the reward with its
+/// range over trials).
 fn metric_cells(sel: &[&ResultRow]) -> String {
     let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
     format!(
-        "{} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1}",
+        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1}",
         sel.len(),
-        m(|r| r.summary.reward_median),
+        reward_cell(sel),
         m(|r| r.summary.tir_pct),
         m(|r| r.summary.tbr_pct),
         m(|r| r.summary.cov_pct),
@@ -642,7 +694,7 @@ fn metric_cells(sel: &[&ResultRow]) -> String {
 
 fn markdown_report(rows: &[ResultRow]) -> String {
     use std::fmt::Write as _;
-    let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials.\n\n");
+    let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials; with several trials the reward's range over them (patients × seeds) follows in brackets.\n\n");
     // Per preference and λ.
     let mut prefs: Vec<String> = rows.iter().filter_map(|r| r.trial.preference.clone()).collect();
     prefs.sort();
@@ -748,11 +800,205 @@ fn markdown_report(rows: &[ResultRow]) -> String {
         );
     }
     s.push_str(&goals_table(rows));
+    s.push_str(&case_tables(rows));
     if !table.is_empty() {
         s.push_str("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ that achieve it, the one with the best median reward is shown (otherwise the λ whose mean BG is closest).\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|\n");
         s.push_str(&table);
     }
     s
+}
+
+/// The case studies (paper §"Case studies", SPEC §8): without feedback (λ = 0, π_priori)
+/// against with feedback (the λ > 0 with the best median reward), each metric the median
+/// over trials of the trials' medians over episodes.
+fn case_tables(rows: &[ResultRow]) -> String {
+    use std::fmt::Write as _;
+    type Col = (&'static str, fn(&ResultRow) -> Option<f64>, &'static str, &'static str, usize);
+    let meal: [Col; 4] = [
+        ("post-meal TIR % (2 h)", |r| r.summary.case.post_meal_tir_pct, "33.2", "44.2", 1),
+        ("basal 2 h before meals, U/min", |r| r.summary.case.pre_meal_basal_u_per_min, "–", "–", 4),
+        ("basal 2 h after meals, U/min", |r| r.summary.case.post_meal_basal_u_per_min, "–", "–", 4),
+        ("reward", |r| Some(r.summary.reward_median), "−25,470", "−21,510", 0),
+    ];
+    let comp: [Col; 3] = [
+        (
+            "basal 1 h after a compression low, U/min",
+            |r| r.summary.case.post_compression_basal_u_per_min,
+            "0.024",
+            "0.032",
+            4,
+        ),
+        ("CoV % in the 8 h after", |r| r.summary.case.post_compression_cov_pct, "32.7", "31.1", 1),
+        ("reward", |r| Some(r.summary.reward_median), "−23,300", "−22,210", 0),
+    ];
+    let mut s = String::new();
+    for (names, title, cols) in [
+        (&MEAL_NAMES[..], "Case study 1: meal pre-emption", &meal[..]),
+        (&COMPRESSION_NAMES[..], "Case study 2: compression lows", &comp[..]),
+    ] {
+        let Some((l, without, with)) = case_split(rows, names) else { continue };
+        let sel: Vec<&ResultRow> = without.iter().chain(&with).copied().collect();
+        let cell = |v: &[&ResultRow], f: fn(&ResultRow) -> Option<f64>, digits: usize| {
+            let xs: Vec<f64> = v.iter().filter_map(|r| f(r)).collect();
+            if xs.is_empty() {
+                "–".to_owned()
+            } else {
+                format!("{:.*}", digits, median(xs))
+            }
+        };
+        let events: usize = sel.iter().map(|r| r.summary.case.meals.max(r.summary.case.compressions)).sum();
+        let _ = writeln!(
+            s,
+            "## {title}\n\nWithout feedback: λ = 0 (π_priori); with feedback: λ = {l} (the λ > 0 with the best median reward). n = {} and {} trials; {events} events in all.\n\n| metric | without (ours) | with (ours) | without (paper) | with (paper) |\n|---|---|---|---|---|",
+            without.len(),
+            with.len()
+        );
+        for &(name, f, paper_without, paper_with, digits) in cols {
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {} | {paper_without} | {paper_with} |",
+                cell(&without, f, digits),
+                cell(&with, f, digits)
+            );
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The case-study trials of preferences `names`: (the chosen λ, the trials without
+/// feedback (λ = 0), the trials with it (the λ > 0 with the best median reward)).
+fn case_split<'a>(rows: &'a [ResultRow], names: &[&str]) -> Option<(f64, Vec<&'a ResultRow>, Vec<&'a ResultRow>)> {
+    let sel: Vec<&ResultRow> =
+        rows.iter().filter(|r| r.trial.preference.as_deref().is_some_and(|p| names.contains(&p))).collect();
+    let without: Vec<&ResultRow> = sel.iter().copied().filter(|r| r.trial.lambda == Some(0.0)).collect();
+    let mut lambdas: Vec<f64> = sel.iter().filter_map(|r| r.trial.lambda).filter(|&l| l > 0.0).collect();
+    lambdas.sort_by(f64::total_cmp);
+    lambdas.dedup();
+    let at = |l: f64| sel.iter().copied().filter(|r| r.trial.lambda == Some(l)).collect::<Vec<_>>();
+    let best = lambdas
+        .iter()
+        .map(|&l| (l, median(at(l).iter().map(|r| r.summary.reward_median).collect())))
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    match best {
+        Some((l, _)) if !without.is_empty() => Some((l, without, at(l))),
+        _ => None,
+    }
+}
+
+const MEAL_NAMES: [&str; 2] = ["meal", "mealpreemption"];
+const COMPRESSION_NAMES: [&str; 2] = ["compression", "compressionlows"];
+
+/// Writes the report's PNG figures into `out`; returns their file names.
+fn figures(rows: &[ResultRow], out: &Path) -> anyhow::Result<Vec<(String, String)>> {
+    use crate::plots::{profiles, robustness, Curve, Profile};
+    let mut made = Vec::new();
+    let paint: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.kind == TrialKind::Paint).collect();
+    let pid144: Vec<f64> =
+        rows.iter().filter(|r| r.trial.pid_target == Some(144.0)).map(|r| r.summary.reward_median).collect();
+    let reference = (!pid144.is_empty()).then(|| ("PID, target 144", median(pid144)));
+    type Factor = fn(&Trial) -> f64;
+    let factors: [(&str, &str, &str, Factor, bool); 3] = [
+        (
+            "robustness-label-count.png",
+            "Robustness: label count",
+            "labelled samples (log scale)",
+            |t| t.label_count.unwrap_or(0) as f64,
+            true,
+        ),
+        (
+            "robustness-negated.png",
+            "Robustness: negated labels",
+            "fraction of labels negated",
+            |t| t.negated.unwrap_or(0.0),
+            false,
+        ),
+        (
+            "robustness-noise.png",
+            "Robustness: label noise",
+            "label noise, × the labels' SD",
+            |t| t.noise.unwrap_or(0.0),
+            false,
+        ),
+    ];
+    for (file, title, x_label, factor, log_x) in factors {
+        // one curve per preference, λ and values of the other two factors
+        let mut groups: Vec<(String, Vec<&ResultRow>)> = Vec::new();
+        for r in &paint {
+            let t = &r.trial;
+            let others: Vec<String> =
+                factors.iter().filter(|f| f.0 != file).map(|f| (f.3)(t)).map(|v| format!("{v}")).collect();
+            let name = format!(
+                "{} λ={} ({})",
+                t.preference.as_deref().unwrap_or("?"),
+                t.lambda.unwrap_or(0.0),
+                others.join(", ")
+            );
+            match groups.iter_mut().find(|g| g.0 == name) {
+                Some(g) => g.1.push(r),
+                None => groups.push((name, vec![r])),
+            }
+        }
+        let curves: Vec<Curve> = groups
+            .into_iter()
+            .filter_map(|(name, sel)| {
+                let mut xs: Vec<f64> = sel.iter().map(|r| factor(&r.trial)).collect();
+                xs.sort_by(f64::total_cmp);
+                xs.dedup();
+                (xs.len() > 1).then(|| Curve {
+                    name,
+                    points: xs
+                        .iter()
+                        .map(|&x| {
+                            let v: Vec<f64> =
+                                sel.iter().filter(|r| factor(&r.trial) == x).map(|r| r.summary.reward_median).collect();
+                            let (lo, hi) =
+                                v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| (a.min(y), b.max(y)));
+                            (x, median(v), lo, hi)
+                        })
+                        .collect(),
+                })
+            })
+            .collect();
+        if !curves.is_empty() {
+            robustness(&out.join(file), title, x_label, &curves, reference, log_x)?;
+            made.push((
+                file.to_owned(),
+                format!("{title}: median reward over trials, bars from the lowest to the highest trial"),
+            ));
+        }
+    }
+    for (names, file, title, event) in [
+        (&MEAL_NAMES[..], "case-meal.png", "Case study 1: around meals", "meal's start"),
+        (&COMPRESSION_NAMES[..], "case-compression.png", "Case study 2: around compression lows", "compression low"),
+    ] {
+        let Some((l, without, with)) = case_split(rows, names) else { continue };
+        fn pick<'a>(r: &&'a ResultRow, meal: bool) -> Option<&'a crate::evaluate::EventProfile> {
+            if meal {
+                r.summary.case.meal_profile.as_ref()
+            } else {
+                r.summary.case.compression_profile.as_ref()
+            }
+        }
+        let meal = file == "case-meal.png";
+        let profile = |sel: &[&ResultRow], name: String| {
+            crate::evaluate::pool_profiles(sel.iter().filter_map(|r| pick(r, meal))).map(|p| Profile {
+                name,
+                cgm: p.mean_se(false),
+                basal: p.mean_se(true),
+            })
+        };
+        let ps: Vec<Profile> =
+            [profile(&without, "without feedback (λ = 0)".into()), profile(&with, format!("with feedback (λ = {l})"))]
+                .into_iter()
+                .flatten()
+                .collect();
+        if !ps.is_empty() {
+            profiles(&out.join(file), title, event, &ps)?;
+            made.push((file.to_owned(), format!("{title}: mean CGM and basal over events, shaded ± standard error")));
+        }
+    }
+    Ok(made)
 }
 
 /// The paper's common goals (SPEC §8): PID reward and PAINT reward per goal.
@@ -846,6 +1092,83 @@ mod tests {
     const GRID: &str = "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"target120\"]\nlambdas = [0, 1, 2.5]\nlabel_counts = [1000, 10000]\npid_targets = [120, 140]\n";
 
     #[test]
+    fn the_repository_sweep_files_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sweeps");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).expect("sweeps/") {
+            let path = e.expect("entry").path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                SweepFile::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 8, "{n} sweep files");
+        let lows = SweepFile::load(&dir.join("case-compression.toml")).expect("load");
+        let t = &lows.expand(Path::new("."), Profile::Quick)[0];
+        assert_eq!(t.sim.compression_lows.probability_per_step, 0.02, "the data and evaluation see compression lows");
+    }
+
+    /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
+    #[test]
+    fn report_tables_and_figures_from_rows() {
+        use crate::evaluate::{CaseMetrics, EventProfile, PolicySummary};
+        let file: SweepFile = toml::from_str(
+            "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
+        )
+        .expect("toml");
+        let dir = tempfile::tempdir().expect("tmp");
+        let trials = file.expand(dir.path(), Profile::Quick);
+        let profile =
+            |lift: f64| EventProfile::of(&[50, 150], -40, 100, &vec![120.0 + lift; 300], &vec![0.02 + lift / 1e4; 300]);
+        let mut text = String::new();
+        for t in &trials {
+            let lambda = t.lambda.unwrap_or(0.0);
+            let reward = -30_000.0 + 1_000.0 * lambda + t.label_count.unwrap_or(0) as f64 + 10.0 * t.seed as f64;
+            let summary = PolicySummary {
+                policy: "paint".into(),
+                episodes: 5,
+                failures: 0,
+                reward_median: reward,
+                reward_min: reward,
+                reward_max: reward,
+                tir_pct: 90.0,
+                tbr_pct: 1.0,
+                tar_pct: 9.0,
+                cov_pct: 30.0,
+                mean_bg_mg_dl: 140.0,
+                mean_basal_u_per_min: 0.02,
+                case: CaseMetrics {
+                    meals: 2,
+                    post_meal_tir_pct: Some(30.0 + 4.0 * lambda),
+                    meal_profile: profile(lambda),
+                    ..Default::default()
+                },
+            };
+            let row = ResultRow { trial: t.clone(), summary, wall_s: [1.0, 2.0, 3.0] };
+            text.push_str(&serde_json::to_string(&row).expect("json"));
+            text.push('\n');
+        }
+        std::fs::write(dir.path().join(RESULTS_FILE), &text).expect("results");
+        let out = dir.path().join("report");
+        let rows = report(&[dir.path().to_path_buf()], &out).expect("report");
+        assert_eq!(rows.len(), trials.len());
+        let md = std::fs::read_to_string(out.join("report.md")).expect("md");
+        // the range over the two seeds, the case table with the paper's numbers, the figures
+        assert!(md.contains("| 2 | -29745 (-29750 … -29740) |"), "{md}");
+        assert!(md.contains("## Case study 1: meal pre-emption") && md.contains("λ = 2.5"), "{md}");
+        assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 40.0 | 33.2 | 44.2 |"), "{md}");
+        for f in ["robustness-label-count.png", "case-meal.png"] {
+            assert!(md.contains(&format!("]({f})")), "{f} linked");
+            assert_eq!(&std::fs::read(out.join(f)).expect("png")[1..4], b"PNG");
+        }
+        assert!(!out.join("robustness-noise.png").exists(), "no curve where nothing varies");
+        // rows of an earlier build (no case metrics) still read
+        let old = text.lines().next().expect("row").replace(",\"meals\":2", "");
+        let old: ResultRow = serde_json::from_str(&old).expect("older row");
+        assert_eq!(old.summary.case.meals, 0);
+    }
+
+    #[test]
     fn grid_expansion_and_stable_ids() {
         let s = sweep(GRID).expect("sweep");
         let trials = s.expand(Path::new("/x"), Profile::Quick);
@@ -882,7 +1205,16 @@ mod tests {
         let seed = Trial { seed: 9, ..t.clone() };
         assert_ne!(prior_key(&seed), prior_key(&t));
         assert_ne!(reward_key(&seed), reward_key(&t));
-        assert_ne!(data_key("adult#003", 0, 100), data_key("adult#003", 0, 101));
+        let d = SimConfig::default();
+        assert_ne!(data_key("adult#003", 0, 100, &d), data_key("adult#003", 0, 101, &d));
+        // compression lows in the data change the data, hence both, and the trial's id
+        let mut lows = t.clone();
+        lows.sim.compression_lows.probability_per_step = 0.02;
+        assert_ne!(prior_key(&lows), prior_key(&t));
+        assert_ne!(reward_key(&lows), reward_key(&t));
+        assert_ne!(hash_of(&lows), hash_of(&t));
+        // the default config is left out of the trial file, so earlier sweeps keep their ids
+        assert!(!serde_json::to_string(&t).expect("json").contains("compression_lows"));
     }
 
     #[test]

@@ -120,6 +120,18 @@ pub fn generate_demonstrator_data(
     seed: u64,
     dir: &Path,
 ) -> anyhow::Result<()> {
+    generate_demonstrator_data_with(catalog, patient, samples, seed, sim_server::SimConfig::default(), dir)
+}
+
+/// [`generate_demonstrator_data`] under another simulation config (e.g. compression lows on).
+pub fn generate_demonstrator_data_with(
+    catalog: &sim_server::Catalog,
+    patient: &str,
+    samples: u64,
+    seed: u64,
+    config: sim_server::SimConfig,
+    dir: &Path,
+) -> anyhow::Result<()> {
     let request = sim_server::generate::GenerateRequest {
         patients: catalog.select(patient)?,
         copies: 1,
@@ -127,7 +139,7 @@ pub fn generate_demonstrator_data(
         seed,
         out_dir: dir.to_path_buf(),
         overwrite: true,
-        config: sim_server::SimConfig::default(),
+        config,
     };
     sim_server::generate::generate(catalog, &request, &|_| {})?;
     Ok(())

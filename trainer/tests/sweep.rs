@@ -39,7 +39,7 @@ patience = 1
 /// trials.csv without the wall-time columns.
 fn table(report: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(report.join("trials.csv")).expect("trials.csv");
-    text.lines().map(|l| l.split(',').take(23).collect::<Vec<_>>().join(",")).collect()
+    text.lines().map(|l| l.split(',').take(30).collect::<Vec<_>>().join(",")).collect()
 }
 
 fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
