@@ -438,14 +438,22 @@ pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
                 train_reward(&data, &labels.rows, &labels.values, &t.train, t.seed, &source, dir).map(|_| ())
             })?;
             wall[0] = clock.elapsed().as_secs_f64();
-            let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
-            let clock = Instant::now();
-            let tuned = t.sweep_dir.join("trials").join(format!("{}-tuned", t.id));
-            tune(&data, &prior_dir, &rewards, t.lambda.unwrap_or(0.0), &t.train, t.seed, &tuned)?;
-            wall[1] = clock.elapsed().as_secs_f64();
+            let lambda = t.lambda.unwrap_or(0.0);
+            // λ = 0 gives π_priori's actor back bit for bit (tested in td3bc and the
+            // pipeline test), so its trial evaluates π_priori without tuning
+            let policy_dir = if lambda == 0.0 {
+                prior_dir
+            } else {
+                let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
+                let clock = Instant::now();
+                let tuned = t.sweep_dir.join("trials").join(format!("{}-tuned", t.id));
+                tune(&data, &prior_dir, &rewards, lambda, &t.train, t.seed, &tuned)?;
+                wall[1] = clock.elapsed().as_secs_f64();
+                tuned
+            };
             EvalPolicy::Checkpoint {
                 name: "paint".into(),
-                checkpoint: Arc::new(controller::checkpoint::Checkpoint::load(&tuned)?),
+                checkpoint: Arc::new(controller::checkpoint::Checkpoint::load(&policy_dir)?),
             }
         }
     };

@@ -73,6 +73,19 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
         md_a.contains("## Preference tir2") && md_a.contains("## PID benchmark") && md_a.contains("## BG targets"),
         "{md_a}"
     );
+    // λ = 0 trials evaluate π_priori itself: no tuning time
+    let csv = std::fs::read_to_string(tmp.path().join("ra/trials.csv")).expect("trials.csv");
+    let header: Vec<&str> = csv.lines().next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect("column");
+    let (lambda, tune_s) = (col("lambda"), col("tune_s"));
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[lambda] == "0" {
+            assert_eq!(f[tune_s], "0", "{line}");
+        } else if f[lambda] == "1" {
+            assert_ne!(f[tune_s], "0", "{line}");
+        }
+    }
     // a rerun has nothing left to do
     let o = ok(&Command::new(trainer())
         .arg("sweep")

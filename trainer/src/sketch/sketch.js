@@ -11,7 +11,7 @@ const S = {
   data: null, n: 0, labels: null,
   t0: 0, t1: DAY,
   tool: "draw", stroke: null, pan: null,
-  undo: [], redo: [],
+  undo: [], redo: [], labelsVersion: 0,
   queue: [], sending: false, failed: null, saved: 0,
   cursor: null,
 };
@@ -23,6 +23,8 @@ const canvases = ["cgm", "insulin", "reward", "overview"].map($);
 function width(c) { return c.clientWidth; }
 function plotW(c) { return width(c) - PAD_L - PAD_R; }
 function xOf(c, t) { return PAD_L + (t - S.t0) / (S.t1 - S.t0) * plotW(c); }
+// the same mapping with the canvas width read once (reading clientWidth per sample is slow)
+function xMap(c) { const t0 = S.t0, k = plotW(c) / (S.t1 - S.t0); return (t) => PAD_L + (t - t0) * k; }
 function tOf(c, x) { return S.t0 + (x - PAD_L) / plotW(c) * (S.t1 - S.t0); }
 function laneTop() { return 8; }
 function laneH(c) { return c.clientHeight - 16; }
@@ -94,14 +96,14 @@ function series(c, g, value, y, color, lineWidth) {
   const m = S.data.minute, stepMin = S.data.step_min;
   const i0 = Math.max(0, lowerBound(S.t0) - 1), i1 = Math.min(S.n, lowerBound(S.t1) + 1);
   g.strokeStyle = color; g.lineWidth = lineWidth || 1.5;
-  const perPx = (i1 - i0) / Math.max(1, plotW(c));
+  const perPx = (i1 - i0) / Math.max(1, plotW(c)), X = xMap(c);
   g.beginPath();
   if (perPx <= 2) {
     let pen = false, prevT = -Infinity;
     for (let i = i0; i < i1; i++) {
       const v = value(i);
       if (v === null || Number.isNaN(v)) { pen = false; continue; }
-      const x = xOf(c, m[i]), yy = y(v);
+      const x = X(m[i]), yy = y(v);
       if (!pen || m[i] - prevT > 2.5 * stepMin) g.moveTo(x, yy); else g.lineTo(x, yy);
       pen = true; prevT = m[i];
     }
@@ -111,7 +113,7 @@ function series(c, g, value, y, color, lineWidth) {
     for (let i = i0; i < i1; i++) {
       const v = value(i);
       if (v === null || Number.isNaN(v)) continue;
-      const x = Math.floor(xOf(c, m[i]));
+      const x = Math.floor(X(m[i]));
       if (x !== px) { flush(); px = x; lo = hi = v; has = true; } else { lo = Math.min(lo, v); hi = Math.max(hi, v); }
     }
     flush();
@@ -133,10 +135,11 @@ function drawCgm() {
   // carbs: triangles at the top, grams when there is room
   const i0 = lowerBound(S.t0), i1 = lowerBound(S.t1), showText = S.t1 - S.t0 <= 3 * DAY;
   g.fillStyle = "#d98200";
+  const X = xMap(c);
   for (let i = i0; i < i1; i++) {
     const carbs = S.data.carbs_g[i];
     if (!(carbs > 0)) continue;
-    const x = xOf(c, S.data.minute[i]);
+    const x = X(S.data.minute[i]);
     g.beginPath(); g.moveTo(x, 12); g.lineTo(x - 4, 3); g.lineTo(x + 4, 3); g.closePath(); g.fill();
     if (showText) g.fillText(Math.round(carbs) + " g", x + 5, 11);
   }
@@ -158,10 +161,11 @@ function drawInsulin() {
   g.fillText(bmax.toFixed(1), 6, 16); g.fillText("0", 6, y(0) + 3);
   g.fillText(bolusMax.toFixed(1) + " U", width(c) - PAD_R - 40, 10);
   g.fillStyle = "rgba(120, 60, 160, 0.75)";
+  const X = xMap(c);
   for (let i = i0; i < i1; i++) {
     const u = S.data.bolus_u[i];
     if (!(u > 0)) continue;
-    const x = xOf(c, S.data.minute[i]), bh = u / bolusMax * (h - 26);
+    const x = X(S.data.minute[i]), bh = u / bolusMax * (h - 26);
     g.fillRect(x - 1.5, y(0) - bh, 3, bh);
   }
   series(c, g, (i) => S.data.basal_u_per_h[i], y, "#2a8a57", 1.5);
@@ -175,32 +179,49 @@ function drawReward() {
   g.fillStyle = "#777"; g.font = "10px system-ui";
   for (const v of [1, 0.5, 0, -0.5, -1]) g.fillText((v > 0 ? "+" : "") + v, 8, yOfV(c, v) + 3);
   g.strokeStyle = "#c8ccd4"; g.beginPath(); g.moveTo(PAD_L, yOfV(c, 0) + 0.5); g.lineTo(width(c) - PAD_R, yOfV(c, 0) + 0.5); g.stroke();
-  series(c, g, (i) => S.labels[i], (v) => yOfV(c, v), "#d6336c", 2);
+  const lh = laneH(c);
+  series(c, g, (i) => S.labels[i], (v) => laneTop() + (1 - v) / 2 * lh, "#d6336c", 2);
   cursorLine(c, g);
 }
 
+// The overview's CGM columns are drawn once per canvas size into an offscreen canvas; the
+// labelled stretches are recomputed only when the labels change.
 function drawOverview() {
-  const c = $("overview"), g = prepare(c), h = c.clientHeight;
+  const c = $("overview"), g = prepare(c), w = c.clientWidth, h = c.clientHeight;
   const m = S.data.minute, a = m[0], b = m[S.n - 1] + S.data.step_min;
   const X = (t) => PAD_L + (t - a) / (b - a) * plotW(c);
-  const y = (v) => 4 + (1 - (clamp(v, G_MIN, G_MAX) - G_MIN) / (G_MAX - G_MIN)) * (h - 14);
-  g.fillStyle = "#e3f4e6"; g.fillRect(PAD_L, y(180), plotW(c), y(70) - y(180));
-  const cols = new Map();
-  for (let i = 0; i < S.n; i++) {
-    const v = S.data.cgm[i]; if (v === null) continue;
-    const x = Math.floor(X(m[i])), e = cols.get(x);
-    if (e) { e[0] = Math.min(e[0], v); e[1] = Math.max(e[1], v); } else cols.set(x, [v, v]);
+  const key = c.width + "x" + c.height;
+  if (!S.ov || S.ov.key !== key) {
+    const off = document.createElement("canvas");
+    off.width = c.width; off.height = c.height;
+    const o = off.getContext("2d"), dpr = c.width / Math.max(1, w);
+    o.setTransform(dpr, 0, 0, dpr, 0, 0);
+    const y = (v) => 4 + (1 - (clamp(v, G_MIN, G_MAX) - G_MIN) / (G_MAX - G_MIN)) * (h - 14);
+    o.fillStyle = "#e3f4e6"; o.fillRect(PAD_L, y(180), plotW(c), y(70) - y(180));
+    const lo = new Float32Array(w + 1).fill(Infinity), hi = new Float32Array(w + 1).fill(-Infinity);
+    for (let i = 0; i < S.n; i++) {
+      const v = S.data.cgm[i]; if (v === null) continue;
+      const x = clamp(Math.floor(X(m[i])), 0, w);
+      if (v < lo[x]) lo[x] = v;
+      if (v > hi[x]) hi[x] = v;
+    }
+    o.strokeStyle = "#7f97c4"; o.beginPath();
+    for (let x = 0; x <= w; x++) if (lo[x] <= hi[x]) { o.moveTo(x + 0.5, y(hi[x])); o.lineTo(x + 0.5, y(lo[x]) + 0.5); }
+    o.stroke();
+    S.ov = { key, img: off };
   }
-  g.strokeStyle = "#7f97c4"; g.beginPath();
-  for (const [x, [lo, hi]] of cols) { g.moveTo(x + 0.5, y(hi)); g.lineTo(x + 0.5, y(lo) + 0.5); }
-  g.stroke();
+  g.drawImage(S.ov.img, 0, 0, w, h);
+  if (S.ovRunsVersion !== S.labelsVersion) {
+    S.ovRuns = []; let run = -1;
+    for (let i = 0; i <= S.n; i++) {
+      const labelled = i < S.n && !Number.isNaN(S.labels[i]);
+      if (labelled && run < 0) run = i;
+      if (!labelled && run >= 0) { S.ovRuns.push([run, i - 1]); run = -1; }
+    }
+    S.ovRunsVersion = S.labelsVersion;
+  }
   g.fillStyle = "#3a6df0";
-  let run = -1;
-  for (let i = 0; i <= S.n; i++) {
-    const labelled = i < S.n && !Number.isNaN(S.labels[i]);
-    if (labelled && run < 0) run = i;
-    if (!labelled && run >= 0) { const x0 = X(m[run]), x1 = X(m[i - 1] + S.data.step_min); g.fillRect(x0, h - 6, Math.max(1, x1 - x0), 5); run = -1; }
-  }
+  for (const [i0, i1] of S.ovRuns) { const x0 = X(m[i0]), x1 = X(m[i1] + S.data.step_min); g.fillRect(x0, h - 6, Math.max(1, x1 - x0), 5); }
   g.strokeStyle = "#222"; g.lineWidth = 1.5;
   g.strokeRect(X(S.t0), 1, Math.max(2, X(S.t1) - X(S.t0)), h - 2);
 }
@@ -254,6 +275,7 @@ function strokeTo(c, x, y) {
     if (!st.before.has(i)) st.before.set(i, S.labels[i]);
     S.labels[i] = value;
   }
+  S.labelsVersion++;
   st.last = { t, v };
   redraw();
 }
@@ -273,6 +295,7 @@ function finishStroke() {
 
 function applyEdit(start, values) {
   for (let k = 0; k < values.length; k++) S.labels[start + k] = values[k];
+  S.labelsVersion++;
   send(start, values);
   redraw();
 }
