@@ -840,9 +840,12 @@ fn case_tables(rows: &[ResultRow]) -> String {
         ("reward", |r| Some(r.summary.reward_median), "−23,300", "−22,210", 0),
     ];
     let mut s = String::new();
-    for (names, title, cols) in [
-        (&MEAL_NAMES[..], "Case study 1: meal pre-emption", &meal[..]),
-        (&COMPRESSION_NAMES[..], "Case study 2: compression lows", &comp[..]),
+    type Events = fn(&ResultRow) -> usize;
+    let meals: Events = |r| r.summary.case.meals;
+    let compressions: Events = |r| r.summary.case.compressions;
+    for (names, title, cols, events, what) in [
+        (&MEAL_NAMES[..], "Case study 1: meal pre-emption", &meal[..], meals, "meals"),
+        (&COMPRESSION_NAMES[..], "Case study 2: compression lows", &comp[..], compressions, "compression lows"),
     ] {
         let Some((l, without, with)) = case_split(rows, names) else { continue };
         let sel: Vec<&ResultRow> = without.iter().chain(&with).copied().collect();
@@ -854,10 +857,10 @@ fn case_tables(rows: &[ResultRow]) -> String {
                 format!("{:.*}", digits, median(xs))
             }
         };
-        let events: usize = sel.iter().map(|r| r.summary.case.meals.max(r.summary.case.compressions)).sum();
+        let events: usize = sel.iter().map(|r| events(r)).sum();
         let _ = writeln!(
             s,
-            "## {title}\n\nWithout feedback: λ = 0 (π_priori); with feedback: λ = {l} (the λ > 0 with the best median reward). n = {} and {} trials; {events} events in all.\n\n| metric | without (ours) | with (ours) | without (paper) | with (paper) |\n|---|---|---|---|---|",
+            "## {title}\n\nWithout feedback: λ = 0 (π_priori); with feedback: λ = {l} (the λ > 0 with the best median reward). n = {} and {} trials; {events} {what} in their evaluation episodes.\n\n| metric | without (ours) | with (ours) | without (paper) | with (paper) |\n|---|---|---|---|---|",
             without.len(),
             with.len()
         );
