@@ -238,12 +238,6 @@ pub fn case_metrics(cgm: &[f64], basal: &[f64], carbs: &[f64]) -> CaseMetrics {
     let jump: Vec<bool> = (0..n).map(|t| t > 0 && (cgm[t] - cgm[t - 1]).abs() > JUMP_MG_DL).collect();
     let onsets: Vec<usize> =
         (0..n).filter(|&t| jump[t] && !jump[t.saturating_sub(COMPRESSION_GAP)..t].iter().any(|&j| j)).collect();
-    let cov = |r: std::ops::Range<usize>| {
-        let g = &cgm[r];
-        let m = g.iter().sum::<f64>() / g.len() as f64;
-        let var = g.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / g.len() as f64;
-        100.0 * var.sqrt() / m
-    };
     CaseMetrics {
         meals: meals.len(),
         post_meal_tir_pct: mean(post_meal.iter().map(|&t| if (70.0..=180.0).contains(&cgm[t]) { 100.0 } else { 0.0 })),
@@ -253,7 +247,9 @@ pub fn case_metrics(cgm: &[f64], basal: &[f64], carbs: &[f64]) -> CaseMetrics {
         post_compression_basal_u_per_min: mean(
             onsets.iter().flat_map(|&t| after(t, POST_COMPRESSION_DOSE)).map(|t| basal[t]),
         ),
-        post_compression_cov_pct: mean(onsets.iter().map(|&t| cov(after(t, POST_COMPRESSION_COV)))),
+        post_compression_cov_pct: mean(
+            onsets.iter().filter_map(|&t| glycemic_metrics(&cgm[after(t, POST_COMPRESSION_COV)])).map(|m| m.cov_pct),
+        ),
         meal_profile: EventProfile::of(&meals, -(PRE_MEAL as i32), PRE_MEAL + 60, cgm, basal),
         compression_profile: EventProfile::of(
             &onsets,

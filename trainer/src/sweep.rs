@@ -672,11 +672,16 @@ const PAPER_BG_TARGETS: [(f64, f64, f64); 6] = [
     (200.0, -35_940.0, -34_190.0),
 ];
 
+/// The lowest and highest of `v`.
+fn lowest_highest(v: &[f64]) -> (f64, f64) {
+    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)))
+}
+
 /// The median reward of `sel`, with the range over its trials (patients, seeds) when
 /// there are several.
 fn reward_cell(sel: &[&ResultRow]) -> String {
     let v: Vec<f64> = sel.iter().map(|r| r.summary.reward_median).collect();
-    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = lowest_highest(&v);
     let m = median(v);
     if sel.len() > 1 {
         format!("{m:.0} ({lo:.0} … {hi:.0})")
@@ -963,8 +968,7 @@ fn figures(rows: &[ResultRow], out: &Path) -> anyhow::Result<Vec<(String, String
                         .map(|&x| {
                             let v: Vec<f64> =
                                 sel.iter().filter(|r| factor(&r.trial) == x).map(|r| r.summary.reward_median).collect();
-                            let (lo, hi) =
-                                v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| (a.min(y), b.max(y)));
+                            let (lo, hi) = lowest_highest(&v);
                             (x, median(v), lo, hi)
                         })
                         .collect(),
