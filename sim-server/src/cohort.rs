@@ -106,18 +106,34 @@ impl Cohort {
     /// One lockstep tick: `doses[i]` for slot i (U/min). Slots whose episode ended start
     /// their next episode, so the next `observations` are ready.
     pub fn step(&mut self, doses: &[f64]) -> Result<Vec<Transition>> {
+        let mut out = vec![None; self.slots.len()];
+        self.step_into(doses, &mut out, |t| Some(*t))?;
+        Ok(out.into_iter().map(|t| t.expect("every slot stepped")).collect())
+    }
+
+    /// One lockstep tick like `step`, writing `record(&transition)` of slot i into
+    /// `out[i]` from the thread that stepped it: the IPC service writes the records
+    /// straight into the loaned shared-memory batch, with no intermediate copy.
+    pub fn step_into<R: Send>(
+        &mut self,
+        doses: &[f64],
+        out: &mut [R],
+        record: impl Fn(&Transition) -> R + Sync,
+    ) -> Result<()> {
         assert_eq!(doses.len(), self.slots.len(), "one dose per slot");
-        let step_one = |(slot, &dose): (&mut VirtualPatient, &f64)| {
+        assert_eq!(out.len(), self.slots.len(), "one record per slot");
+        let step_one = |((slot, &dose), out): ((&mut VirtualPatient, &f64), &mut R)| {
             let t = slot.step(dose)?;
+            *out = record(&t);
             slot.continue_after(&t);
-            Ok(t)
+            Ok(())
         };
         // Handing a few slots to the pool costs more than stepping them here (a
         // cross-thread wake-up per tick); the results are the same either way.
         if self.slots.len() <= SEQUENTIAL_SLOTS {
-            self.slots.iter_mut().zip(doses).map(step_one).collect()
+            self.slots.iter_mut().zip(doses).zip(out.iter_mut()).try_for_each(step_one)
         } else {
-            self.slots.par_iter_mut().zip(doses.par_iter()).map(step_one).collect()
+            self.slots.par_iter_mut().zip(doses.par_iter()).zip(out.par_iter_mut()).try_for_each(step_one)
         }
     }
 

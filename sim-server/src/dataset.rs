@@ -20,6 +20,10 @@ use crate::virtual_patient::Transition;
 
 /// Name of the sidecar file in a dataset folder.
 pub const SIDECAR: &str = "dataset.json";
+/// Write buffer per file, bytes: ~70 rows. Small enough that a cohort of thousands of
+/// slots holds tens of MB rather than GB in buffers, and rows reach the file as the run
+/// goes instead of all at the end.
+const WRITE_BUFFER: usize = 64 << 10;
 /// Version of the dataset layout; bump on any column change.
 pub const FORMAT_VERSION: u32 = 1;
 
@@ -243,7 +247,7 @@ impl CsvTransitionWriter {
         let mut w = Self {
             path: path.to_path_buf(),
             staged,
-            out: BufWriter::with_capacity(1 << 20, file),
+            out: BufWriter::with_capacity(WRITE_BUFFER, file),
             patient: patient.to_owned(),
             line: String::with_capacity(2048),
             rows: 0,

@@ -218,9 +218,10 @@ fn run(cli: Cli) -> Result<()> {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = serve(&catalog, &config)?;
             eprintln!(
-                "sim-server: {} ticks x {} patients, {} transitions in {:.2} s ({:.0}/s); {} deadline fallbacks, {} rejected dose batches, {} invalid doses, {} transition batches lost",
+                "sim-server: {} ticks x {} patients, {} transitions in {:.2} s ({:.0}/s); {} deadline fallbacks, {} rejected dose batches, {} invalid doses, {} transition batches lost, {:.3} s sending transitions (waits on a full recorder queue included)",
                 summary.ticks, summary.patients, summary.transitions_published, summary.wall_s, summary.transitions_per_s,
-                summary.deadline_fallback_ticks, summary.rejected_dose_batches, summary.invalid_doses, summary.transition_batches_lost
+                summary.deadline_fallback_ticks, summary.rejected_dose_batches, summary.invalid_doses, summary.transition_batches_lost,
+                summary.recorder_wait_s
             );
             println!("{}", serde_json::to_string(&summary)?);
         }

@@ -54,6 +54,11 @@ pub struct RunConfig {
     pub idle_timeout_s: f64,
     /// The recorder flushes its files every this many ticks.
     pub flush_every_ticks: u64,
+    /// Nice value (0-19) of the recorder's formatting threads. The recorder is buffered by
+    /// its queue and off the control loop's critical path, so where the machine has fewer
+    /// cores than busy threads the simulator and controller get the CPU first and the
+    /// recorder catches up in the gaps; 0 runs it at normal priority.
+    pub recorder_nice: i32,
 }
 
 impl Default for RunConfig {
@@ -72,6 +77,7 @@ impl Default for RunConfig {
             on_recorder_loss: RecorderLoss::Continue,
             idle_timeout_s: 30.0,
             flush_every_ticks: 480,
+            recorder_nice: 10,
         }
     }
 }
@@ -132,6 +138,9 @@ impl ServeConfig {
         {
             return bad("run.dose_deadline_ms, startup_timeout_s, recorder_timeout_ms and idle_timeout_s must be > 0");
         }
+        if !(0..=19).contains(&r.recorder_nice) {
+            return bad("run.recorder_nice must be 0 (normal priority) to 19 (lowest)");
+        }
         Ok(())
     }
 
@@ -166,6 +175,13 @@ mod tests {
         assert!(e.contains("run.name") && e.contains("run.toml"), "{e}");
         std::fs::write(&path, "[run]\nticks = \"many\"\n").expect("write");
         assert!(ServeConfig::load(&path).expect_err("bad type").to_string().contains("ticks"));
+        for nice in [-1, 20] {
+            std::fs::write(&path, format!("[run]\nrecorder_nice = {nice}\n")).expect("write");
+            let e = ServeConfig::load(&path).expect_err("nice out of range").to_string();
+            assert!(e.contains("run.recorder_nice must be 0"), "{e}");
+        }
+        std::fs::write(&path, "[run]\nrecorder_nice = 0\n").expect("write");
+        assert_eq!(ServeConfig::load(&path).expect("nice 0").run.recorder_nice, 0);
         std::fs::write(&path, "[run]\ncopies = 2\npatients = \"adult#001,child#002\"\n").expect("write");
         let slots = ServeConfig::load(&path).expect("ok").slots(&Catalog::embedded()).expect("slots");
         assert_eq!(

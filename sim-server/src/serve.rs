@@ -9,7 +9,10 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
 use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role};
-use ipc_types::{BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION};
+use ipc_types::{
+    BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION, TRANSITION_DOSE_FALLBACK,
+    TRANSITION_TRUNCATED,
+};
 use serde::Serialize;
 
 use crate::cohort::Cohort;
@@ -38,6 +41,14 @@ pub struct ServeSummary {
     pub rejected_dose_batches: u64,
     /// Single doses replaced by the scheduled basal (not finite or out of range).
     pub invalid_doses: u64,
+    /// Time spent waiting for dose batches, s (the controller's compute and both wake-ups).
+    pub dose_wait_s: f64,
+    /// Time spent stepping the cohort, s.
+    pub step_s: f64,
+    /// Time spent sending transition batches, s: normally microseconds a tick; more means
+    /// the recorder's queue was full and held the simulator up (the recorder is the
+    /// bottleneck).
+    pub recorder_wait_s: f64,
     /// Whether the run stopped early because the recorder was lost.
     pub stopped_early: bool,
     /// Wall time of the tick loop, s.
@@ -105,8 +116,18 @@ fn header(kind: BatchKind, tick: u64, cohort_size: usize) -> BatchHeader {
 }
 
 /// Runs the service until `run.ticks` ticks are done (or the recorder is lost with
-/// `on_recorder_loss = "stop"`).
+/// `on_recorder_loss = "stop"`). The tick loop runs on a thread of its own rayon pool, so
+/// each tick's parallel step starts and joins on the calling worker instead of waking a
+/// blocked thread outside the pool twice per tick.
 pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("sim-{i}"))
+        .build()
+        .map_err(|e| SimError::InvalidInput(format!("cannot start the simulator's threads: {e}")))?;
+    pool.install(|| serve_in_pool(catalog, config))
+}
+
+fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let run = &config.run;
     let patients = catalog.select(&run.patients)?;
     let mut cohort = Cohort::new(catalog, config.sim.clone(), &patients, run.copies, run.seed)?;
@@ -128,17 +149,21 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let mut summary = ServeSummary { patients: n, ..Default::default() };
     let mut controller_missing = false;
     let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
-    let start = Instant::now();
-    for tick in 0..run.ticks {
-        // 1. observations
-        let observations: Vec<ObservationRecord> = cohort.observations().iter().map(observation_record).collect();
+    let mut records = vec![TransitionRecord::default(); n];
+    let send_observations = |tick: u64, cohort: &Cohort| -> Result<Instant> {
         let mut sample = obs_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
         *sample.user_header_mut() = header(BatchKind::Data, tick, n);
-        let sample = sample.write_from_slice(&observations);
+        let slots = cohort.slots();
+        let sample = sample.write_from_fn(|i| observation_record(&slots[i].observation()));
         let sent_at = Instant::now();
         sample.send().map_err(|e| SimError::InvalidInput(format!("sending observations: {e:?}")))?;
         let _ = obs_ready.notify();
-
+        Ok(sent_at)
+    };
+    let start = Instant::now();
+    // 1. observations (of the first tick here, of the next one right after each step)
+    let mut sent_at = send_observations(0, &cohort)?;
+    for tick in 0..run.ticks {
         // 2. doses, or the scheduled basal past the deadline
         let doses = wait_for(&dose_ready, spin.next(), sent_at + deadline, || loop {
             match receive(&ch, &dose_sub) {
@@ -164,6 +189,8 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
             }
         });
         spin.record(sent_at.elapsed());
+        let stepping = Instant::now();
+        summary.dose_wait_s += stepping.duration_since(sent_at).as_secs_f64();
         let doses = match doses {
             Some(d) => {
                 round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
@@ -187,18 +214,27 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
             }
         };
 
-        // 3. step
-        let mut transitions = cohort.step(&doses)?;
-        if tick + 1 == run.ticks {
-            for t in &mut transitions {
-                t.truncated |= !t.terminated; // the data ends here
+        // 3. step, each slot's record written by the thread that stepped it into a buffer
+        //    kept across ticks (no allocation per tick)
+        let last = tick + 1 == run.ticks;
+        cohort.step_into(&doses, &mut records, |t| {
+            let mut r = transition_record(t);
+            if last && !t.terminated {
+                r.flags |= TRANSITION_TRUNCATED; // the data ends here
             }
+            r
+        })?;
+        summary.step_s += stepping.elapsed().as_secs_f64();
+        summary.invalid_doses += records.iter().filter(|r| r.flags & TRANSITION_DOSE_FALLBACK != 0).count() as u64;
+        // The next tick's observations go out before this tick's transitions, so the
+        // controller computes while the transitions are being sent.
+        if !last {
+            sent_at = send_observations(tick + 1, &cohort)?;
         }
-        summary.invalid_doses += transitions.iter().filter(|t| t.dose_fallback).count() as u64;
 
         // 4. transitions
-        let records: Vec<TransitionRecord> = transitions.iter().map(transition_record).collect();
-        let give_up = Instant::now() + recorder_timeout;
+        let sending = Instant::now();
+        let give_up = sending + recorder_timeout;
         let delivered = loop {
             let mut sample = tr_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
             *sample.user_header_mut() = header(BatchKind::Data, tick, n);
@@ -214,6 +250,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
             summary.transition_batches_resent += 1;
             std::thread::yield_now();
         };
+        summary.recorder_wait_s += sending.elapsed().as_secs_f64();
         let _ = tr_ready.notify();
         summary.ticks = tick + 1;
         summary.transitions_published += n as u64;

@@ -9,8 +9,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use ipc_types::channel::{receive, wait_for, Channels, Role};
-use ipc_types::{BatchHeader, BatchKind, MESSAGE_VERSION};
+use ipc_types::{BatchHeader, BatchKind, TransitionRecord, MESSAGE_VERSION};
+use rayon::prelude::*;
 use serde::Serialize;
+use sim_server::cohort::TransitionSink;
 use sim_server::dataset::{slot_file_name, CsvTransitionWriter, Sidecar};
 use sim_server::generate::{prepare_out_dir, DEMONSTRATOR};
 use sim_server::ipc_convert::transition_from_record;
@@ -82,6 +84,7 @@ pub fn record(
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
 
+    let pool = formatting_pool(config.run.recorder_nice)?;
     let ch = Channels::open(&config.run.name, "trainer-record", Role::Recorder)?;
     let sub = ch.transition_subscriber()?;
     let ready = ch.transitions_listener()?;
@@ -129,40 +132,82 @@ pub fn record(
             continue; // a batch of an earlier tick cannot arrive twice; ignore defensively
         }
         summary.ticks_missed += h.tick - next_tick;
-        for r in sample.payload() {
-            let t = transition_from_record(r);
-            sim_server::cohort::TransitionSink::record(&mut writers[r.slot as usize].writer, &t)?;
+        let rows = sample.payload();
+        if let Some((i, r)) = rows.iter().enumerate().find(|(i, r)| r.slot as usize != *i) {
+            break Err(anyhow::anyhow!(
+                "transition batch of tick {} holds slot {} at position {i}: the simulator's records are out of order",
+                h.tick,
+                r.slot
+            ));
         }
+        write_rows(&pool, &mut writers, rows)?;
         summary.ticks_received += 1;
         summary.transitions_received += n as u64;
         next_tick = h.tick + 1;
         if next_tick.is_multiple_of(config.run.flush_every_ticks) {
-            checkpoint(&mut writers, config, out_dir, controller, false)?;
+            checkpoint(&pool, &mut writers, config, out_dir, controller, false)?;
         }
     };
     summary.complete = outcome.is_ok()
         && summary.ticks_missed == 0
         && summary.transitions_published == Some(summary.transitions_received);
-    checkpoint(&mut writers, config, out_dir, controller, summary.complete)?;
+    checkpoint(&pool, &mut writers, config, out_dir, controller, summary.complete)?;
     for w in writers {
         w.writer.finish()?;
     }
     outcome.map(|()| summary)
 }
 
+/// Cohorts of at least this many slots are formatted on the rayon pool: one CSV row costs
+/// a few microseconds, so a large cohort's batch would otherwise keep one core busy while
+/// the other waits (the recorder is then the pipeline's bottleneck).
+const PARALLEL_SLOTS: usize = 32;
+
+/// The recorder's formatting threads, at nice `nice` (see `run.recorder_nice`). Linux
+/// keeps a nice value per thread and a new thread inherits its creator's, so only these
+/// threads are lowered, never the process that called the recorder.
+fn formatting_pool(nice: i32) -> anyhow::Result<rayon::ThreadPool> {
+    static WARNED: std::sync::Once = std::sync::Once::new();
+    rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("recorder-{i}"))
+        .start_handler(move |_| {
+            if nice > 0 {
+                if let Err(e) = rustix::process::setpriority_process(None, nice) {
+                    WARNED.call_once(|| {
+                        eprintln!("trainer: cannot lower the recorder threads' priority to nice {nice} ({e}); they run at normal priority");
+                    });
+                }
+            }
+        })
+        .build()
+        .context("starting the recorder's formatting threads")
+}
+
+/// Appends one tick's rows, `rows[i]` to slot i's file.
+fn write_rows(
+    pool: &rayon::ThreadPool,
+    writers: &mut [SlotWriter],
+    rows: &[TransitionRecord],
+) -> sim_server::Result<()> {
+    let write = |(w, r): (&mut SlotWriter, &TransitionRecord)| w.writer.record(&transition_from_record(r));
+    if writers.len() < PARALLEL_SLOTS {
+        writers.iter_mut().zip(rows).try_for_each(write)
+    } else {
+        pool.install(|| writers.par_iter_mut().zip(rows.par_iter()).try_for_each(write))
+    }
+}
+
 /// Flushes every file and rewrites the sidecar to match them.
 fn checkpoint(
+    pool: &rayon::ThreadPool,
     writers: &mut [SlotWriter],
     config: &ServeConfig,
     out_dir: &Path,
     controller: &str,
     complete: bool,
 ) -> anyhow::Result<()> {
-    let mut files = Vec::with_capacity(writers.len());
-    for w in writers.iter_mut() {
-        w.writer.flush()?;
-        files.push(w.writer.patient_file(&w.patient, w.copy, w.action_max_u_per_min));
-    }
+    pool.install(|| writers.par_iter_mut().try_for_each(|w| w.writer.flush()))?;
+    let files = writers.iter().map(|w| w.writer.patient_file(&w.patient, w.copy, w.action_max_u_per_min)).collect();
     let sidecar = Sidecar::for_run(
         format!("trainer {} record", env!("CARGO_PKG_VERSION")),
         controller,
@@ -187,4 +232,24 @@ pub fn check_complete(summary: &RecordSummary) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_formatting_threads_are_lowered() {
+        let before = rustix::process::getpriority_process(None).expect("own nice");
+        let pool = formatting_pool(before + 5).expect("pool");
+        let inside = pool.install(|| rustix::process::getpriority_process(None).expect("worker nice"));
+        assert_eq!(inside, before + 5);
+        assert_eq!(
+            rustix::process::getpriority_process(None).expect("own nice"),
+            before,
+            "the caller keeps its priority"
+        );
+        let normal = formatting_pool(0).expect("pool");
+        assert_eq!(normal.install(|| rustix::process::getpriority_process(None).expect("nice")), before);
+    }
 }
