@@ -41,7 +41,8 @@ pub struct ServeSummary {
     pub rejected_dose_batches: u64,
     /// Single doses replaced by the scheduled basal (not finite or out of range).
     pub invalid_doses: u64,
-    /// Time spent waiting for dose batches, s (the controller's compute and both wake-ups).
+    /// Time spent waiting for dose batches after the transitions were sent, s (what is
+    /// left of the controller's compute and its wake-ups).
     pub dose_wait_s: f64,
     /// Time spent stepping the cohort, s.
     pub step_s: f64,
@@ -56,7 +57,8 @@ pub struct ServeSummary {
     /// Transitions per second.
     pub transitions_per_s: f64,
     /// Observation → dose round trip (send of the observations to receipt of the valid
-    /// dose batch, controller compute included), median over the answered ticks, µs.
+    /// dose batch, controller compute included; the previous tick's transitions are sent
+    /// in between, so it is an upper bound), median over the answered ticks, µs.
     pub round_trip_p50_us: f64,
     /// The same, 99th percentile, µs.
     pub round_trip_p99_us: f64,
@@ -165,6 +167,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     let mut sent_at = send_observations(0, &cohort)?;
     for tick in 0..run.ticks {
         // 2. doses, or the scheduled basal past the deadline
+        let waiting = Instant::now();
         let doses = wait_for(&dose_ready, spin.next(), sent_at + deadline, || loop {
             match receive(&ch, &dose_sub) {
                 Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
@@ -188,9 +191,11 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
                 }
             }
         });
-        spin.record(sent_at.elapsed());
+        // The spin adapts to how long this process itself waited; the round trip counts
+        // from the send of the observations (the transitions sent meanwhile included).
+        spin.record(waiting.elapsed());
         let stepping = Instant::now();
-        summary.dose_wait_s += stepping.duration_since(sent_at).as_secs_f64();
+        summary.dose_wait_s += stepping.duration_since(waiting).as_secs_f64();
         let doses = match doses {
             Some(d) => {
                 round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);

@@ -131,7 +131,6 @@ pub fn record(
         if h.tick < next_tick {
             continue; // a batch of an earlier tick cannot arrive twice; ignore defensively
         }
-        summary.ticks_missed += h.tick - next_tick;
         let rows = sample.payload();
         if let Some((i, r)) = rows.iter().enumerate().find(|(i, r)| r.slot as usize != *i) {
             break Err(anyhow::anyhow!(
@@ -140,6 +139,7 @@ pub fn record(
                 r.slot
             ));
         }
+        summary.ticks_missed += h.tick - next_tick;
         write_rows(&pool, &mut writers, rows)?;
         summary.ticks_received += 1;
         summary.transitions_received += n as u64;
@@ -163,18 +163,21 @@ pub fn record(
 /// the other waits (the recorder is then the pipeline's bottleneck).
 const PARALLEL_SLOTS: usize = 32;
 
-/// The recorder's formatting threads, at nice `nice` (see `run.recorder_nice`). Linux
+/// The recorder's formatting threads, at nice `nice` (see `run.recorder_nice`) or the
+/// caller's own nice if that is already lower in priority (they are never raised). Linux
 /// keeps a nice value per thread and a new thread inherits its creator's, so only these
 /// threads are lowered, never the process that called the recorder.
 fn formatting_pool(nice: i32) -> anyhow::Result<rayon::ThreadPool> {
     static WARNED: std::sync::Once = std::sync::Once::new();
+    let own = rustix::process::getpriority_process(None).unwrap_or(0);
+    let target = nice.max(own);
     rayon::ThreadPoolBuilder::new()
         .thread_name(|i| format!("recorder-{i}"))
         .start_handler(move |_| {
-            if nice > 0 {
-                if let Err(e) = rustix::process::setpriority_process(None, nice) {
+            if target > own {
+                if let Err(e) = rustix::process::setpriority_process(None, target) {
                     WARNED.call_once(|| {
-                        eprintln!("trainer: cannot lower the recorder threads' priority to nice {nice} ({e}); they run at normal priority");
+                        eprintln!("trainer: cannot lower the recorder threads' priority to nice {target} ({e}); they run at the caller's nice {own}");
                     });
                 }
             }
@@ -241,14 +244,16 @@ mod tests {
     #[test]
     fn only_the_formatting_threads_are_lowered() {
         let before = rustix::process::getpriority_process(None).expect("own nice");
-        let pool = formatting_pool(before + 5).expect("pool");
+        let lowered = (before + 5).min(19);
+        let pool = formatting_pool(lowered).expect("pool");
         let inside = pool.install(|| rustix::process::getpriority_process(None).expect("worker nice"));
-        assert_eq!(inside, before + 5);
+        assert_eq!(inside, lowered);
         assert_eq!(
             rustix::process::getpriority_process(None).expect("own nice"),
             before,
             "the caller keeps its priority"
         );
+        // never raised above the caller's own nice
         let normal = formatting_pool(0).expect("pool");
         assert_eq!(normal.install(|| rustix::process::getpriority_process(None).expect("nice")), before);
     }
