@@ -134,6 +134,32 @@ pub struct CaseMetrics {
     pub compression_profile: Option<EventProfile>,
 }
 
+impl CaseMetrics {
+    /// The CSV columns of the metrics after `meals`, as evaluation.csv and trials.csv
+    /// write them.
+    pub const CSV_COLUMNS: [&'static str; 6] = [
+        "post_meal_tir_pct",
+        "pre_meal_basal_u_per_min",
+        "post_meal_basal_u_per_min",
+        "compressions",
+        "post_compression_basal_u_per_min",
+        "post_compression_cov_pct",
+    ];
+
+    /// The cells of `CSV_COLUMNS` (empty where the episode had no such event).
+    pub fn csv_cells(&self) -> [String; 6] {
+        let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+        [
+            opt(self.post_meal_tir_pct),
+            opt(self.pre_meal_basal_u_per_min),
+            opt(self.post_meal_basal_u_per_min),
+            self.compressions.to_string(),
+            opt(self.post_compression_basal_u_per_min),
+            opt(self.post_compression_cov_pct),
+        ]
+    }
+}
+
 /// CGM and basal aligned on events: per offset from the event, the count, sum and sum of
 /// squares (so profiles of several episodes and trials pool exactly).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
@@ -509,7 +535,7 @@ pub fn markdown(title: &str, summaries: &[PolicySummary]) -> String {
 pub fn write_report(dir: &Path, title: &str, results: &[EpisodeResult]) -> anyhow::Result<Vec<PolicySummary>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record([
+    let head = [
         "policy",
         "patient",
         "eval_seed",
@@ -524,17 +550,10 @@ pub fn write_report(dir: &Path, title: &str, results: &[EpisodeResult]) -> anyho
         "mean_bg_mg_dl",
         "mean_basal_u_per_min",
         "meals",
-        "post_meal_tir_pct",
-        "pre_meal_basal_u_per_min",
-        "post_meal_basal_u_per_min",
-        "compressions",
-        "post_compression_basal_u_per_min",
-        "post_compression_cov_pct",
-    ])?;
-    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    ];
+    w.write_record(head.into_iter().chain(CaseMetrics::CSV_COLUMNS))?;
     for r in results {
-        let c = &r.case;
-        w.write_record([
+        let cells = [
             r.policy.clone(),
             r.patient.clone(),
             r.eval_seed.to_string(),
@@ -548,14 +567,9 @@ pub fn write_report(dir: &Path, title: &str, results: &[EpisodeResult]) -> anyho
             r.cov_pct.to_string(),
             r.mean_bg_mg_dl.to_string(),
             r.mean_basal_u_per_min.to_string(),
-            c.meals.to_string(),
-            opt(c.post_meal_tir_pct),
-            opt(c.pre_meal_basal_u_per_min),
-            opt(c.post_meal_basal_u_per_min),
-            c.compressions.to_string(),
-            opt(c.post_compression_basal_u_per_min),
-            opt(c.post_compression_cov_pct),
-        ])?;
+            r.case.meals.to_string(),
+        ];
+        w.write_record(cells.into_iter().chain(r.case.csv_cells()))?;
     }
     let bytes = w.into_inner().context("writing the evaluation CSV")?;
     sim_server::dataset::write_atomically(&dir.join("evaluation.csv"), &bytes)?;

@@ -19,7 +19,7 @@ use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 use sim_server::{Catalog, SimConfig};
 
-use crate::evaluate::{evaluate, summarize, EvalPolicy, PolicySummary, EVAL_SEED_OFFSET};
+use crate::evaluate::{evaluate, summarize, CaseMetrics, EvalPolicy, EventProfile, PolicySummary, EVAL_SEED_OFFSET};
 use crate::labelling::{label, LabelConfig};
 use crate::preferences::{LabelFaults, Preference};
 use crate::reward_model::RewardModel;
@@ -574,7 +574,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
     rows.sort_by_key(|r| (r.trial.sweep.clone(), r.trial.index));
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record([
+    let head = [
         "sweep",
         "index",
         "id",
@@ -598,21 +598,13 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
         "cov_pct",
         "mean_bg_mg_dl",
         "mean_basal_u_per_min",
-        "post_meal_tir_pct",
-        "pre_meal_basal_u_per_min",
-        "post_meal_basal_u_per_min",
-        "compressions",
-        "post_compression_basal_u_per_min",
-        "post_compression_cov_pct",
-        "compression_lows_p",
-        "reward_model_s",
-        "tune_s",
-        "evaluate_s",
-    ])?;
+    ];
+    let tail = ["compression_lows_p", "reward_model_s", "tune_s", "evaluate_s"];
+    w.write_record(head.into_iter().chain(CaseMetrics::CSV_COLUMNS).chain(tail))?;
     let opt = |v: Option<String>| v.unwrap_or_default();
     for r in &rows {
         let t = &r.trial;
-        w.write_record([
+        let head = [
             t.sweep.clone(),
             t.index.to_string(),
             t.id.clone(),
@@ -636,17 +628,14 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
             r.summary.cov_pct.to_string(),
             r.summary.mean_bg_mg_dl.to_string(),
             r.summary.mean_basal_u_per_min.to_string(),
-            opt(r.summary.case.post_meal_tir_pct.map(|v| v.to_string())),
-            opt(r.summary.case.pre_meal_basal_u_per_min.map(|v| v.to_string())),
-            opt(r.summary.case.post_meal_basal_u_per_min.map(|v| v.to_string())),
-            r.summary.case.compressions.to_string(),
-            opt(r.summary.case.post_compression_basal_u_per_min.map(|v| v.to_string())),
-            opt(r.summary.case.post_compression_cov_pct.map(|v| v.to_string())),
+        ];
+        let tail = [
             t.sim.compression_lows.probability_per_step.to_string(),
             r.wall_s[0].to_string(),
             r.wall_s[1].to_string(),
             r.wall_s[2].to_string(),
-        ])?;
+        ];
+        w.write_record(head.into_iter().chain(r.summary.case.csv_cells()).chain(tail))?;
     }
     let csv_bytes = w.into_inner().context("writing trials.csv")?;
     sim_server::dataset::write_atomically(&out.join("trials.csv"), &csv_bytes)?;
@@ -983,21 +972,22 @@ fn figures(rows: &[ResultRow], out: &Path) -> anyhow::Result<Vec<(String, String
             ));
         }
     }
-    for (names, file, title, event) in [
-        (&MEAL_NAMES[..], "case-meal.png", "Case study 1: around meals", "meal's start"),
-        (&COMPRESSION_NAMES[..], "case-compression.png", "Case study 2: around compression lows", "compression low"),
+    type Pick = fn(&CaseMetrics) -> Option<&EventProfile>;
+    let meal_profile: Pick = |c| c.meal_profile.as_ref();
+    let compression_profile: Pick = |c| c.compression_profile.as_ref();
+    for (names, file, title, event, pick) in [
+        (&MEAL_NAMES[..], "case-meal.png", "Case study 1: around meals", "meal's start", meal_profile),
+        (
+            &COMPRESSION_NAMES[..],
+            "case-compression.png",
+            "Case study 2: around compression lows",
+            "compression low",
+            compression_profile,
+        ),
     ] {
         let Some((l, without, with)) = case_split(rows, names) else { continue };
-        fn pick<'a>(r: &&'a ResultRow, meal: bool) -> Option<&'a crate::evaluate::EventProfile> {
-            if meal {
-                r.summary.case.meal_profile.as_ref()
-            } else {
-                r.summary.case.compression_profile.as_ref()
-            }
-        }
-        let meal = file == "case-meal.png";
         let profile = |sel: &[&ResultRow], name: String| {
-            crate::evaluate::pool_profiles(sel.iter().filter_map(|r| pick(r, meal))).map(|p| Profile {
+            crate::evaluate::pool_profiles(sel.iter().filter_map(|r| pick(&r.summary.case))).map(|p| Profile {
                 name,
                 cgm: p.mean_se(false),
                 basal: p.mean_se(true),
@@ -1126,7 +1116,7 @@ mod tests {
     /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
     #[test]
     fn report_tables_and_figures_from_rows() {
-        use crate::evaluate::{CaseMetrics, EventProfile, PolicySummary};
+        use crate::evaluate::PolicySummary;
         let file: SweepFile = toml::from_str(
             "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
         )
