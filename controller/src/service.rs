@@ -42,10 +42,13 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
     let ready = ch.observations_listener()?;
     let publisher = ch.dose_publisher(n)?;
     let notify = ch.doses_notifier()?;
+    // A simulator waiting for its peers looks again at once instead of at its next wake-up.
+    let _ = notify.notify();
     let mut spin = AdaptiveSpin::new(Duration::from_micros(config.run.spin_us));
     let idle = Duration::from_secs_f64(config.run.idle_timeout_s);
     let mut summary = ServiceSummary { policy: policy.name(), ..Default::default() };
     let mut doses = vec![0.0; n];
+    let mut observations = Vec::with_capacity(n);
     loop {
         let mut skipped = 0u64;
         let waiting_since = Instant::now();
@@ -91,7 +94,8 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
                 config.run.copies
             );
         }
-        let observations: Vec<_> = sample.payload().iter().map(observation_from_record).collect();
+        observations.clear();
+        observations.extend(sample.payload().iter().map(observation_from_record));
         drop(sample);
         policy.act(&observations, &mut doses);
         summary.doses_replaced += limits.apply(&mut doses) as u64;

@@ -39,6 +39,10 @@ fn err<'a, E: core::fmt::Debug>(what: &'static str, name: &'a str) -> impl FnOnc
 
 /// Subscriber queue of the transitions service, in batches (ticks).
 pub const TRANSITION_BUFFER: usize = 64;
+/// The recorder is woken once per this many tick batches (and at the end of the run) and
+/// holds up to this many at once, so it writes each file in chunks of rows rather than
+/// one row per tick.
+pub const RECORDER_BATCH: usize = 32;
 
 type PubSub<P> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [P], BatchHeader>;
 type Event = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
@@ -128,6 +132,7 @@ impl Channels {
                     .max_publishers(2)
                     .max_subscribers(8)
                     .subscriber_max_buffer_size(TRANSITION_BUFFER)
+                    .subscriber_max_borrowed_samples(RECORDER_BATCH)
                     .enable_safe_overflow(false)
                     .open_or_create()
                     .map_err(err("service", &names.transitions))?,
@@ -355,6 +360,19 @@ pub fn wait_for<T>(
     listener: &Listener<Ipc>,
     spin: Duration,
     deadline: std::time::Instant,
+    poll: impl FnMut() -> Option<T>,
+) -> Option<T> {
+    wait_for_sliced(listener, spin, deadline, Duration::from_millis(10), poll)
+}
+
+/// `wait_for`, blocking in slices of at most `slice`: between notifications, `poll` runs
+/// once per slice. A consumer that is notified only every few batches (the recorder) uses
+/// a longer slice so that it is not woken in between.
+pub fn wait_for_sliced<T>(
+    listener: &Listener<Ipc>,
+    spin: Duration,
+    deadline: std::time::Instant,
+    slice: Duration,
     mut poll: impl FnMut() -> Option<T>,
 ) -> Option<T> {
     let start = std::time::Instant::now();
@@ -372,7 +390,7 @@ pub fn wait_for<T>(
         }
         // A notification that arrived while spinning is consumed here and the loop polls
         // again, so none is missed.
-        let _ = listener.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(10)));
+        let _ = listener.timed_wait(|_| {}, (deadline - now).min(slice));
     }
 }
 

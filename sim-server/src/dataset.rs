@@ -232,22 +232,30 @@ pub struct CsvTransitionWriter {
 impl CsvTransitionWriter {
     /// Creates `path` (as `path.partial` until `finish`) and writes the header.
     pub fn create(path: &Path, patient: &str) -> Result<Self> {
-        Self::open(path, patient, true)
+        Self::open(path, patient, true, WRITE_BUFFER)
     }
 
     /// Creates `path` under its final name, for a recorder that flushes as it goes so a
     /// crash keeps every row up to the last `flush`.
     pub fn create_streaming(path: &Path, patient: &str) -> Result<Self> {
-        Self::open(path, patient, false)
+        Self::open(path, patient, false, WRITE_BUFFER)
     }
 
-    fn open(path: &Path, patient: &str, staged: bool) -> Result<Self> {
+    /// Like `create_streaming`, with a write buffer of `capacity` bytes. A writer fed whole
+    /// chunks (`write_rows`) needs little: a chunk at least this large goes to the file
+    /// straight from the caller's scratch buffer, which stays in cache, instead of being
+    /// copied into one of thousands of buffers that do not.
+    pub fn create_streaming_with_buffer(path: &Path, patient: &str, capacity: usize) -> Result<Self> {
+        Self::open(path, patient, false, capacity)
+    }
+
+    fn open(path: &Path, patient: &str, staged: bool, capacity: usize) -> Result<Self> {
         let target = if staged { partial_path(path) } else { path.to_path_buf() };
         let file = File::create(&target).map_err(|source| SimError::Write { path: target.clone(), source })?;
         let mut w = Self {
             path: path.to_path_buf(),
             staged,
-            out: BufWriter::with_capacity(WRITE_BUFFER, file),
+            out: BufWriter::with_capacity(capacity, file),
             patient: patient.to_owned(),
             line: String::with_capacity(2048),
             rows: 0,
@@ -316,35 +324,96 @@ fn push_features(line: &mut String, features: &[f64; N_FEATURES]) {
     }
 }
 
-impl TransitionSink for CsvTransitionWriter {
-    fn record(&mut self, t: &Transition) -> Result<()> {
+/// One dataset row, borrowed from the engine's `Transition` or from a shared-memory
+/// record (`ipc_convert::row_of_record`), so the recorder formats a record in place.
+#[derive(Debug, Clone, Copy)]
+pub struct Row<'a> {
+    /// Episode number.
+    pub episode: u32,
+    /// Step within the episode.
+    pub step: u32,
+    /// State before the step.
+    pub state: &'a [f64; N_FEATURES],
+    /// Basal action applied, U/min.
+    pub action_u_per_min: f64,
+    /// Magni reward.
+    pub reward: f64,
+    /// State after the step.
+    pub next_state: &'a [f64; N_FEATURES],
+    /// The episode ended here.
+    pub terminated: bool,
+    /// The episode (or the data) was cut here.
+    pub truncated: bool,
+    /// The raw columns, in the dataset's order: true BG and CGM after the step (mg/dL),
+    /// carbs announced (g), insulin delivered and of which bolus (U).
+    pub raw: [f64; 5],
+}
+
+impl<'a> From<&'a Transition> for Row<'a> {
+    fn from(t: &'a Transition) -> Self {
+        Row {
+            episode: t.episode,
+            step: t.step,
+            state: &t.state,
+            action_u_per_min: t.action_u_per_min,
+            reward: t.reward,
+            next_state: &t.next_state,
+            terminated: t.terminated,
+            truncated: t.truncated,
+            raw: [t.bg_mg_dl, t.cgm_mg_dl, t.carbs_g, t.insulin_u, t.bolus_u],
+        }
+    }
+}
+
+impl CsvTransitionWriter {
+    /// Appends one row.
+    pub fn write_row(&mut self, t: Row<'_>) -> Result<()> {
         let mut line = std::mem::take(&mut self.line);
-        line.clear();
+        let result = self.write_rows([t], &mut line);
+        self.line = line;
+        result
+    }
+
+    /// Appends `rows`, formatted into `scratch` and written in one go. A caller that
+    /// writes many files passes the same scratch to each, so the text is formatted into
+    /// memory that stays in cache.
+    pub fn write_rows<'a>(&mut self, rows: impl IntoIterator<Item = Row<'a>>, scratch: &mut String) -> Result<()> {
+        scratch.clear();
+        for t in rows {
+            self.push_row(scratch, t);
+        }
+        self.write_line(scratch)
+    }
+
+    /// Formats `t` onto `line` and counts it.
+    fn push_row(&mut self, line: &mut String, t: Row<'_>) {
         line.push_str(&self.patient);
         line.push(',');
         line.push_str(&t.episode.to_string());
         line.push(',');
         line.push_str(&t.step.to_string());
-        push_features(&mut line, &t.state);
+        push_features(line, t.state);
         for v in [t.action_u_per_min, t.reward] {
             line.push(',');
-            push_f64(&mut line, v);
+            push_f64(line, v);
         }
-        push_features(&mut line, &t.next_state);
+        push_features(line, t.next_state);
         line.push_str(if t.terminated { ",1" } else { ",0" });
         line.push_str(if t.truncated { ",1" } else { ",0" });
-        for v in [t.bg_mg_dl, t.cgm_mg_dl, t.carbs_g, t.insulin_u, t.bolus_u] {
+        for v in t.raw {
             line.push(',');
-            push_f64(&mut line, v);
+            push_f64(line, v);
         }
         line.push('\n');
-        let result = self.write_line(&line);
-        self.line = line;
-        result?;
         self.rows += 1;
         self.episodes = self.episodes.max(t.episode + 1);
         self.terminated_episodes += u32::from(t.terminated);
         self.action_sum += t.action_u_per_min;
-        Ok(())
+    }
+}
+
+impl TransitionSink for CsvTransitionWriter {
+    fn record(&mut self, t: &Transition) -> Result<()> {
+        self.write_row(Row::from(t))
     }
 }

@@ -7,6 +7,7 @@ use ipc_types::{
 };
 
 use crate::controller::Observation;
+use crate::dataset::Row;
 use crate::virtual_patient::Transition;
 
 /// An observation as its record.
@@ -57,6 +58,21 @@ pub fn transition_record(t: &Transition) -> TransitionRecord {
     }
 }
 
+/// A record as a dataset row, borrowed in place (no copy of its features).
+pub fn row_of_record(r: &TransitionRecord) -> Row<'_> {
+    Row {
+        episode: r.episode,
+        step: r.step,
+        state: &r.state,
+        action_u_per_min: r.action_u_per_min,
+        reward: r.reward,
+        next_state: &r.next_state,
+        terminated: r.flags & TRANSITION_TERMINATED != 0,
+        truncated: r.flags & TRANSITION_TRUNCATED != 0,
+        raw: [r.bg_mg_dl, r.cgm_mg_dl, r.carbs_g, r.insulin_u, r.bolus_u],
+    }
+}
+
 /// A record as a transition.
 pub fn transition_from_record(r: &TransitionRecord) -> Transition {
     Transition {
@@ -92,5 +108,29 @@ mod tests {
         assert_eq!(observation_from_record(&observation_record(&o)), o);
         let t = cohort.step(&[f64::NAN]).expect("step")[0];
         assert_eq!(transition_from_record(&transition_record(&t)), t);
+    }
+
+    #[test]
+    fn a_record_formats_as_its_transition() {
+        use crate::cohort::TransitionSink;
+        use crate::dataset::CsvTransitionWriter;
+        let catalog = Catalog::embedded();
+        let patients = catalog.select("adult#003").expect("p");
+        let mut cohort = Cohort::new(&catalog, SimConfig::default(), &patients, 1, 3).expect("cohort");
+        let dir = tempfile::tempdir().expect("tmp");
+        let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        let mut wa = CsvTransitionWriter::create_streaming(&a, "adult#003").expect("a");
+        let mut wb = CsvTransitionWriter::create_streaming(&b, "adult#003").expect("b");
+        for dose in [0.01, f64::NAN, 0.03] {
+            let mut t = cohort.step(&[dose]).expect("step")[0];
+            t.truncated = dose == 0.03;
+            wa.record(&t).expect("row");
+            wb.write_row(row_of_record(&transition_record(&t))).expect("row");
+        }
+        wa.finish().expect("a");
+        wb.finish().expect("b");
+        let (a, b) = (std::fs::read_to_string(a).expect("a"), std::fs::read_to_string(b).expect("b"));
+        assert_eq!(a.lines().count(), 4);
+        assert_eq!(a, b);
     }
 }

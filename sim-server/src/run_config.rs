@@ -77,7 +77,7 @@ impl Default for RunConfig {
             on_recorder_loss: RecorderLoss::Continue,
             idle_timeout_s: 30.0,
             flush_every_ticks: 480,
-            recorder_nice: 10,
+            recorder_nice: 19,
         }
     }
 }

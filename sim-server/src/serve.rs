@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
-use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role};
+use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role, RECORDER_BATCH};
 use ipc_types::{
     BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION, TRANSITION_DOSE_FALLBACK,
     TRANSITION_TRUNCATED,
@@ -57,8 +57,7 @@ pub struct ServeSummary {
     /// Transitions per second.
     pub transitions_per_s: f64,
     /// Observation → dose round trip (send of the observations to receipt of the valid
-    /// dose batch, controller compute included; the previous tick's transitions are sent
-    /// in between, so it is an upper bound), median over the answered ticks, µs.
+    /// dose batch, controller compute included), median over the answered ticks, µs.
     pub round_trip_p50_us: f64,
     /// The same, 99th percentile, µs.
     pub round_trip_p99_us: f64,
@@ -192,7 +191,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
             }
         });
         // The spin adapts to how long this process itself waited; the round trip counts
-        // from the send of the observations (the transitions sent meanwhile included).
+        // from the send of the observations.
         spin.record(waiting.elapsed());
         let stepping = Instant::now();
         summary.dose_wait_s += stepping.duration_since(waiting).as_secs_f64();
@@ -231,13 +230,9 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
         })?;
         summary.step_s += stepping.elapsed().as_secs_f64();
         summary.invalid_doses += records.iter().filter(|r| r.flags & TRANSITION_DOSE_FALLBACK != 0).count() as u64;
-        // The next tick's observations go out before this tick's transitions, so the
-        // controller computes while the transitions are being sent.
-        if !last {
-            sent_at = send_observations(tick + 1, &cohort)?;
-        }
-
-        // 4. transitions
+        // 4. transitions, then the next tick's observations. (Sending the observations
+        //    first, so that the controller computes while the transitions are copied, was
+        //    measured ~4 % slower at 1,024 patients: the two orders in the same runs.)
         let sending = Instant::now();
         let give_up = sending + recorder_timeout;
         let delivered = loop {
@@ -256,7 +251,10 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
             std::thread::yield_now();
         };
         summary.recorder_wait_s += sending.elapsed().as_secs_f64();
-        let _ = tr_ready.notify();
+        // The recorder is woken once per RECORDER_BATCH ticks and writes them together.
+        if last || (tick + 1).is_multiple_of(RECORDER_BATCH as u64) {
+            let _ = tr_ready.notify();
+        }
         summary.ticks = tick + 1;
         summary.transitions_published += n as u64;
         if delivered == 0 {
@@ -271,6 +269,10 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
                 break;
             }
         }
+        // 1. the next tick's observations (after a stop there is no next tick to answer)
+        if !last {
+            sent_at = send_observations(tick + 1, &cohort)?;
+        }
     }
     summary.wall_s = start.elapsed().as_secs_f64();
     summary.transitions_per_s = summary.transitions_published as f64 / summary.wall_s;
@@ -279,7 +281,34 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
     let _ = obs_ready.notify();
     let _ = tr_ready.notify();
+    await_recorders(&ch, &dose_ready, Duration::from_secs_f64(run.idle_timeout_s));
     Ok(summary)
+}
+
+/// Keeps the transitions publisher (and the shared memory its queued batches live in)
+/// until every recorder has read to the end of the run and left, or `limit` passes. A
+/// recorder can be many ticks behind at the end, and one that has not read yet (a short
+/// run) could not reach the batches of a publisher that is already gone.
+fn await_recorders(ch: &Channels, listener: &Listener<Ipc>, limit: Duration) {
+    let start = Instant::now();
+    let until = start + limit;
+    let mut cleaned = false;
+    while ch.transition_subscribers() > 0 {
+        let now = Instant::now();
+        if now >= until {
+            eprintln!(
+                "sim-server: a recorder is still subscribed {:.0} s after the end of the run; exiting (it may miss the last batches)",
+                limit.as_secs_f64()
+            );
+            return;
+        }
+        if !cleaned && now.duration_since(start) >= Duration::from_millis(200) {
+            ch.cleanup_dead_peers(); // a recorder that died without leaving
+            cleaned = true;
+        }
+        // nothing is notified here: the slice bounds how late the departure is seen
+        let _ = listener.timed_wait(|_| {}, (until - now).min(Duration::from_millis(2)));
+    }
 }
 
 fn end_of_run(

@@ -70,7 +70,7 @@ impl Guard {
                 let _ = child.wait();
                 bail!("{name} did not exit within {} s after the run; it was stopped", timeout.as_secs());
             }
-            std::thread::sleep(Duration::from_millis(20)); // waiting for process exit, not a cycle loop
+            std::thread::sleep(Duration::from_millis(1)); // waiting for process exit, not a cycle loop
         };
         let mut out = String::new();
         if let Some(mut stdout) = child.stdout.take() {

@@ -109,12 +109,7 @@ fn recorded_dataset_equals_the_in_process_one_byte_for_byte() {
         &format!("[run]\nname = \"{name}\"\npatients = \"adolescent#006,adult#003,child#004\"\nticks = 1200\nseed = 11\nflush_every_ticks = 100\n\n[sim.episode]\ndays = 1\n"),
     );
     let out = dir.path().join("ipc");
-    let o = Command::new(bin("trainer"))
-        .args(["collect", "--config", config.to_str().expect("utf8"), "--out", out.to_str().expect("utf8")])
-        .output()
-        .expect("collect");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary = last_json(&o);
+    let summary = collect(&config, &out);
     assert_eq!(summary["record"]["transitions_received"], 3600);
     assert_eq!(summary["record"]["transitions_published"], 3600);
     assert_eq!(summary["simulator"]["deadline_fallback_ticks"], 0);
@@ -144,6 +139,35 @@ fn recorded_dataset_equals_the_in_process_one_byte_for_byte() {
         v
     };
     assert_eq!(sidecar(&out), sidecar(&reference));
+}
+
+/// `trainer collect --config CONFIG --out OUT`, which must succeed; its summary.
+fn collect(config: &Path, out: &Path) -> serde_json::Value {
+    let o = Command::new(bin("trainer"))
+        .args(["collect", "--config", config.to_str().expect("utf8"), "--out", out.to_str().expect("utf8")])
+        .output()
+        .expect("collect");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    last_json(&o)
+}
+
+/// A run that ends before the recorder has read its first batch (the recorder creates a
+/// file per slot while the simulator starts): the simulator keeps its shared memory until
+/// the recorder has read to the end, so nothing is lost.
+#[test]
+fn a_run_shorter_than_the_recorders_start_is_recorded_whole() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("short");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\ncopies = 1024\nticks = 2\n"),
+    );
+    let out = dir.path().join("ipc");
+    let summary = collect(&config, &out);
+    assert_eq!(summary["record"]["transitions_received"], 2048);
+    assert_eq!(summary["record"]["complete"], true);
+    let rows = std::fs::read_to_string(out.join("adult_003-copy1023.csv")).expect("last slot's file").lines().count();
+    assert_eq!(rows, 3, "header and two rows");
 }
 
 #[test]
