@@ -39,6 +39,8 @@ fn err<'a, E: core::fmt::Debug>(what: &'static str, name: &'a str) -> impl FnOnc
 
 /// Subscriber queue of the transitions service, in batches (ticks).
 pub const TRANSITION_BUFFER: usize = 64;
+/// Recorders that may subscribe to one run's transitions at once.
+pub const TRANSITION_SUBSCRIBERS: usize = 4;
 /// The recorder is woken once per this many tick batches (and at the end of the run) and
 /// holds up to this many at once, so it writes each file in chunks of rows rather than
 /// one row per tick.
@@ -130,7 +132,11 @@ impl Channels {
                     .publish_subscribe::<[TransitionRecord]>()
                     .user_header::<BatchHeader>()
                     .max_publishers(2)
-                    .max_subscribers(8)
+                    // a recorder and one restarted beside it, with room to spare: the
+                    // publisher's shared memory (zeroed at its start) holds
+                    // (queue + borrowed) batches per possible subscriber, 165 MB at 1,024
+                    // slots for 4
+                    .max_subscribers(TRANSITION_SUBSCRIBERS)
                     .subscriber_max_buffer_size(TRANSITION_BUFFER)
                     .subscriber_max_borrowed_samples(RECORDER_BATCH)
                     .enable_safe_overflow(false)

@@ -379,37 +379,46 @@ impl CsvTransitionWriter {
     /// memory that stays in cache.
     pub fn write_rows<'a>(&mut self, rows: impl IntoIterator<Item = Row<'a>>, scratch: &mut String) -> Result<()> {
         scratch.clear();
+        // the action sum accumulates row by row, in the same order as ever (a float sum
+        // taken per chunk would round differently from the in-process dataset's)
+        let (mut written, mut episodes, mut terminated, mut action) = (0, self.episodes, 0, self.action_sum);
         for t in rows {
-            self.push_row(scratch, t);
+            push_row(scratch, &self.patient, t);
+            written += 1;
+            episodes = episodes.max(t.episode + 1);
+            terminated += u32::from(t.terminated);
+            action += t.action_u_per_min;
         }
-        self.write_line(scratch)
+        self.write_line(scratch)?;
+        // counted once written, so a sidecar never claims rows that failed to reach the file
+        self.rows += written;
+        self.episodes = episodes;
+        self.terminated_episodes += terminated;
+        self.action_sum = action;
+        Ok(())
     }
+}
 
-    /// Formats `t` onto `line` and counts it.
-    fn push_row(&mut self, line: &mut String, t: Row<'_>) {
-        line.push_str(&self.patient);
+/// Formats `t` of `patient` onto `line`.
+fn push_row(line: &mut String, patient: &str, t: Row<'_>) {
+    line.push_str(patient);
+    line.push(',');
+    line.push_str(&t.episode.to_string());
+    line.push(',');
+    line.push_str(&t.step.to_string());
+    push_features(line, t.state);
+    for v in [t.action_u_per_min, t.reward] {
         line.push(',');
-        line.push_str(&t.episode.to_string());
-        line.push(',');
-        line.push_str(&t.step.to_string());
-        push_features(line, t.state);
-        for v in [t.action_u_per_min, t.reward] {
-            line.push(',');
-            push_f64(line, v);
-        }
-        push_features(line, t.next_state);
-        line.push_str(if t.terminated { ",1" } else { ",0" });
-        line.push_str(if t.truncated { ",1" } else { ",0" });
-        for v in t.raw {
-            line.push(',');
-            push_f64(line, v);
-        }
-        line.push('\n');
-        self.rows += 1;
-        self.episodes = self.episodes.max(t.episode + 1);
-        self.terminated_episodes += u32::from(t.terminated);
-        self.action_sum += t.action_u_per_min;
+        push_f64(line, v);
     }
+    push_features(line, t.next_state);
+    line.push_str(if t.terminated { ",1" } else { ",0" });
+    line.push_str(if t.truncated { ",1" } else { ",0" });
+    for v in t.raw {
+        line.push(',');
+        push_f64(line, v);
+    }
+    line.push('\n');
 }
 
 impl TransitionSink for CsvTransitionWriter {

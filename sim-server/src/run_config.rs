@@ -50,7 +50,8 @@ pub struct RunConfig {
     pub recorder_timeout_ms: f64,
     /// What to do when a batch is lost.
     pub on_recorder_loss: RecorderLoss,
-    /// A controller or recorder with no batch for this long assumes the simulator died, s.
+    /// A controller or recorder with no batch for this long assumes the simulator died, s;
+    /// at the end the simulator waits up to this long for its recorders to read to the end.
     pub idle_timeout_s: f64,
     /// The recorder flushes its files every this many ticks.
     pub flush_every_ticks: u64,

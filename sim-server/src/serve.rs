@@ -41,8 +41,8 @@ pub struct ServeSummary {
     pub rejected_dose_batches: u64,
     /// Single doses replaced by the scheduled basal (not finite or out of range).
     pub invalid_doses: u64,
-    /// Time spent waiting for dose batches after the transitions were sent, s (what is
-    /// left of the controller's compute and its wake-ups).
+    /// Time spent waiting for dose batches after the observations were sent, s (the
+    /// controller's compute and the wake-ups).
     pub dose_wait_s: f64,
     /// Time spent stepping the cohort, s.
     pub step_s: f64,
@@ -278,52 +278,58 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     summary.transitions_per_s = summary.transitions_published as f64 / summary.wall_s;
     summary.round_trip_p50_us = quantile(&mut round_trips_us, 0.5);
     summary.round_trip_p99_us = quantile(&mut round_trips_us, 0.99);
-    end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
+    let recorders = end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
     let _ = obs_ready.notify();
     let _ = tr_ready.notify();
-    await_recorders(&ch, &dose_ready, Duration::from_secs_f64(run.idle_timeout_s));
+    if recorders > 0 {
+        await_recorders(&ch, &dose_ready, Duration::from_secs_f64(run.idle_timeout_s));
+    }
     Ok(summary)
 }
 
 /// Keeps the transitions publisher (and the shared memory its queued batches live in)
-/// until every recorder has read to the end of the run and left, or `limit` passes. A
-/// recorder can be many ticks behind at the end, and one that has not read yet (a short
-/// run) could not reach the batches of a publisher that is already gone.
+/// until every recorder that got the end-of-run batch has read to it and left, or `limit`
+/// passes. A recorder can be many ticks behind at the end, and one that has not read yet
+/// (a short run) could not reach the batches of a publisher that is already gone.
 fn await_recorders(ch: &Channels, listener: &Listener<Ipc>, limit: Duration) {
     let start = Instant::now();
     let until = start + limit;
-    let mut cleaned = false;
+    let mut next_cleanup = start + Duration::from_millis(200);
     while ch.transition_subscribers() > 0 {
         let now = Instant::now();
         if now >= until {
             eprintln!(
-                "sim-server: a recorder is still subscribed {:.0} s after the end of the run; exiting (it may miss the last batches)",
+                "sim-server: a recorder is still subscribed {:.0} s after the end of the run; exiting without waiting for it further",
                 limit.as_secs_f64()
             );
             return;
         }
-        if !cleaned && now.duration_since(start) >= Duration::from_millis(200) {
+        if now >= next_cleanup {
             ch.cleanup_dead_peers(); // a recorder that died without leaving
-            cleaned = true;
+            next_cleanup = Instant::now() + Duration::from_millis(500);
         }
         // nothing is notified here: the slice bounds how late the departure is seen
         let _ = listener.timed_wait(|_| {}, (until - now).min(Duration::from_millis(2)));
     }
 }
 
+/// Sends the end-of-run batches; returns how many recorders got theirs.
 fn end_of_run(
     obs_pub: &iceoryx2::port::publisher::Publisher<Ipc, [ObservationRecord], BatchHeader>,
     tr_pub: &iceoryx2::port::publisher::Publisher<Ipc, [TransitionRecord], BatchHeader>,
     ticks: u64,
     n: usize,
-) {
+) -> usize {
     if let Ok(mut s) = obs_pub.loan_slice_uninit(0) {
         *s.user_header_mut() = header(BatchKind::EndOfRun, ticks, n);
         let _ = s.write_from_slice(&[]).send();
     }
-    if let Ok(mut s) = tr_pub.loan_slice_uninit(0) {
-        *s.user_header_mut() = header(BatchKind::EndOfRun, ticks, n);
-        let _ = s.write_from_slice(&[]).send();
+    match tr_pub.loan_slice_uninit(0) {
+        Ok(mut s) => {
+            *s.user_header_mut() = header(BatchKind::EndOfRun, ticks, n);
+            s.write_from_slice(&[]).send().unwrap_or(0)
+        }
+        Err(_) => 0,
     }
 }
 

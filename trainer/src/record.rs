@@ -72,28 +72,25 @@ pub fn record(
     prepare_out_dir(out_dir, overwrite)?;
     let slots = config.slots(catalog)?;
     let n = slots.len();
-    let action_max =
-        slots.iter().map(|(p, _)| config.action_max_u_per_min(catalog, p)).collect::<Result<Vec<f64>, _>>()?;
+    let mut writers = slots
+        .iter()
+        .map(|(p, copy)| {
+            let path = out_dir.join(slot_file_name(p, *copy, config.run.copies));
+            Ok(SlotWriter {
+                patient: Arc::clone(p),
+                copy: *copy,
+                action_max_u_per_min: config.action_max_u_per_min(catalog, p)?,
+                writer: CsvTransitionWriter::create_streaming_with_buffer(&path, &p.name, RECORDER_FILE_BUFFER)?,
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Everything that can fail at the start fails before the subscriber exists, so the
+    // simulator never starts a run that this recorder cannot write.
     let pool = formatting_pool(config.run.recorder_nice)?;
     let ch = Channels::open(&config.run.name, "trainer-record", Role::Recorder)?;
     let sub = ch.transition_subscriber()?;
     let ready = ch.transitions_listener()?;
     on_subscribed()?;
-    // The files are created while the peers start: the simulator waits for this
-    // subscriber, not for the files, and its first batches wait in the queue.
-    let mut writers = slots
-        .iter()
-        .zip(action_max)
-        .map(|((p, copy), action_max_u_per_min)| {
-            let path = out_dir.join(slot_file_name(p, *copy, config.run.copies));
-            Ok(SlotWriter {
-                patient: Arc::clone(p),
-                copy: *copy,
-                action_max_u_per_min,
-                writer: CsvTransitionWriter::create_streaming_with_buffer(&path, &p.name, RECORDER_FILE_BUFFER)?,
-            })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
     // The recorder never spins: its queue absorbs latency, and on two cores a third
     // spinning process would take CPU from the simulator and the controller.
     let spin = Duration::ZERO;

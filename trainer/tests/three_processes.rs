@@ -151,23 +151,42 @@ fn collect(config: &Path, out: &Path) -> serde_json::Value {
     last_json(&o)
 }
 
-/// A run that ends before the recorder has read its first batch (the recorder creates a
-/// file per slot while the simulator starts): the simulator keeps its shared memory until
-/// the recorder has read to the end, so nothing is lost.
+/// A recorder that reads only after the run has ended (here: stopped with SIGSTOP right
+/// after it subscribed; in practice a short run, or a recorder many ticks behind) still
+/// gets every batch: the simulator keeps its shared memory until its recorders have left.
 #[test]
-fn a_run_shorter_than_the_recorders_start_is_recorded_whole() {
+fn a_recorder_that_reads_after_the_run_ended_gets_all_of_it() {
     let dir = tempfile::tempdir().expect("tmp");
-    let name = run_name("short");
+    let name = run_name("late");
     let config = write_config(
         dir.path(),
-        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\ncopies = 1024\nticks = 2\n"),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\ncopies = 3\nticks = 5\nidle_timeout_s = 10.0\n"),
     );
-    let out = dir.path().join("ipc");
-    let summary = collect(&config, &out);
-    assert_eq!(summary["record"]["transitions_received"], 2048);
-    assert_eq!(summary["record"]["complete"], true);
-    let rows = std::fs::read_to_string(out.join("adult_003-copy1023.csv")).expect("last slot's file").lines().count();
-    assert_eq!(rows, 3, "header and two rows");
+    let cfg = config.to_str().expect("utf8");
+    let out = dir.path().join("late");
+    let mut recorder = spawn("trainer", &["record", "--config", cfg, "--out", out.to_str().expect("utf8")]);
+    let rx = watch_stderr(&mut recorder);
+    let mut seen = Vec::new();
+    wait_line(&rx, "recording run", Duration::from_secs(30), &mut seen);
+    let signal = |sig: &str| {
+        let ok = Command::new("kill").args([sig, &recorder.id().to_string()]).status().expect("kill");
+        assert!(ok.success(), "kill {sig}");
+    };
+    signal("-STOP");
+    let sim = spawn("sim-server", &["serve", "--config", cfg]);
+    let controller = spawn("controller", &["serve", "--config", cfg]);
+    // the controller leaves on the end-of-run batch: the run is over before the recorder reads
+    assert!(finish(controller, Duration::from_secs(60)).status.success());
+    signal("-CONT");
+    let rec_out = finish(recorder, Duration::from_secs(60));
+    let messages: Vec<String> = rx.try_iter().collect();
+    assert!(rec_out.status.success(), "{}", messages.join("\n"));
+    let summary = last_json(&rec_out);
+    assert_eq!(summary["transitions_received"], 15, "{summary}");
+    assert_eq!(summary["complete"], true, "{summary}");
+    let rows = std::fs::read_to_string(out.join("adult_003-copy2.csv")).expect("last slot's file").lines().count();
+    assert_eq!(rows, 6, "header and five rows");
+    assert!(finish(sim, Duration::from_secs(60)).status.success());
 }
 
 #[test]
