@@ -112,8 +112,8 @@ impl Cohort {
     }
 
     /// One lockstep tick like `step`, writing `record(&transition)` of slot i into
-    /// `out[i]` from the thread that stepped it: the IPC service writes the records
-    /// straight into the loaned shared-memory batch, with no intermediate copy.
+    /// `out[i]` from the thread that stepped it: the IPC service fills a record buffer it
+    /// keeps across ticks, with no allocation and no serial conversion pass.
     pub fn step_into<R: Send>(
         &mut self,
         doses: &[f64],

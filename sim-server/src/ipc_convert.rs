@@ -73,8 +73,10 @@ pub fn row_of_record(r: &TransitionRecord) -> Row<'_> {
     }
 }
 
-/// A record as a transition.
-pub fn transition_from_record(r: &TransitionRecord) -> Transition {
+/// A record as a transition: only the test that the record loses nothing needs it (the
+/// recorder formats records in place, `row_of_record`).
+#[cfg(test)]
+fn transition_from_record(r: &TransitionRecord) -> Transition {
     Transition {
         slot: r.slot,
         episode: r.episode,

@@ -53,7 +53,8 @@ pub struct RunConfig {
     /// A controller or recorder with no batch for this long assumes the simulator died, s;
     /// at the end the simulator waits up to this long for its recorders to read to the end.
     pub idle_timeout_s: f64,
-    /// The recorder flushes its files every this many ticks.
+    /// The recorder flushes its files once per this many ticks (after the first batch of
+    /// ticks that crosses a multiple).
     pub flush_every_ticks: u64,
     /// Nice value (0-19) of the recorder's formatting threads. The recorder is buffered by
     /// its queue and off the control loop's critical path, so where the machine has fewer

@@ -282,7 +282,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     let _ = obs_ready.notify();
     let _ = tr_ready.notify();
     if recorders > 0 {
-        await_recorders(&ch, &dose_ready, Duration::from_secs_f64(run.idle_timeout_s));
+        await_recorders(&ch, Duration::from_secs_f64(run.idle_timeout_s));
     }
     Ok(summary)
 }
@@ -291,7 +291,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
 /// until every recorder that got the end-of-run batch has read to it and left, or `limit`
 /// passes. A recorder can be many ticks behind at the end, and one that has not read yet
 /// (a short run) could not reach the batches of a publisher that is already gone.
-fn await_recorders(ch: &Channels, listener: &Listener<Ipc>, limit: Duration) {
+fn await_recorders(ch: &Channels, limit: Duration) {
     let start = Instant::now();
     let until = start + limit;
     let mut next_cleanup = start + Duration::from_millis(200);
@@ -308,8 +308,8 @@ fn await_recorders(ch: &Channels, listener: &Listener<Ipc>, limit: Duration) {
             ch.cleanup_dead_peers(); // a recorder that died without leaving
             next_cleanup = Instant::now() + Duration::from_millis(500);
         }
-        // nothing is notified here: the slice bounds how late the departure is seen
-        let _ = listener.timed_wait(|_| {}, (until - now).min(Duration::from_millis(2)));
+        // no event announces a departure: look again in 2 ms (once, at the end of a run)
+        std::thread::sleep((until - now).min(Duration::from_millis(2)));
     }
 }
 

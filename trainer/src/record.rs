@@ -115,7 +115,6 @@ pub fn record(
         };
         // The simulator wakes the recorder once per RECORDER_BATCH ticks: take every batch
         // already queued (up to what a subscriber may hold) and write them together.
-        held.clear();
         held.push(first);
         while held.len() < RECORDER_BATCH {
             match poll() {
