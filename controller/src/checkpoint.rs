@@ -1,18 +1,75 @@
 //! Trained policies on disk (SPEC §5 "Checkpoint"): one folder holds everything needed to
 //! serve the actor with no other input: `checkpoint.json` (format, patient, state layout,
 //! normalisation statistics, action range, network shapes, the resolved training config)
-//! and `actor.bin` (the actor's weights, little-endian f32). The trainer also writes its
-//! burn records beside them to resume training; serving needs only these two files.
+//! and `actor.bin` (the actor's weights, little-endian f32). The trainer also writes both
+//! critics' weights beside them (`critic.bin`, same format) to resume training; serving
+//! needs only the first two files. Every failure is a [`CheckpointError`] naming the file.
 //!
 //! The actor runs here in plain Rust, not through burn: one observation costs a few
 //! microseconds with no tensor set-up, and the controller service and the in-process
 //! evaluator share this one forward pass, so they cannot disagree.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
+
+/// What can be wrong with a checkpoint folder or its use; each message names the folder or
+/// file and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// No `checkpoint.json`.
+    #[error("{dir} is not a checkpoint folder: {META_FILE} is missing (train one with `trainer train-prior` or `trainer tune`)")]
+    NotACheckpoint {
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// A file that cannot be read or written.
+    #[error("{what} {path}: {source}")]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The file or folder.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A file that cannot be written atomically.
+    #[error("{0}")]
+    Write(#[from] sim_server::SimError),
+    /// `checkpoint.json` is not valid JSON of the layout.
+    #[error("{path} is not a valid checkpoint: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: serde_json::Error,
+    },
+    /// Something in the folder that this build cannot use (another format, layout, shape,
+    /// damaged weights).
+    #[error("{path}: {problem}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong and how to fix it.
+        problem: String,
+    },
+    /// The checkpoint belongs to another patient or action range than asked.
+    #[error("checkpoint {dir} {problem}")]
+    Mismatch {
+        /// The folder.
+        dir: PathBuf,
+        /// What differs and how to fix it.
+        problem: String,
+    },
+}
+
+/// Result of the checkpoint functions.
+pub type Result<T> = std::result::Result<T, CheckpointError>;
+
+fn invalid(path: &Path, problem: String) -> CheckpointError {
+    CheckpointError::Invalid { path: path.to_path_buf(), problem }
+}
 
 /// `checkpoint.json`'s format tag.
 pub const FORMAT: &str = "paint-rs checkpoint";
@@ -175,69 +232,71 @@ impl Checkpoint {
 
     /// Refuses to act for another patient or another action range: `dir` is where the
     /// checkpoint came from and `what` names what it is asked to serve (for the message).
-    pub fn check_matches(
-        &self,
-        dir: &Path,
-        what: &str,
-        patient: &str,
-        action_max_u_per_min: f64,
-    ) -> anyhow::Result<()> {
+    pub fn check_matches(&self, dir: &Path, what: &str, patient: &str, action_max_u_per_min: f64) -> Result<()> {
         let m = &self.meta;
+        let mismatch = |problem: String| Err(CheckpointError::Mismatch { dir: dir.to_path_buf(), problem });
         if m.patient != patient {
-            bail!(
-                "checkpoint {} was trained for patient {}, but {what} is {patient}'s; use that patient's own checkpoint",
-                dir.display(),
+            return mismatch(format!(
+                "was trained for patient {}, but {what} is {patient}'s; use that patient's own checkpoint",
                 m.patient
-            );
+            ));
         }
         let max = m.action.max_u_per_min;
         if (max - action_max_u_per_min).abs() > 1e-9 * max.abs().max(1e-12) {
-            bail!(
-                "checkpoint {} maps actions onto 0..{max} U/min, but {what} gives 0..{action_max_u_per_min}; use the pump and features config it was trained with",
-                dir.display()
-            );
+            return mismatch(format!(
+                "maps actions onto 0..{max} U/min, but {what} gives 0..{action_max_u_per_min}; use the pump and features config it was trained with"
+            ));
         }
         Ok(())
     }
 
     /// Writes `dir/checkpoint.json` and `dir/actor.bin` (each atomically).
-    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating checkpoint folder {}", dir.display()))?;
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io {
+            what: "creating checkpoint folder",
+            path: dir.to_path_buf(),
+            source,
+        })?;
         write_layers(&dir.join(ACTOR_FILE), &self.actor.layers)?;
         let mut meta = self.meta.clone();
         meta.actor_layers = self.actor.shapes();
-        let json = serde_json::to_vec_pretty(&meta)?;
-        sim_server::dataset::write_atomically(&dir.join(META_FILE), &json)?;
+        let path = dir.join(META_FILE);
+        let json =
+            serde_json::to_vec_pretty(&meta).map_err(|source| CheckpointError::Json { path: path.clone(), source })?;
+        sim_server::dataset::write_atomically(&path, &json)?;
         Ok(())
     }
 
     /// Reads a checkpoint folder, checking its format, state layout and weights.
-    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+    pub fn load(dir: &Path) -> Result<Self> {
         let meta_path = dir.join(META_FILE);
         if !meta_path.is_file() {
-            bail!(
-                "{} is not a checkpoint folder: {META_FILE} is missing (train one with `trainer train-prior` or `trainer tune`)",
-                dir.display()
-            );
+            return Err(CheckpointError::NotACheckpoint { dir: dir.to_path_buf() });
         }
-        let text = std::fs::read_to_string(&meta_path).with_context(|| format!("reading {}", meta_path.display()))?;
-        let meta: CheckpointMeta = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a valid checkpoint", meta_path.display()))?;
+        let text = std::fs::read_to_string(&meta_path).map_err(|source| CheckpointError::Io {
+            what: "reading",
+            path: meta_path.clone(),
+            source,
+        })?;
+        let meta: CheckpointMeta =
+            serde_json::from_str(&text).map_err(|source| CheckpointError::Json { path: meta_path.clone(), source })?;
         if meta.format != FORMAT || meta.format_version != FORMAT_VERSION {
-            bail!(
-                "{}: format '{}' version {}, this build reads '{FORMAT}' version {FORMAT_VERSION}; retrain the policy",
-                meta_path.display(),
-                meta.format,
-                meta.format_version
-            );
+            return Err(invalid(
+                &meta_path,
+                format!(
+                    "format '{}' version {}, this build reads '{FORMAT}' version {FORMAT_VERSION}; retrain the policy",
+                    meta.format, meta.format_version
+                ),
+            ));
         }
         if meta.state_layout != STATE_LAYOUT || meta.n_features != N_FEATURES {
-            bail!(
-                "{}: trained on state layout '{}' ({} features), this build builds '{STATE_LAYOUT}' ({N_FEATURES}); retrain on data from this build",
-                meta_path.display(),
-                meta.state_layout,
-                meta.n_features
-            );
+            return Err(invalid(
+                &meta_path,
+                format!(
+                    "trained on state layout '{}' ({} features), this build builds '{STATE_LAYOUT}' ({N_FEATURES}); retrain on data from this build",
+                    meta.state_layout, meta.n_features
+                ),
+            ));
         }
         let bad_norm = meta.normalization.mean.len() != N_FEATURES
             || meta.normalization.std.len() != N_FEATURES
@@ -246,12 +305,15 @@ impl Checkpoint {
         if bad_norm
             || !(a.min_u_per_min.is_finite() && a.max_u_per_min.is_finite() && a.max_u_per_min > a.min_u_per_min)
         {
-            bail!("{}: the normalisation statistics or the action range are invalid", meta_path.display());
+            return Err(invalid(&meta_path, "the normalisation statistics or the action range are invalid".into()));
         }
         let shapes = &meta.actor_layers;
         let chained = shapes.windows(2).all(|w| w[0][1] == w[1][0]);
         if shapes.is_empty() || shapes[0][0] != N_FEATURES || shapes[shapes.len() - 1][1] != 1 || !chained {
-            bail!("{}: actor layers {shapes:?} do not map {N_FEATURES} features to one action", meta_path.display());
+            return Err(invalid(
+                &meta_path,
+                format!("actor layers {shapes:?} do not map {N_FEATURES} features to one action"),
+            ));
         }
         let layers = read_layers(&dir.join(ACTOR_FILE), shapes)?;
         Ok(Self { meta, actor: ActorNet { layers } })
@@ -259,7 +321,7 @@ impl Checkpoint {
 }
 
 /// Writes layers as little-endian f32 (each layer's weights, then its biases), atomically.
-pub fn write_layers(path: &Path, layers: &[Dense]) -> anyhow::Result<()> {
+pub fn write_layers(path: &Path, layers: &[Dense]) -> Result<()> {
     let mut bytes = Vec::new();
     for l in layers {
         for v in l.weight.iter().chain(&l.bias) {
@@ -271,15 +333,18 @@ pub fn write_layers(path: &Path, layers: &[Dense]) -> anyhow::Result<()> {
 
 /// Reads layers of these `[inputs, outputs]` shapes written by [`write_layers`]; a file of
 /// the wrong size or with non-finite values is an error naming it.
-pub fn read_layers(path: &Path, shapes: &[[usize; 2]]) -> anyhow::Result<Vec<Dense>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+pub fn read_layers(path: &Path, shapes: &[[usize; 2]]) -> Result<Vec<Dense>> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        what: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
     let expected: usize = shapes.iter().map(|[i, o]| (i + 1) * o * 4).sum();
     if bytes.len() != expected {
-        bail!(
-            "{}: {} bytes, the layers in {META_FILE} need {expected}; the checkpoint is damaged",
-            path.display(),
-            bytes.len()
-        );
+        return Err(invalid(
+            path,
+            format!("{} bytes, the layers in {META_FILE} need {expected}; the checkpoint is damaged", bytes.len()),
+        ));
     }
     let mut floats = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
     let layers: Vec<Dense> = shapes
@@ -292,7 +357,7 @@ pub fn read_layers(path: &Path, shapes: &[[usize; 2]]) -> anyhow::Result<Vec<Den
         })
         .collect();
     if layers.iter().any(|l| l.weight.iter().chain(&l.bias).any(|v| !v.is_finite())) {
-        bail!("{}: the weights hold NaN or infinite values; retrain the policy", path.display());
+        return Err(invalid(path, "the weights hold NaN or infinite values; retrain the policy".into()));
     }
     Ok(layers)
 }

@@ -20,11 +20,17 @@ pub trait Policy: Send {
     fn name(&self) -> String;
 }
 
-/// Which policy to serve, as written on the command line.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// Which policy to run, as written on the command line (`controller serve --policy`,
+/// `trainer evaluate --policy`): one parser for both.
+#[derive(Debug, Clone, PartialEq)]
 pub enum PolicySpec {
-    /// The PID demonstrator of SPEC §2 (with its noise, as in the data).
-    Pid,
+    /// The PID of SPEC §2: `pid` at the run's (or the data's) target, `pid:TARGET` at
+    /// another target in mg/dL. The controller serves the demonstrator (with its noise, as
+    /// in the data); the evaluator runs the noise-free benchmark (SPEC §7).
+    Pid {
+        /// Target, mg/dL; `None` for the configured one.
+        target_mg_dl: Option<f64>,
+    },
     /// The scheduled basal.
     Basal,
     /// A trained actor from a checkpoint folder.
@@ -34,13 +40,26 @@ pub enum PolicySpec {
 impl std::str::FromStr for PolicySpec {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        let unknown =
+            || format!("unknown policy '{s}': use pid, basal or checkpoint:DIR (or pid:TARGET, a target in mg/dL)");
         match s {
-            "pid" => Ok(Self::Pid),
+            "pid" => Ok(Self::Pid { target_mg_dl: None }),
             "basal" => Ok(Self::Basal),
-            _ => match s.strip_prefix("checkpoint:") {
-                Some(dir) if !dir.is_empty() => Ok(Self::Checkpoint(dir.into())),
-                _ => Err(format!("unknown policy '{s}': use pid, basal or checkpoint:DIR")),
-            },
+            _ => {
+                if let Some(t) = s.strip_prefix("pid:") {
+                    match t.parse::<f64>() {
+                        Ok(target) if target.is_finite() && target > 0.0 => {
+                            Ok(Self::Pid { target_mg_dl: Some(target) })
+                        }
+                        _ => Err(format!("policy {s}: '{t}' is not a glucose target in mg/dL")),
+                    }
+                } else {
+                    match s.strip_prefix("checkpoint:") {
+                        Some(dir) if !dir.is_empty() => Ok(Self::Checkpoint(dir.into())),
+                        _ => Err(unknown()),
+                    }
+                }
+            }
         }
     }
 }
@@ -52,20 +71,19 @@ pub type Slots = Vec<(Arc<PatientParams>, u32)>;
 pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<(Box<dyn Policy>, Slots)> {
     let slots = config.slots(catalog)?;
     let policy: Box<dyn Policy> = match spec {
-        PolicySpec::Pid => Box::new(PidBatch(
-            slots
-                .iter()
-                .map(|(p, copy)| {
-                    let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
-                    Ok(PidDemonstrator::new(
-                        &config.sim.demonstrator,
-                        p,
-                        seed,
-                        config.action_max_u_per_min(catalog, p)?,
-                    ))
-                })
-                .collect::<anyhow::Result<_>>()?,
-        )),
+        PolicySpec::Pid { target_mg_dl } => {
+            let mut demonstrator = config.sim.demonstrator.clone();
+            demonstrator.target_mg_dl = target_mg_dl.unwrap_or(demonstrator.target_mg_dl);
+            Box::new(PidBatch(
+                slots
+                    .iter()
+                    .map(|(p, copy)| {
+                        let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
+                        Ok(PidDemonstrator::new(&demonstrator, p, seed, config.action_max_u_per_min(catalog, p)?))
+                    })
+                    .collect::<anyhow::Result<_>>()?,
+            ))
+        }
         PolicySpec::Basal => Box::new(ScheduledBasal(slots.iter().map(|(p, _)| p.basal_u_per_min()).collect())),
         PolicySpec::Checkpoint(dir) => {
             let checkpoint = Checkpoint::load(dir)?;
@@ -129,7 +147,10 @@ mod tests {
 
     #[test]
     fn parses_policy_specs() {
-        assert_eq!("pid".parse::<PolicySpec>(), Ok(PolicySpec::Pid));
+        assert_eq!("pid".parse::<PolicySpec>(), Ok(PolicySpec::Pid { target_mg_dl: None }));
+        assert_eq!("pid:120".parse::<PolicySpec>(), Ok(PolicySpec::Pid { target_mg_dl: Some(120.0) }));
+        assert!("pid:x".parse::<PolicySpec>().unwrap_err().contains("'x' is not a glucose target"));
+        assert!("pid:-5".parse::<PolicySpec>().is_err());
         assert_eq!("checkpoint:/x".parse::<PolicySpec>(), Ok(PolicySpec::Checkpoint("/x".into())));
         assert!("checkpoint:".parse::<PolicySpec>().is_err());
         assert!("td3".parse::<PolicySpec>().unwrap_err().contains("pid, basal"));

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use ipc_types::channel::{receive, wait_for, AdaptiveSpin, Channels, Role};
 use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim_server::ipc_convert::observation_from_record;
 use sim_server::run_config::ServeConfig;
 use sim_server::Catalog;
@@ -17,7 +17,7 @@ use crate::policy::{build, PolicySpec};
 use crate::safety::SafetyLimits;
 
 /// What the service did.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct ServiceSummary {
     /// Policy served.
     pub policy: String,
@@ -30,6 +30,8 @@ pub struct ServiceSummary {
 }
 
 /// Serves `spec` for the run in `config` until the simulator sends its end-of-run batch.
+// Long on purpose: the receive → act → send loop is the controller's whole protocol, kept
+// in one place with its fallback and skip rules beside each other.
 pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<ServiceSummary> {
     let (mut policy, slots) = build(spec, config, catalog)?;
     let n = slots.len();

@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use crate::cohort::{Cohort, CountingSink};
 use crate::config::{SimConfig, STEPS_PER_DAY, STEP_MINUTES};
+use crate::demonstrator::PidDemonstrator;
 use crate::error::Result;
 use crate::params::{Catalog, PatientParams};
 
@@ -33,6 +34,19 @@ pub struct BenchReport {
     pub terminated: u64,
 }
 
+/// A cohort of `patients` (one copy each) under `config` with the PID demonstrator of each
+/// slot: the set-up `bench` and the criterion benches share.
+pub fn demonstrator_cohort(
+    catalog: &Catalog,
+    config: SimConfig,
+    patients: &[Arc<PatientParams>],
+    seed: u64,
+) -> Result<(Cohort, Vec<PidDemonstrator>)> {
+    let cohort = Cohort::new(catalog, config, patients, 1, seed)?;
+    let controllers = cohort.demonstrators();
+    Ok((cohort, controllers))
+}
+
 /// Simulates `days` of every patient with the PID demonstrator on the current rayon pool.
 pub fn bench(
     catalog: &Catalog,
@@ -41,8 +55,7 @@ pub fn bench(
     days: u32,
     seed: u64,
 ) -> Result<BenchReport> {
-    let mut cohort = Cohort::new(catalog, config.clone(), patients, 1, seed)?;
-    let mut controllers = cohort.demonstrators();
+    let (mut cohort, mut controllers) = demonstrator_cohort(catalog, config.clone(), patients, seed)?;
     let mut sinks = vec![CountingSink::default(); patients.len()];
     let ticks = u64::from(days * STEPS_PER_DAY);
     let start = Instant::now();

@@ -1,5 +1,5 @@
 //! Simulation configuration: one struct per section, serde + `Default`, every field with
-//! its unit and source. `generate`, `bench` and (later) `serve` read it from TOML; every
+//! its unit and source. `generate`, `bench` and `serve` (as the run config's `[sim]`) read it from TOML; every
 //! run writes the resolved config beside its outputs.
 
 use std::path::PathBuf;

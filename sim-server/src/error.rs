@@ -43,6 +43,10 @@ pub enum SimError {
     /// An input value that cannot be simulated (NaN, negative, out of range).
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// The shared-memory service of a run failed, or a peer process did not come (iceoryx2
+    /// service, loan, send, the simulator's threads).
+    #[error("IPC: {0}")]
+    Ipc(String),
     /// A configuration value out of its allowed range.
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),

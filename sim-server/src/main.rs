@@ -138,6 +138,7 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+// One arm per subcommand, each a few lines of argument handling around one library call.
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Replay { patient, inputs, out, params_dir } => {

@@ -13,7 +13,7 @@ use ipc_types::{
     BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION, TRANSITION_DOSE_FALLBACK,
     TRANSITION_TRUNCATED,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::cohort::Cohort;
 use crate::error::{Result, SimError};
@@ -22,7 +22,7 @@ use crate::params::Catalog;
 use crate::run_config::{RecorderLoss, ServeConfig};
 
 /// What a run did.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct ServeSummary {
     /// Ticks simulated.
     pub ticks: u64,
@@ -74,7 +74,7 @@ fn quantile(values: &mut [f64], q: f64) -> f64 {
 }
 
 fn channel(e: ChannelError) -> SimError {
-    SimError::InvalidInput(e.to_string())
+    SimError::Ipc(e.to_string())
 }
 
 /// What a received dose batch is worth.
@@ -124,10 +124,13 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let pool = rayon::ThreadPoolBuilder::new()
         .thread_name(|i| format!("sim-{i}"))
         .build()
-        .map_err(|e| SimError::InvalidInput(format!("cannot start the simulator's threads: {e}")))?;
+        .map_err(|e| SimError::Ipc(format!("cannot start the simulator's threads: {e}")))?;
     pool.install(|| serve_in_pool(catalog, config))
 }
 
+// Long on purpose: the tick loop reads as the protocol does (observations → doses or
+// fallback → step → transitions → bookkeeping), and its state (spin budget, counters, the
+// controller's presence) lives in locals that every step of the loop updates.
 fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let run = &config.run;
     let patients = catalog.select(&run.patients)?;
@@ -152,12 +155,13 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
     let mut records = vec![TransitionRecord::default(); n];
     let send_observations = |tick: u64, cohort: &Cohort| -> Result<Instant> {
-        let mut sample = obs_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
+        let mut sample =
+            obs_pub.loan_slice_uninit(n).map_err(|e| SimError::Ipc(format!("loaning an observation batch: {e:?}")))?;
         *sample.user_header_mut() = header(BatchKind::Data, tick, n);
         let slots = cohort.slots();
         let sample = sample.write_from_fn(|i| observation_record(&slots[i].observation()));
         let sent_at = Instant::now();
-        sample.send().map_err(|e| SimError::InvalidInput(format!("sending observations: {e:?}")))?;
+        sample.send().map_err(|e| SimError::Ipc(format!("sending observations: {e:?}")))?;
         let _ = obs_ready.notify();
         Ok(sent_at)
     };
@@ -236,12 +240,13 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
         let sending = Instant::now();
         let give_up = sending + recorder_timeout;
         let delivered = loop {
-            let mut sample = tr_pub.loan_slice_uninit(n).map_err(|e| SimError::InvalidInput(format!("{e:?}")))?;
+            let mut sample =
+                tr_pub.loan_slice_uninit(n).map_err(|e| SimError::Ipc(format!("loaning a transition batch: {e:?}")))?;
             *sample.user_header_mut() = header(BatchKind::Data, tick, n);
             let delivered = sample
                 .write_from_slice(&records)
                 .send()
-                .map_err(|e| SimError::InvalidInput(format!("sending transitions: {e:?}")))?;
+                .map_err(|e| SimError::Ipc(format!("sending transitions: {e:?}")))?;
             if delivered > 0 || ch.transition_subscribers() == 0 || Instant::now() >= give_up {
                 break delivered;
             }
@@ -343,7 +348,7 @@ fn wait_for_peers(ch: &Channels, listener: &Listener<Ipc>, config: &ServeConfig)
         (controller && recorder).then_some(())
     });
     ready.ok_or_else(|| {
-        SimError::InvalidInput(format!(
+        SimError::Ipc(format!(
             "no {} subscribed to run '{}' within {} s: start `controller serve --config FILE`{} with the same config",
             if ch.observation_subscribers() == 0 { "controller" } else { "recorder" },
             config.run.name,

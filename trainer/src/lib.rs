@@ -1,24 +1,15 @@
-//! trainer: records transitions from the simulator service into datasets, drives whole
-//! collection runs over the three processes, and learns PAINT's policies: dataset loading,
-//! normalisation, n-step targets, simulated preference labels, the reward model, TD3+BC
-//! (π_priori and the λ-constrained tuning), checkpoints and the closed-loop evaluation.
+//! trainer: PAINT's loop for one patient's records, in data-flow order —
+//! `data` (datasets, the recorder and three-process collection, Nightscout imports) →
+//! `labels` (preferences, simulated labelling, the labels file) → `learn` (inputs, nets,
+//! TD3+BC for π_priori and the λ-constrained tuning, the reward model, checkpoints) →
+//! `evaluate` (closed loop against the PID benchmark) → `pipeline` (the chain as named
+//! stages) and `sweep` (grids of trials and the paper's tables). `sketch` is a separate
+//! front end: the page where a patient draws reward labels.
 
-pub mod collect;
-pub mod dataset;
+pub mod data;
 pub mod evaluate;
-pub mod labelling;
-pub mod labels_file;
-pub mod nets;
-pub mod nightscout;
-pub mod normalization;
-pub mod nstep;
+pub mod labels;
+pub mod learn;
 pub mod pipeline;
-pub mod plots;
-pub mod preferences;
-pub mod record;
-pub mod reward_model;
 pub mod sketch;
-pub mod stratified;
 pub mod sweep;
-pub mod td3bc;
-pub mod train;

@@ -1,9 +1,9 @@
-//! `trainer pipeline`: the whole PAINT chain for one patient — (data) → π_priori →
-//! simulated labels → reward model → tuning for each λ → closed-loop evaluation against
-//! the PID benchmark — each stage writing its folder under `--out`.
+//! `trainer pipeline`: the whole PAINT chain for one patient, as named stages run in order —
+//! data (collected through the three processes, generated in process, or given) → π_priori →
+//! simulated labels and the reward model → tuning for each λ → closed-loop evaluation
+//! against the PID benchmark — each writing its folder under `--out` and timed.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -11,11 +11,11 @@ use serde::Serialize;
 use sim_server::run_config::ServeConfig;
 use sim_server::Catalog;
 
-use crate::evaluate::{evaluate, write_report, EvalPolicy, PolicySummary, EVAL_SEED_OFFSET};
-use crate::labelling::{label, LabelConfig};
-use crate::labels_file::write_labels;
-use crate::preferences::{LabelFaults, Preference};
-use crate::train::{load_data, train_prior, train_reward, tune, StageSummary, TrainConfig};
+use crate::data::{load_data, PatientData};
+use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
+use crate::labels::{label, write_labels, LabelConfig, Preference};
+use crate::learn::checkpoint_io::{check_same_patient, load_networks};
+use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, StageSummary, TrainConfig};
 
 /// Everything one pipeline run needs.
 #[derive(Debug, Clone, Serialize)]
@@ -31,16 +31,10 @@ pub struct PipelineRequest {
     pub patient: String,
     /// Training configuration (epochs from the profile).
     pub config: TrainConfig,
-    /// Simulated preference.
-    pub preference: Preference,
-    /// Labelled samples.
-    pub label_count: usize,
-    /// Steps per labelled segment.
-    pub segment_steps: usize,
-    /// Label faults.
-    pub faults: LabelFaults,
+    /// Simulated labelling (its seed is replaced by `seed`).
+    pub labels: LabelConfig,
     /// λ values to tune for.
-    pub lambdas: Vec<f64>,
+    pub lambdas: Vec<Lambda>,
     /// Training seed (labels, networks, batches; the evaluation seed derives from it).
     pub seed: u64,
     /// Evaluation episodes.
@@ -51,6 +45,21 @@ pub struct PipelineRequest {
     pub prior: Option<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
+}
+
+/// Seconds each stage took.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// Collecting, generating or loading the data.
+    pub data_s: f64,
+    /// π_priori (training, or checking the reused one).
+    pub prior_s: f64,
+    /// Simulated labels and the reward model.
+    pub reward_model_s: f64,
+    /// Tuning for every λ.
+    pub tuning_s: f64,
+    /// Closed-loop evaluation.
+    pub evaluation_s: f64,
 }
 
 /// What the pipeline produced.
@@ -68,26 +77,61 @@ pub struct PipelineSummary {
     pub tuned: Vec<StageSummary>,
     /// Evaluation per policy.
     pub evaluation: Vec<PolicySummary>,
-    /// Seconds per stage: data, prior, labels+reward model, tuning, evaluation.
-    pub stage_wall_s: [f64; 5],
+    /// Seconds per stage.
+    pub stage_times: StageTimes,
 }
 
 /// The folder name of the policy tuned with `lambda`.
-pub fn tuned_dir_name(lambda: f64) -> String {
+pub fn tuned_dir_name(lambda: Lambda) -> String {
     format!("tuned-lambda-{lambda}")
+}
+
+/// Runs `stage` and adds its wall time to `slot`.
+fn timed<T>(slot: &mut f64, stage: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+    let start = Instant::now();
+    let out = stage();
+    *slot += start.elapsed().as_secs_f64();
+    out
 }
 
 /// Runs the chain.
 pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineSummary> {
-    req.config.validate()?;
-    if req.lambdas.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
-        anyhow::bail!("every λ must be a number >= 0 (got {:?})", req.lambdas);
-    }
+    req.config.validate().map_err(anyhow::Error::msg)?;
+    req.labels.validate().map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
-    let mut wall = [0.0; 5];
-    let clock = Instant::now();
+    let mut times = StageTimes::default();
+    let data = timed(&mut times.data_s, || data_stage(catalog, req))?;
+    let eval_seed = evaluation_seed(req.seed, data.data_seed)?;
+    let (prior_dir, prior) = timed(&mut times.prior_s, || prior_stage(req, &data))?;
+    let (model, rewards) = timed(&mut times.reward_model_s, || reward_model_stage(req, &data))?;
+    let tuned = timed(&mut times.tuning_s, || {
+        req.lambdas
+            .iter()
+            .map(|&lambda| {
+                eprintln!("pipeline: tuning with λ = {lambda}, {} epochs", req.config.tune_epochs);
+                let dir = req.out.join(tuned_dir_name(lambda));
+                tune(&data, &prior_dir, &rewards, lambda, &req.config, req.seed, &dir)
+            })
+            .collect::<anyhow::Result<Vec<_>>>()
+    })?;
+    let evaluation = timed(&mut times.evaluation_s, || evaluation_stage(catalog, req, &data, &prior_dir, eval_seed))?;
+    let summary = PipelineSummary {
+        data: data.dir.clone(),
+        prior,
+        reward_model_holdout_mse: model.meta.training.best_holdout_mse,
+        reward_model_epochs: model.meta.training.epochs,
+        tuned,
+        evaluation,
+        stage_times: times,
+    };
+    sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
+    Ok(summary)
+}
 
-    let data_dir = match &req.data {
+/// The dataset: `req.data`, or the demonstrator's data for one patient, collected through
+/// the three processes (or generated in this process) into `out/data`.
+fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PatientData> {
+    let dir = match &req.data {
         Some(d) => d.clone(),
         None => {
             let dir = req.out.join("data");
@@ -99,6 +143,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
                     patients.len()
                 );
             }
+            let patient = &patients[0].name;
             if req.in_process {
                 eprintln!(
                     "pipeline: generating {} demonstrator transitions of {} into {}",
@@ -106,11 +151,13 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
                     req.patient,
                     dir.display()
                 );
-                crate::train::generate_demonstrator_data(
+                let sim = sim_server::SimConfig::default();
+                crate::data::demonstrator::generate_demonstrator_data(
                     catalog,
-                    &patients[0].name,
+                    patient,
                     req.generate_samples,
                     req.seed,
+                    sim,
                     &dir,
                 )?;
             } else {
@@ -122,11 +169,11 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
                 );
                 let mut config = ServeConfig::default();
                 config.run.name = format!("pipeline-{}", std::process::id());
-                config.run.patients = patients[0].name.clone();
+                config.run.patients = patient.clone();
                 config.run.ticks = req.generate_samples;
                 config.run.seed = req.seed;
-                let c = crate::collect::collect(&config, catalog, &dir, true, "pid")?;
-                crate::record::check_complete(&c.record)?;
+                let c = crate::data::collect::collect(&config, catalog, &dir, true, "pid")?;
+                crate::data::record::check_complete(&c.record)?;
                 eprintln!(
                     "pipeline: collected {} transitions in {:.1} s ({:.0}/s)",
                     c.record.transitions_received, c.wall_s, c.transitions_per_s
@@ -135,20 +182,17 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
             dir
         }
     };
-    let data = load_data(&data_dir, &req.patient)?;
-    let eval_seed = EVAL_SEED_OFFSET + req.seed;
-    if eval_seed == data.data_seed {
-        anyhow::bail!("the evaluation seed {eval_seed} equals the dataset's seed; use another --seed");
-    }
-    wall[0] = clock.elapsed().as_secs_f64();
+    Ok(load_data(&dir, &req.patient)?)
+}
 
-    let t0 = Instant::now();
-    let (prior_dir, prior) = match &req.prior {
+/// π_priori: the reused checkpoint (checked against the data) or a new one in `out/prior`.
+fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(PathBuf, Option<StageSummary>)> {
+    match &req.prior {
         Some(dir) => {
-            let (checkpoint, _, _) = crate::train::load_networks(dir)?;
-            crate::train::check_same_patient(&checkpoint, dir, &data)?;
+            let (checkpoint, _, _) = load_networks(dir)?;
+            check_same_patient(&checkpoint, dir, data)?;
             eprintln!("pipeline: reusing π_priori {}", dir.display());
-            (dir.clone(), None)
+            Ok((dir.clone(), None))
         }
         None => {
             let dir = req.out.join("prior");
@@ -157,90 +201,52 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
                 req.config.prior_epochs,
                 data.transitions.len()
             );
-            let s = train_prior(&data, &req.config, req.seed, &dir)?;
-            (dir, Some(s))
+            let s = train_prior(data, &req.config, req.seed, &dir)?;
+            Ok((dir, Some(s)))
         }
-    };
-    wall[1] = t0.elapsed().as_secs_f64();
-
-    let t0 = Instant::now();
-    let label_config = LabelConfig {
-        preference: req.preference,
-        label_count: req.label_count,
-        segment_steps: req.segment_steps,
-        faults: req.faults,
-        seed: req.seed,
-    };
-    let labels = label(&data.transitions, &label_config)?;
-    let labels_file = req.out.join("labels.csv");
-    write_labels(&labels_file, &data.transitions, &labels)?;
-    let source = format!("simulated {:?}, {} labels, {}", req.preference, labels.rows.len(), labels_file.display());
-    let model = train_reward(
-        &data,
-        &labels.rows,
-        &labels.values,
-        &req.config,
-        req.seed,
-        &source,
-        &req.out.join("reward-model"),
-    )?;
-    let rewards = model.label_all(&data.transitions)?;
-    wall[2] = t0.elapsed().as_secs_f64();
-
-    let t0 = Instant::now();
-    let mut tuned = Vec::new();
-    for &lambda in &req.lambdas {
-        let dir = req.out.join(tuned_dir_name(lambda));
-        eprintln!("pipeline: tuning with λ = {lambda}, {} epochs", req.config.tune_epochs);
-        tuned.push(tune(&data, &prior_dir, &rewards, lambda, &req.config, req.seed, &dir)?);
     }
-    wall[3] = t0.elapsed().as_secs_f64();
+}
 
-    let t0 = Instant::now();
-    let mut policies = vec![EvalPolicy::Pid { target_mg_dl: data.sim.demonstrator.target_mg_dl }];
-    if let Preference::Target(target) = req.preference {
-        if target != data.sim.demonstrator.target_mg_dl {
+/// Simulated labels into `out/labels.csv`, the reward model trained on them in
+/// `out/reward-model`, and its labels of every transition (D′).
+fn reward_model_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(RewardModel, Vec<f32>)> {
+    let config = LabelConfig { seed: req.seed, ..req.labels };
+    let labels = label(&data.transitions, &config)?;
+    let labels_file = req.out.join("labels.csv");
+    write_labels(&labels_file, false, &labels.to_rows(&data.transitions))?;
+    let source =
+        format!("simulated {:?}, {} labels, {}", req.labels.preference, labels.rows.len(), labels_file.display());
+    let dir = req.out.join("reward-model");
+    let model = train_reward(data, &labels.rows, &labels.values, &req.config, req.seed, &source, &dir)?;
+    let rewards = model.label_all(&data.transitions)?;
+    Ok((model, rewards))
+}
+
+/// The PID benchmark (at the data's target, and at a target preference's own), π_priori and
+/// every tuned policy, evaluated in closed loop; `evaluation.csv` and `evaluation.md` in `out`.
+fn evaluation_stage(
+    catalog: &Catalog,
+    req: &PipelineRequest,
+    data: &PatientData,
+    prior_dir: &Path,
+    eval_seed: u64,
+) -> anyhow::Result<Vec<PolicySummary>> {
+    let data_target = data.sim.demonstrator.target_mg_dl;
+    let mut policies = vec![EvalPolicy::Pid { target_mg_dl: data_target }];
+    if let Preference::Target(target) = req.labels.preference {
+        if target != data_target {
             policies.push(EvalPolicy::Pid { target_mg_dl: target });
         }
     }
-    let load = |name: String, dir: &Path| -> anyhow::Result<EvalPolicy> {
-        Ok(EvalPolicy::Checkpoint { name, checkpoint: Arc::new(controller::checkpoint::Checkpoint::load(dir)?) })
-    };
-    policies.push(load("prior".into(), &prior_dir)?);
+    policies.push(EvalPolicy::checkpoint("prior".into(), prior_dir)?);
     for &lambda in &req.lambdas {
-        policies.push(load(format!("tuned λ={lambda}"), &req.out.join(tuned_dir_name(lambda)))?);
+        policies.push(EvalPolicy::checkpoint(format!("tuned λ={lambda}"), &req.out.join(tuned_dir_name(lambda)))?);
     }
-    let results = evaluate(
-        catalog,
-        &data.sim,
-        req.eval_days,
-        &data.transitions.patient,
-        eval_seed,
-        req.eval_episodes,
-        &policies,
-    )?;
+    let patient = &data.transitions.patient;
+    let results = evaluate(catalog, &data.sim, req.eval_days, patient, eval_seed, req.eval_episodes, &policies)?;
     let title = format!(
-        "{}: {:?} preference, {} labels, seed {}, {:?} profile, {} episodes of {} days on evaluation seed {eval_seed}",
-        data.transitions.patient,
-        req.preference,
-        req.label_count,
-        req.seed,
-        req.config.profile,
-        req.eval_episodes,
-        req.eval_days
+        "{patient}: {:?} preference, {} labels, seed {}, {:?} profile, {} episodes of {} days on evaluation seed {eval_seed}",
+        req.labels.preference, req.labels.label_count, req.seed, req.config.profile, req.eval_episodes, req.eval_days
     );
-    let evaluation = write_report(&req.out, &title, &results)?;
-    wall[4] = t0.elapsed().as_secs_f64();
-
-    let summary = PipelineSummary {
-        data: data_dir,
-        prior,
-        reward_model_holdout_mse: model.meta.training.best_holdout_mse,
-        reward_model_epochs: model.meta.training.epochs,
-        tuned,
-        evaluation,
-        stage_wall_s: wall,
-    };
-    sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
-    Ok(summary)
+    write_report(&req.out, &title, &results)
 }

@@ -2,8 +2,8 @@
 
 use sim_server::generate::{generate, GenerateRequest};
 use sim_server::{Catalog, SimConfig};
-use trainer::dataset::load_patient;
-use trainer::nstep::n_step;
+use trainer::data::load_patient;
+use trainer::learn::nstep::n_step;
 
 fn small_dataset(dir: &std::path::Path) {
     let catalog = Catalog::embedded();
@@ -76,7 +76,7 @@ fn label_command_writes_a_labels_file() {
         .output()
         .expect("run");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let labels = trainer::labels_file::read_labels(&out, false).expect("labels");
+    let labels = trainer::labels::read_labels(&out, false).expect("labels");
     assert_eq!(labels.len(), 700);
     assert!(labels.iter().all(|l| l.patient == "adult#003" && (l.reward == 1.0 || l.reward == -1.0)));
     let o = std::process::Command::new(exe)

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use trainer::nightscout::{import, Units, MG_DL_PER_MMOL_L};
+use trainer::data::nightscout::{import, Units, MG_DL_PER_MMOL_L};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/nightscout").join(name)

@@ -75,7 +75,7 @@ impl Drop for Sketch {
 
 /// The labels file as (episode, step) → reward.
 fn labels_file(path: &Path) -> HashMap<(u32, u32), f32> {
-    trainer::labels_file::read_labels(path, false)
+    trainer::labels::read_labels(path, false)
         .expect("labels file")
         .into_iter()
         .map(|l| ((l.episode, l.step), l.reward))
@@ -477,8 +477,8 @@ fn sketching_in_headless_chromium() {
         .output()
         .expect("train-reward");
     ok(&o);
-    let model = trainer::reward_model::RewardModel::load(&dir.path().join("rm")).expect("reward model");
-    let t = trainer::dataset::load_patient(&data, "adult#003").expect("dataset");
+    let model = trainer::learn::RewardModel::load(&dir.path().join("rm")).expect("reward model");
+    let t = trainer::data::load_patient(&data, "adult#003").expect("dataset");
     let predicted = model.label_all(&t).expect("labels");
     let (mut agree, mut held_out, mut outside, mut outside_agree) = (0, 0, 0, 0);
     for (r, &p) in predicted.iter().enumerate() {

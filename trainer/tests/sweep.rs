@@ -47,6 +47,13 @@ fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
     (table(out), std::fs::read_to_string(out.join("report.md")).expect("report.md"))
 }
 
+/// `trainer sweep FILE --workers N --out DIR`, which must succeed; its stdout.
+fn run_sweep(file: &Path, workers: usize, dir: &Path) -> String {
+    let mut c = Command::new(trainer());
+    c.arg("sweep").arg(file).arg("--workers").arg(workers.to_string()).arg("--out").arg(dir);
+    ok(&c.output().expect("sweep"))
+}
+
 fn rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("results.jsonl")).map_or(0, |t| t.lines().count())
 }
@@ -59,13 +66,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
 
     // the local pool, two workers
     let a = tmp.path().join("a");
-    let o = ok(&Command::new(trainer())
-        .arg("sweep")
-        .arg(&file)
-        .args(["--workers", "2", "--out"])
-        .arg(&a)
-        .output()
-        .expect("sweep"));
+    let o = run_sweep(&file, 2, &a);
     assert!(o.contains("ran 6 trials"), "{o}");
     let (table_a, md_a) = report(&a, &tmp.path().join("ra"));
     assert_eq!(table_a.len(), 1 + 6);
@@ -87,13 +88,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
         }
     }
     // a rerun has nothing left to do
-    let o = ok(&Command::new(trainer())
-        .arg("sweep")
-        .arg(&file)
-        .args(["--workers", "2", "--out"])
-        .arg(&a)
-        .output()
-        .expect("rerun"));
+    let o = run_sweep(&file, 2, &a);
     assert!(o.contains("ran 0 trials"), "{o}");
 
     // killed after its first finished trial, then resumed
@@ -112,13 +107,7 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     child.kill().expect("kill");
     child.wait().expect("reap");
     assert!(rows(&b) < 6, "the sweep was killed before it finished");
-    ok(&Command::new(trainer())
-        .arg("sweep")
-        .arg(&file)
-        .args(["--workers", "2", "--out"])
-        .arg(&b)
-        .output()
-        .expect("resume"));
+    run_sweep(&file, 2, &b);
     let (table_b, md_b) = report(&b, &tmp.path().join("rb"));
     assert_eq!(table_b, table_a);
     assert_eq!(md_b, md_a);
@@ -140,4 +129,26 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     let (table_c, md_c) = report(&c, &tmp.path().join("rc"));
     assert_eq!(table_c, table_a);
     assert_eq!(md_c, md_a);
+}
+
+/// `fixtures/sweep-before-layout/results.jsonl` is what this sweep file left with the build
+/// before the trainer's layout change (trials with six options beside a kind tag, mean CGM
+/// named `mean_bg_mg_dl`): the trial ids computed now match it, so nothing is rerun, and
+/// the report reads its rows.
+#[test]
+fn a_results_file_of_an_earlier_build_resumes() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("tiny.toml");
+    std::fs::write(&file, SWEEP).expect("sweep file");
+    let dir = tmp.path().join("old");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/sweep-before-layout/results.jsonl");
+    std::fs::copy(&fixture, dir.join("results.jsonl")).expect("fixture");
+    let o = run_sweep(&file, 1, &dir);
+    assert!(o.contains("ran 0 trials") && o.contains("6 rows"), "{o}");
+    assert_eq!(rows(&dir), 6, "no trial was appended again");
+    let (table, md) = report(&dir, &tmp.path().join("report"));
+    assert_eq!(table.len(), 1 + 6);
+    assert!(table[0].contains("mean_cgm_mg_dl"), "{}", table[0]);
+    assert!(md.contains("## Preference target120") && md.contains("## PID benchmark"), "{md}");
 }

@@ -1,0 +1,313 @@
+//! The command line: clap's structs, parsed as they are and turned into library requests
+//! by [`crate::cli`]'s command functions.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+use controller::PolicySpec;
+use trainer::data::nightscout::Units;
+use trainer::labels::simulate::{DEFAULT_LABEL_COUNT, DEFAULT_SEGMENT_STEPS};
+use trainer::labels::Preference;
+use trainer::learn::{Lambda, Profile};
+
+/// PAINT trainer: records datasets from the simulator service and learns PAINT's policies.
+#[derive(Parser)]
+#[command(name = "trainer", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Record the transitions of a running `sim-server serve` into a dataset folder.
+    Record {
+        /// Output folder (same layout as `sim-server generate`).
+        #[arg(long)]
+        out: PathBuf,
+        /// The run config shared with sim-server (TOML); default: built-in.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Replace a dataset already in --out.
+        #[arg(long)]
+        force: bool,
+        /// The policy the controller serves, for the sidecar: pid, basal or a name.
+        #[arg(long, default_value = "pid")]
+        controller: String,
+    },
+    /// Label a dataset with a simulated preference (SPEC §4) into a labels file.
+    Label {
+        /// Dataset folder (from `sim-server generate` or `trainer record`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset, e.g. adult#003.
+        #[arg(long)]
+        patient: String,
+        /// Preference: tir1-3, tbr1-3, cov1-3, target<T>, meal or compression.
+        #[arg(long)]
+        preference: Preference,
+        /// Labelled samples.
+        #[arg(long, default_value_t = DEFAULT_LABEL_COUNT)]
+        labels: usize,
+        /// Length of each contiguous labelled segment, steps.
+        #[arg(long, default_value_t = DEFAULT_SEGMENT_STEPS)]
+        segment_steps: usize,
+        /// Fraction of labels replaced by the negated preference.
+        #[arg(long, default_value_t = 0.0)]
+        negated: f64,
+        /// Gaussian label noise, in units of the labels' SD.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
+        /// Seed of the segment choice and the faults.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output labels file (CSV: patient,episode,step,reward).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train π_priori (TD3+BC on the Magni reward) and write its checkpoint.
+    TrainPrior {
+        #[command(flatten)]
+        common: Common,
+        /// Epochs over the dataset (default: the profile's).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Checkpoint folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train the reward model on a labels file (simulated or sketched) and write its folder.
+    TrainReward {
+        #[command(flatten)]
+        common: Common,
+        /// Labels file (patient,episode,step,reward).
+        #[arg(long)]
+        labels: PathBuf,
+        /// Accept labels outside [-1, 1] (simulated label noise).
+        #[arg(long)]
+        allow_outside_unit: bool,
+        /// Reward-model folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Tune π_priori towards the reward model's labels with the safety slider λ.
+    Tune {
+        #[command(flatten)]
+        common: Common,
+        /// π_priori checkpoint folder.
+        #[arg(long)]
+        prior: PathBuf,
+        /// Reward-model folder.
+        #[arg(long)]
+        reward_model: PathBuf,
+        /// λ >= 0: how far the policy may move from π_priori (0 gives π_priori back).
+        #[arg(long)]
+        lambda: Lambda,
+        /// Epochs over the dataset (default: the profile's).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Checkpoint folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate policies in closed loop (SPEC §7) and write evaluation.csv and evaluation.md.
+    Evaluate {
+        /// Dataset the policies were trained on (its sim config and seed are used).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient.
+        #[arg(long)]
+        patient: String,
+        /// Policies: pid (the data's PID target), pid:TARGET, basal, checkpoint:DIR; repeatable.
+        #[arg(long = "policy", required = true)]
+        policies: Vec<PolicySpec>,
+        /// Episodes.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Training seed (the evaluation seed is 0x5EED00000000 + this).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The whole chain for one patient: (data) → π_priori → labels → reward model → tuning → evaluation.
+    Pipeline(PipelineArgs),
+    /// Run a sweep file's grid of trials on a local process pool (resumable), or emit it for Slurm.
+    Sweep {
+        /// Sweep file (TOML; see sweeps/).
+        file: PathBuf,
+        /// Epoch budget (a `[train]` table in the file overrides it).
+        #[arg(long, value_enum, default_value = "quick")]
+        profile: Profile,
+        /// Parallel trials (default: one per core; each trial trains on one thread).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Sweep folder (results, cache, trial configs); default runs/sweep-<name>.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Restrict the grid to these patients (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        patients: Option<Vec<String>>,
+        /// Restrict the grid to these seeds (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        seeds: Option<Vec<u64>>,
+        /// Instead of running: `--emit slurm DIR` writes one config per trial and a job-array script into DIR.
+        #[arg(long, num_args = 2, value_names = ["ENGINE", "DIR"])]
+        emit: Option<Vec<String>>,
+    },
+    /// Run one trial from its resolved config (what each sweep worker or Slurm task runs).
+    Trial {
+        /// Trial config (JSON, written by `trainer sweep`).
+        config: PathBuf,
+    },
+    /// Merge the results of sweep folders (from any number of machines) into tables.
+    SweepReport {
+        /// Sweep folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Report folder (trials.csv, report.md).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Time TD3+BC updates (the paper's networks, batch 256); prints one JSON line.
+    BenchTd3 {
+        /// Timed updates.
+        #[arg(long, default_value_t = 2000)]
+        updates: u64,
+        /// Warm-up updates.
+        #[arg(long, default_value_t = 200)]
+        warmup: u64,
+        /// rayon threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
+    /// Draw reward labels over a glucose history in the browser (SPEC §6); the labels file
+    /// feeds `train-reward --labels`.
+    Sketch(SketchArgs),
+    /// Launch sim-server and controller, record their run, and summarise it.
+    Collect {
+        /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "data/collect")]
+        out: PathBuf,
+        /// Replace a dataset already in --out.
+        #[arg(long)]
+        force: bool,
+        /// Policy for the controller: pid or basal.
+        #[arg(long, default_value = "pid")]
+        policy: String,
+    },
+}
+
+/// Arguments every training command takes.
+#[derive(clap::Args)]
+pub struct Common {
+    /// Dataset folder (from `sim-server generate` or `trainer record`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Patient in the dataset.
+    #[arg(long)]
+    pub patient: String,
+    /// Epoch budget.
+    #[arg(long, value_enum, default_value = "quick")]
+    pub profile: Profile,
+    /// Training config (TOML); overrides --profile.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `trainer pipeline`'s arguments.
+#[derive(clap::Args)]
+pub struct PipelineArgs {
+    /// Dataset folder; default: generate the demonstrator's data for --patient.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Transitions to collect without --data.
+    #[arg(long, default_value_t = 100_000)]
+    pub samples: u64,
+    /// Without --data: generate in this process instead of through the three processes.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Patient.
+    #[arg(long, default_value = "adult#003")]
+    pub patient: String,
+    /// Epoch budget.
+    #[arg(long, value_enum, default_value = "quick")]
+    pub profile: Profile,
+    /// Preference (simulated feedback).
+    #[arg(long, default_value = "tir2")]
+    pub preference: Preference,
+    /// Labelled samples.
+    #[arg(long, default_value_t = DEFAULT_LABEL_COUNT)]
+    pub labels: usize,
+    /// Fraction of labels negated.
+    #[arg(long, default_value_t = 0.0)]
+    pub negated: f64,
+    /// Label noise in units of the labels' SD.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// λ values (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub lambda: Vec<Lambda>,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Evaluation episodes.
+    #[arg(long, default_value_t = 5)]
+    pub episodes: u32,
+    /// Days per evaluation episode.
+    #[arg(long, default_value_t = 10)]
+    pub days: u32,
+    /// Training config (TOML: profile, td3bc, prior_epochs, tune_epochs, reward_model); overrides --profile.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Reuse this π_priori checkpoint (trained on the same --data) instead of training one.
+    #[arg(long)]
+    pub prior: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "runs/pipeline")]
+    pub out: PathBuf,
+}
+
+/// `trainer sketch`'s arguments.
+#[derive(clap::Args)]
+pub struct SketchArgs {
+    /// Dataset folder to label (default: the demo, three weeks of a simulated patient).
+    #[arg(long, conflicts_with = "nightscout")]
+    pub data: Option<PathBuf>,
+    /// A Nightscout entries export (JSON: `sgv`, `date`) to label.
+    #[arg(long)]
+    pub nightscout: Option<PathBuf>,
+    /// The Nightscout treatments export (JSON: insulin, carbs, temp basals).
+    #[arg(long, requires = "nightscout")]
+    pub treatments: Option<PathBuf>,
+    /// Units of the entries' `sgv`.
+    #[arg(long, value_enum, default_value_t = Units::Auto)]
+    pub units: Units,
+    /// Patient: one of --data's (default: its only one), or the name for --nightscout records.
+    #[arg(long)]
+    pub patient: Option<String>,
+    /// Labels file, read back if it exists and saved as you draw [default: sketch-labels.csv;
+    /// the demo's: DEMO_DIR/labels.csv].
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Folder the demo's dataset is generated into.
+    #[arg(long, default_value = "sketch-demo")]
+    pub demo_dir: PathBuf,
+    /// Port (0 picks a free one).
+    #[arg(long, default_value_t = 8787)]
+    pub port: u16,
+    /// Address to listen on; the default keeps the page on this machine.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub bind: std::net::IpAddr,
+}

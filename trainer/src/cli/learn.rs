@@ -1,0 +1,152 @@
+//! The learning commands: `label`, `train-prior`, `train-reward`, `tune`, `evaluate`,
+//! `pipeline` and `bench-td3`, each one library call and a line (or table) of what it did.
+
+use std::path::Path;
+
+use anyhow::Result;
+use controller::PolicySpec;
+use trainer::data::load_data;
+use trainer::evaluate::{evaluate as run_evaluation, evaluation_seed, markdown, write_report, EvalPolicy};
+use trainer::labels::{join_to_rows, read_labels, write_labels, LabelConfig, LabelFaults};
+use trainer::learn::{Lambda, RewardModel, StageSummary, TrainConfig};
+use trainer::pipeline::PipelineRequest;
+
+use crate::cli::args::{Common, PipelineArgs};
+
+fn config_of(common: &Common) -> Result<TrainConfig> {
+    TrainConfig::resolve(common.profile, common.config.as_deref())
+}
+
+pub fn label(data: &Path, patient: &str, config: &LabelConfig, out: &Path) -> Result<()> {
+    let t = trainer::data::load_patient(data, patient)?;
+    let l = trainer::labels::label(&t, config)?;
+    write_labels(out, false, &l.to_rows(&t))?;
+    println!(
+        "labelled {} of {} samples of {} with {:?} into {}",
+        l.rows.len(),
+        t.len(),
+        t.patient,
+        config.preference,
+        out.display()
+    );
+    Ok(())
+}
+
+pub fn train_prior(common: &Common, epochs: Option<usize>, out: &Path) -> Result<()> {
+    let mut config = config_of(common)?;
+    config.prior_epochs = epochs.unwrap_or(config.prior_epochs);
+    let data = load_data(&common.data, &common.patient)?;
+    let s = trainer::learn::train_prior(&data, &config, common.seed, out)?;
+    print_stage(&format!("π_priori for {}", data.transitions.patient), &s);
+    Ok(())
+}
+
+/// `WHAT: N updates in T s (R updates/s) → OUT`.
+fn print_stage(what: &str, s: &StageSummary) {
+    println!(
+        "{what}: {} updates in {:.1} s ({:.0} updates/s) → {}",
+        s.updates,
+        s.wall_s,
+        s.updates_per_s,
+        s.out.display()
+    );
+}
+
+pub fn train_reward(common: &Common, labels: &Path, allow_outside_unit: bool, out: &Path) -> Result<()> {
+    let config = config_of(common)?;
+    let data = load_data(&common.data, &common.patient)?;
+    let (rows, values) = join_to_rows(&data.transitions, &read_labels(labels, allow_outside_unit)?, labels)?;
+    let source = labels.display().to_string();
+    let m = trainer::learn::train_reward(&data, &rows, &values, &config, common.seed, &source, out)?;
+    let tr = &m.meta.training;
+    println!(
+        "reward model for {}: {} labels, best held-out MSE {:.5} at epoch {} of {} ({:.1} s) → {}",
+        data.transitions.patient,
+        rows.len(),
+        tr.best_holdout_mse,
+        tr.best_epoch,
+        tr.epochs,
+        tr.wall_s,
+        out.display()
+    );
+    Ok(())
+}
+
+pub fn tune(
+    common: &Common,
+    prior: &Path,
+    reward_model: &Path,
+    lambda: Lambda,
+    epochs: Option<usize>,
+    out: &Path,
+) -> Result<()> {
+    let mut config = config_of(common)?;
+    config.tune_epochs = epochs.unwrap_or(config.tune_epochs);
+    let data = load_data(&common.data, &common.patient)?;
+    let rewards = RewardModel::load(reward_model)?.label_all(&data.transitions)?;
+    let s = trainer::learn::tune(&data, prior, &rewards, lambda, &config, common.seed, out)?;
+    print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), &s);
+    Ok(())
+}
+
+pub fn evaluate(
+    data: &Path,
+    patient: &str,
+    policies: &[PolicySpec],
+    episodes: u32,
+    days: u32,
+    seed: u64,
+    out: &Path,
+) -> Result<()> {
+    let d = load_data(data, patient)?;
+    let policies =
+        policies.iter().map(|p| EvalPolicy::resolve(p, d.sim.demonstrator.target_mg_dl)).collect::<Result<Vec<_>>>()?;
+    let eval_seed = evaluation_seed(seed, d.data_seed)?;
+    let catalog = sim_server::Catalog::embedded();
+    let results = run_evaluation(&catalog, &d.sim, days, &d.transitions.patient, eval_seed, episodes, &policies)?;
+    let title = format!("{}: {episodes} episodes of {days} days on evaluation seed {eval_seed}", d.transitions.patient);
+    let summaries = write_report(out, &title, &results)?;
+    print!("{}", markdown(&title, &summaries));
+    println!("\nwrote {}/evaluation.csv and evaluation.md", out.display());
+    Ok(())
+}
+
+pub fn pipeline(a: PipelineArgs) -> Result<()> {
+    let request = &PipelineRequest {
+        data: a.data,
+        generate_samples: a.samples,
+        in_process: a.in_process,
+        patient: a.patient,
+        config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
+        labels: LabelConfig {
+            label_count: a.labels,
+            faults: LabelFaults { negated_fraction: a.negated, noise_sd: a.noise },
+            seed: a.seed,
+            ..LabelConfig::new(a.preference)
+        },
+        lambdas: a.lambda,
+        seed: a.seed,
+        eval_episodes: a.episodes,
+        eval_days: a.days,
+        prior: a.prior,
+        out: a.out,
+    };
+    let catalog = sim_server::Catalog::embedded();
+    let s = trainer::pipeline::run(&catalog, request)?;
+    print!("{}", std::fs::read_to_string(request.out.join("evaluation.md"))?);
+    let t = &s.stage_times;
+    let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
+    println!(
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s, tuning {:.1} s, evaluation {:.1} s",
+        t.data_s, t.prior_s, t.reward_model_s, t.tuning_s, t.evaluation_s
+    );
+    println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", request.out.display());
+    Ok(())
+}
+
+pub fn bench_td3(updates: u64, warmup: u64, threads: usize) -> Result<()> {
+    let r = trainer::learn::bench::bench_td3(updates, warmup, threads)?;
+    eprintln!("burn flex: {:.0} TD3+BC updates/s ({} threads)", r.updates_per_s, r.threads);
+    println!("{}", serde_json::to_string(&r)?);
+    Ok(())
+}

@@ -1,0 +1,64 @@
+//! `trainer`'s command line: arguments are parsed (`args`), each command turns them into a
+//! library request, calls the library and prints what it did (`collect`, `learn`, `sweep`,
+//! `sketch`). Every check of a value lives in the library; errors end here as exit code 1.
+
+mod args;
+mod collect;
+mod learn;
+mod sketch;
+mod sweep;
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Parser;
+
+pub use args::{Cli, Command};
+
+/// Parses the command line and runs it.
+pub fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("trainer: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Record { out, config, force, controller } => {
+            collect::record(&out, config.as_deref(), force, &controller)
+        }
+        Command::Collect { config, out, force, policy } => collect::collect(config.as_deref(), &out, force, &policy),
+        Command::Label { data, patient, preference, labels, segment_steps, negated, noise, seed, out } => {
+            let config = trainer::labels::LabelConfig {
+                preference,
+                label_count: labels,
+                segment_steps,
+                faults: trainer::labels::LabelFaults { negated_fraction: negated, noise_sd: noise },
+                seed,
+            };
+            learn::label(&data, &patient, &config, &out)
+        }
+        Command::TrainPrior { common, epochs, out } => learn::train_prior(&common, epochs, &out),
+        Command::TrainReward { common, labels, allow_outside_unit, out } => {
+            learn::train_reward(&common, &labels, allow_outside_unit, &out)
+        }
+        Command::Tune { common, prior, reward_model, lambda, epochs, out } => {
+            learn::tune(&common, &prior, &reward_model, lambda, epochs, &out)
+        }
+        Command::Evaluate { data, patient, policies, episodes, days, seed, out } => {
+            learn::evaluate(&data, &patient, &policies, episodes, days, seed, &out)
+        }
+        Command::Pipeline(args) => learn::pipeline(args),
+        Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
+            sweep::sweep(&file, profile, workers, out, patients, seeds, emit)
+        }
+        Command::Trial { config } => sweep::trial(&config),
+        Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
+        Command::BenchTd3 { updates, warmup, threads } => learn::bench_td3(updates, warmup, threads),
+        Command::Sketch(args) => sketch::sketch(args),
+    }
+}

@@ -1,0 +1,59 @@
+//! `trainer sketch`: opens the sketch page on a dataset, a Nightscout import or the demo.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::cli::args::SketchArgs;
+
+pub fn sketch(a: SketchArgs) -> Result<()> {
+    use std::io::Write;
+    use trainer::sketch::{bind, serve, write_demo, LabelStore, Series};
+    let (series, default_labels) = match (&a.data, &a.nightscout) {
+        (Some(dir), _) => (Series::from_dataset(dir, a.patient.as_deref())?, PathBuf::from("sketch-labels.csv")),
+        (None, Some(entries)) => {
+            let import = trainer::data::nightscout::import(entries, a.treatments.as_deref(), a.units)?;
+            let r = &import.report;
+            eprintln!(
+                "sketch: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped) onto {} steps of 3 min, {} of them gaps",
+                r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
+                r.duplicate_treatments, r.skipped_treatments, import.len(), r.gap_steps
+            );
+            let name = a.patient.clone().unwrap_or_else(|| "nightscout".into());
+            let source = format!("{name} ({} steps from {})", import.len(), entries.display());
+            (Series::from_import(&import, &name, source), PathBuf::from("sketch-labels.csv"))
+        }
+        (None, None) => {
+            let dir = a.demo_dir.join("data");
+            eprintln!(
+                "sketch: generating the demo, {} days of {} under the PID demonstrator, into {}",
+                trainer::sketch::DEMO_SAMPLES / 480,
+                trainer::sketch::DEMO_PATIENT,
+                dir.display()
+            );
+            write_demo(&dir)?;
+            (Series::from_dataset(&dir, None)?, a.demo_dir.join("labels.csv"))
+        }
+    };
+    let labels_path = a.labels.unwrap_or(default_labels);
+    let mut store = LabelStore::open(&labels_path, &series)?;
+    let listener = bind(a.bind, a.port)?;
+    let addr = listener.local_addr()?;
+    println!(
+        "sketch: open http://{addr}/ to label {}; {} labels so far, saved to {} as you draw (Ctrl+C stops)",
+        series.source,
+        store.count(),
+        labels_path.display()
+    );
+    if let Some(hint) = &series.train_hint {
+        println!("sketch: then train the reward model: {}", hint.replace("LABELS", &labels_path.display().to_string()));
+    }
+    std::io::stdout().flush()?;
+    if !a.bind.is_loopback() {
+        eprintln!(
+            "sketch: warning: listening on {} — anyone who can reach this machine can read and change these records",
+            a.bind
+        );
+    }
+    serve(listener, &series, &mut store)
+}

@@ -1,0 +1,74 @@
+//! The sweep commands: `sweep` (run a grid locally or emit it for Slurm), `trial` (one
+//! trial, what each worker runs) and `sweep-report`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use trainer::learn::Profile;
+use trainer::sweep::{emit_slurm, report as write_report, run_local, run_trial, SweepFile, Trial};
+
+pub fn sweep(
+    file: &Path,
+    profile: Profile,
+    workers: Option<usize>,
+    out: Option<PathBuf>,
+    patients: Option<Vec<String>>,
+    seeds: Option<Vec<u64>>,
+    emit: Option<Vec<String>>,
+) -> Result<()> {
+    let mut sweep = SweepFile::load(file)?;
+    if let Some(p) = patients {
+        sweep.grid.patients = p;
+    }
+    if let Some(s) = seeds {
+        sweep.grid.seeds = s;
+    }
+    sweep.validate().map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let exe = std::env::current_exe()?;
+    if let Some(e) = emit {
+        if e[0] != "slurm" {
+            anyhow::bail!("--emit {}: the engine must be slurm", e[0]);
+        }
+        let dir = std::path::absolute(&e[1])?;
+        let trials = sweep.expand(&dir, profile);
+        let script = emit_slurm(&dir, &trials, &exe)?;
+        println!(
+            "wrote {} trial configs and {}; submit with: sbatch {}",
+            trials.len(),
+            script.display(),
+            script.display()
+        );
+        return Ok(());
+    }
+    let dir = std::path::absolute(out.unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", sweep.name))))?;
+    let trials = sweep.expand(&dir, profile);
+    let workers = workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let start = std::time::Instant::now();
+    let ran = run_local(&dir, &trials, workers, &exe)?;
+    let hours = start.elapsed().as_secs_f64() / 3600.0;
+    let rows = write_report(std::slice::from_ref(&dir), &dir.join("report"))?;
+    println!(
+        "ran {ran} trials in {:.1} min ({:.1} trials/hour on {workers} workers); {} rows; report in {}",
+        hours * 60.0,
+        if hours > 0.0 { ran as f64 / hours } else { 0.0 },
+        rows.len(),
+        dir.join("report").display()
+    );
+    Ok(())
+}
+
+pub fn trial(config: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+    let trial: Trial = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a trial config (write them with `trainer sweep`)", config.display()))?;
+    let row = run_trial(&trial)?;
+    println!("{}", serde_json::to_string(&row)?);
+    Ok(())
+}
+
+pub fn report(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    let rows = write_report(dirs, out)?;
+    print!("{}", std::fs::read_to_string(out.join("report.md"))?);
+    println!("\n{} trials → {}/trials.csv and report.md", rows.len(), out.display());
+    Ok(())
+}

@@ -1,0 +1,562 @@
+//! Import of a patient's own records from the JSON a Nightscout site exports: entries
+//! (`sgv` in mg/dL or mmol/L, `date` in epoch ms) and treatments (`insulin`, `carbs`, temp
+//! basal `rate`/`absolute` with `duration`, `created_at` in UTC ISO 8601), resampled onto the
+//! project's 3-minute step grid. Gaps stay gaps: a grid time is interpolated only between two
+//! readings at most [`MAX_INTERPOLATION_GAP_MS`] apart. Duplicates and out-of-order records
+//! are handled (sorted, first copy kept, counted); a malformed record is an error naming the
+//! file, the record and the fix.
+
+use std::collections::HashSet;
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use serde_json::Value;
+
+/// The project's step, ms (SPEC: one CGM reading and one control step every 3 minutes).
+pub const STEP_MS: i64 = 180_000;
+/// Readings further apart than this leave the grid times between them empty (a gap).
+pub const MAX_INTERPOLATION_GAP_MS: i64 = 15 * 60_000;
+/// mg/dL per mmol/L of glucose (molar mass 180.16 g/mol).
+pub const MG_DL_PER_MMOL_L: f64 = 18.0182;
+/// Under `Units::Auto`, a file whose highest reading is at most this is read as mmol/L
+/// (CGMs read 40–400 mg/dL, i.e. 2.2–22.2 mmol/L; no mg/dL export stays this low).
+pub const AUTO_MMOL_MAX: f64 = 35.0;
+
+/// Glucose units of the entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Units {
+    /// mmol/L when the highest reading is at most 35, else mg/dL.
+    Auto,
+    /// mg/dL (Nightscout's own storage unit).
+    #[value(name = "mg/dl", alias = "mgdl")]
+    MgDl,
+    /// mmol/L.
+    #[value(name = "mmol/l", alias = "mmol")]
+    MmolL,
+}
+
+/// Records imported onto the step grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Import {
+    /// Grid start (UTC epoch ms, a multiple of [`STEP_MS`]); grid time k is `start_ms + k·STEP_MS`.
+    pub start_ms: i64,
+    /// CGM at each grid time, mg/dL; `None` in a gap.
+    pub cgm_mg_dl: Vec<Option<f32>>,
+    /// Temp basal rate running at each grid time, U/h; `None` where no temp basal is known.
+    pub basal_u_per_h: Vec<Option<f32>>,
+    /// Bolus insulin given during each step, U.
+    pub bolus_u: Vec<f32>,
+    /// Carbohydrate eaten during each step, g.
+    pub carbs_g: Vec<f32>,
+    /// What the import did.
+    pub report: ImportReport,
+}
+
+/// Counts of what the import kept, merged and skipped.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ImportReport {
+    /// Glucose readings kept.
+    pub readings: usize,
+    /// Readings with the same `date` as an earlier one (the first is kept).
+    pub duplicate_readings: usize,
+    /// Entries that are not CGM readings (`type` mbg, cal, …), skipped.
+    pub skipped_entries: usize,
+    /// Entries that were out of time order in the file (sorted).
+    pub out_of_order: usize,
+    /// Units the readings were read in.
+    pub units: &'static str,
+    /// Grid times without CGM (gaps).
+    pub gap_steps: usize,
+    /// Treatments kept.
+    pub treatments: usize,
+    /// Identical treatments uploaded twice (one kept).
+    pub duplicate_treatments: usize,
+    /// Treatments outside the CGM record's span, or without insulin, carbs or a usable rate.
+    pub skipped_treatments: usize,
+}
+
+impl Import {
+    /// Number of grid times.
+    pub fn len(&self) -> usize {
+        self.cgm_mg_dl.len()
+    }
+
+    /// Whether the grid is empty.
+    pub fn is_empty(&self) -> bool {
+        self.cgm_mg_dl.is_empty()
+    }
+}
+
+/// A treatment record, as read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Treatment {
+    /// UTC epoch ms.
+    pub time_ms: i64,
+    /// Nightscout `eventType` (may be empty).
+    pub event: String,
+    /// Bolus insulin, U.
+    pub insulin_u: Option<f64>,
+    /// Carbohydrate, g.
+    pub carbs_g: Option<f64>,
+    /// Temp basal rate, U/h.
+    pub rate_u_per_h: Option<f64>,
+    /// Temp basal duration, minutes.
+    pub duration_min: Option<f64>,
+}
+
+/// Reads an entries export and, optionally, a treatments export, onto the grid.
+pub fn import(entries: &Path, treatments: Option<&Path>, units: Units) -> anyhow::Result<Import> {
+    let read = |p: &Path| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()));
+    let text = read(entries)?;
+    let (tr, duplicates) = match treatments {
+        Some(p) => parse_treatments(&read(p)?, &p.display().to_string())?,
+        None => (Vec::new(), 0),
+    };
+    let (readings, mut report) = parse_entries(&text, &entries.display().to_string(), units)?;
+    report.duplicate_treatments = duplicates;
+    resample(&readings, &tr, &mut report).map(|(start_ms, grid)| Import { start_ms, report, ..grid })
+}
+
+fn records<'a>(root: &'a Value, source: &str) -> anyhow::Result<&'a Vec<Value>> {
+    root.as_array().with_context(|| {
+        format!("{source}: expected a JSON array of records (Nightscout's export: /api/v1/entries.json or /api/v1/treatments.json)")
+    })
+}
+
+/// A short description of record `i` for error messages.
+fn describe(i: usize, r: &Value) -> String {
+    let mut s = r.to_string();
+    if s.len() > 120 {
+        let cut = (0..=117).rev().find(|&k| s.is_char_boundary(k)).unwrap_or(0);
+        s.truncate(cut);
+        s.push_str("...");
+    }
+    format!("record {i} ({s})")
+}
+
+/// A number, or a string holding one; `None` when absent or null.
+fn number(r: &Value, key: &str) -> Result<Option<f64>, String> {
+    match r.get(key) {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::Number(n)) => n.as_f64().map(Some).ok_or_else(|| format!("'{key}' is not a finite number")),
+        Some(Value::String(s)) if s.trim().is_empty() => Ok(None),
+        Some(Value::String(s)) => match s.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(Some(v)),
+            _ => Err(format!("'{key}' is \"{s}\", not a number")),
+        },
+        Some(other) => Err(format!("'{key}' is {other}, not a number")),
+    }
+}
+
+/// Parses the entries export: the readings (UTC ms, mg/dL), sorted and de-duplicated.
+pub fn parse_entries(text: &str, source: &str, units: Units) -> anyhow::Result<(Vec<(i64, f64)>, ImportReport)> {
+    let root: Value = serde_json::from_str(text).with_context(|| format!("{source}: not valid JSON"))?;
+    let mut report = ImportReport::default();
+    let mut raw = Vec::new();
+    for (i, r) in records(&root, source)?.iter().enumerate() {
+        let bad = |why: String| anyhow::anyhow!("{source}: {}: {why}; fix or delete this record", describe(i, r));
+        if !r.is_object() {
+            return Err(bad("not a JSON object".into()));
+        }
+        let kind = r.get("type").and_then(Value::as_str).unwrap_or("sgv");
+        let sgv = number(r, "sgv").map_err(bad)?;
+        if kind != "sgv" && sgv.is_none() {
+            report.skipped_entries += 1;
+            continue;
+        }
+        let Some(sgv) = sgv else {
+            return Err(bad("a CGM entry without 'sgv'".into()));
+        };
+        if sgv <= 0.0 {
+            return Err(bad(format!("'sgv' is {sgv}; a glucose reading must be positive")));
+        }
+        let time = match number(r, "date").map_err(bad)? {
+            Some(ms) => ms.round() as i64,
+            None => match r.get("dateString").and_then(Value::as_str) {
+                Some(s) => {
+                    parse_iso_utc_ms(s).ok_or_else(|| bad(format!("'dateString' \"{s}\" is not an ISO 8601 time")))?
+                }
+                None => return Err(bad("no 'date' (epoch ms) or 'dateString'".into())),
+            },
+        };
+        raw.push((time, sgv));
+    }
+    report.out_of_order = raw.windows(2).filter(|w| w[1].0 < w[0].0).count();
+    raw.sort_by_key(|&(t, _)| t); // stable: the first copy of a duplicate stays first
+    let before = raw.len();
+    raw.dedup_by_key(|&mut (t, _)| t);
+    report.duplicate_readings = before - raw.len();
+    if raw.is_empty() {
+        bail!("{source}: no CGM readings ('sgv' entries); export the entries of a Nightscout site");
+    }
+    let max = raw.iter().map(|&(_, v)| v).fold(f64::MIN, f64::max);
+    let mmol = match units {
+        Units::MmolL => true,
+        Units::MgDl => false,
+        Units::Auto => max <= AUTO_MMOL_MAX,
+    };
+    report.units = if mmol { "mmol/L" } else { "mg/dL" };
+    if mmol {
+        for r in &mut raw {
+            r.1 *= MG_DL_PER_MMOL_L;
+        }
+    } else if max <= AUTO_MMOL_MAX {
+        bail!("{source}: every reading is at most {max}, which looks like mmol/L; pass --units mmol/l (or auto)");
+    }
+    report.readings = raw.len();
+    Ok((raw, report))
+}
+
+/// Parses the treatments export, sorted by time, exact duplicates dropped (and counted).
+pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatment>, usize)> {
+    let root: Value = serde_json::from_str(text).with_context(|| format!("{source}: not valid JSON"))?;
+    let mut out = Vec::new();
+    for (i, r) in records(&root, source)?.iter().enumerate() {
+        let bad = |why: String| anyhow::anyhow!("{source}: {}: {why}; fix or delete this record", describe(i, r));
+        if !r.is_object() {
+            return Err(bad("not a JSON object".into()));
+        }
+        let time_ms = match r.get("created_at").or_else(|| r.get("timestamp")) {
+            Some(Value::String(s)) => {
+                parse_iso_utc_ms(s).ok_or_else(|| bad(format!("'created_at' \"{s}\" is not an ISO 8601 UTC time")))?
+            }
+            Some(Value::Number(n)) => n.as_f64().map(|v| v.round() as i64).ok_or_else(|| bad("bad time".into()))?,
+            _ => match number(r, "mills").map_err(bad)? {
+                Some(ms) => ms.round() as i64,
+                None => return Err(bad("no 'created_at' time".into())),
+            },
+        };
+        let nonnegative = |key: &str| -> anyhow::Result<Option<f64>> {
+            match number(r, key).map_err(bad)? {
+                Some(v) if v < 0.0 => Err(bad(format!("'{key}' is {v}; it cannot be negative"))),
+                v => Ok(v),
+            }
+        };
+        let rate = match nonnegative("absolute")? {
+            Some(v) => Some(v),
+            None => nonnegative("rate")?,
+        };
+        out.push(Treatment {
+            time_ms,
+            event: r.get("eventType").and_then(Value::as_str).unwrap_or("").to_owned(),
+            insulin_u: nonnegative("insulin")?,
+            carbs_g: nonnegative("carbs")?,
+            rate_u_per_h: rate,
+            duration_min: nonnegative("duration")?,
+        });
+    }
+    out.sort_by_key(|t| t.time_ms);
+    let mut seen = HashSet::new();
+    let bits = |v: Option<f64>| v.map(f64::to_bits);
+    let before = out.len();
+    out.retain(|t| {
+        seen.insert((
+            t.time_ms,
+            t.event.clone(),
+            bits(t.insulin_u),
+            bits(t.carbs_g),
+            bits(t.rate_u_per_h),
+            bits(t.duration_min),
+        ))
+    });
+    let duplicates = before - out.len();
+    Ok((out, duplicates))
+}
+
+fn is_temp_basal(t: &Treatment) -> bool {
+    t.event.eq_ignore_ascii_case("Temp Basal") || (t.rate_u_per_h.is_some() && t.duration_min.is_some())
+}
+
+/// Puts sorted, de-duplicated readings and treatments on the grid; returns the grid start
+/// and the grid (report filled in).
+fn resample(
+    readings: &[(i64, f64)],
+    treatments: &[Treatment],
+    report: &mut ImportReport,
+) -> anyhow::Result<(i64, Import)> {
+    let first = readings.first().context("no readings")?.0;
+    let last = readings.last().context("no readings")?.0;
+    let start_ms = first.div_euclid(STEP_MS) * STEP_MS;
+    let n = ((last - start_ms) / STEP_MS + 1) as usize;
+    if n > 20_000_000 {
+        bail!("the readings span {} days; import at most a few years at a time", (last - first) / 86_400_000);
+    }
+    let mut cgm = vec![None; n];
+    let mut j = 0; // readings[j] is the last reading at or before grid time k
+    for (k, slot) in cgm.iter_mut().enumerate() {
+        let t = start_ms + k as i64 * STEP_MS;
+        while j + 1 < readings.len() && readings[j + 1].0 <= t {
+            j += 1;
+        }
+        let (ta, va) = readings[j];
+        if ta == t {
+            *slot = Some(va as f32);
+        } else if ta < t && j + 1 < readings.len() {
+            let (tb, vb) = readings[j + 1];
+            if tb - ta <= MAX_INTERPOLATION_GAP_MS {
+                *slot = Some((va + (vb - va) * (t - ta) as f64 / (tb - ta) as f64) as f32);
+            }
+        }
+    }
+    report.gap_steps = cgm.iter().filter(|c| c.is_none()).count();
+    let mut basal = vec![None; n];
+    let mut bolus = vec![0.0f32; n];
+    let mut carbs = vec![0.0f32; n];
+    let end_ms = start_ms + n as i64 * STEP_MS;
+    let cell = |t: i64| ((t - start_ms).div_euclid(STEP_MS)) as usize;
+    for t in treatments {
+        let temp = is_temp_basal(t);
+        let has_dose = t.insulin_u.is_some_and(|v| v > 0.0) || t.carbs_g.is_some_and(|v| v > 0.0);
+        let usable = has_dose || (temp && t.rate_u_per_h.is_some());
+        let inside = (start_ms..end_ms).contains(&t.time_ms);
+        if !usable || (!inside && !temp) {
+            report.skipped_treatments += 1;
+            continue;
+        }
+        report.treatments += 1;
+        if inside {
+            bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0) as f32;
+            carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0) as f32;
+        }
+        if let (true, Some(rate)) = (temp, t.rate_u_per_h) {
+            // a temp basal replaces the one running (treatments come in time order, so what
+            // is set from its start on is the previous one's rest); duration 0 only cancels
+            let end = t.time_ms + (t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64;
+            let k0 =
+                (t.time_ms - start_ms).div_euclid(STEP_MS) + i64::from((t.time_ms - start_ms).rem_euclid(STEP_MS) != 0);
+            let k0 = k0.clamp(0, n as i64) as usize;
+            for b in &mut basal[k0..] {
+                if b.take().is_none() {
+                    break;
+                }
+            }
+            for (k, b) in basal.iter_mut().enumerate().skip(k0) {
+                if start_ms + k as i64 * STEP_MS >= end {
+                    break;
+                }
+                *b = Some(rate as f32);
+            }
+        }
+    }
+    Ok((
+        start_ms,
+        Import {
+            start_ms,
+            cgm_mg_dl: cgm,
+            basal_u_per_h: basal,
+            bolus_u: bolus,
+            carbs_g: carbs,
+            report: ImportReport::default(),
+        },
+    ))
+}
+
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = if y >= 0 { y } else { y - 399 } / 400;
+    let yoe = y - era * 400;
+    let doy = (153 * ((m + 9) % 12) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// Parses an ISO 8601 time (`2024-03-01T10:15:00.000Z`, `…+01:00`, `…+0100`, a space for
+/// `T`, seconds optional) into UTC epoch ms; a time without an offset is taken as UTC.
+pub fn parse_iso_utc_ms(s: &str) -> Option<i64> {
+    let s = s.trim();
+    let b = s.as_bytes();
+    let digits = |from: usize, len: usize| -> Option<i64> {
+        let part = s.get(from..from + len)?;
+        part.bytes().all(|c| c.is_ascii_digit()).then(|| part.parse().ok())?
+    };
+    let (y, mo, d) = (digits(0, 4)?, digits(5, 2)?, digits(8, 2)?);
+    if b.get(4) != Some(&b'-') || b.get(7) != Some(&b'-') || !matches!(b.get(10), Some(b'T' | b't' | b' ')) {
+        return None;
+    }
+    let (h, mi) = (digits(11, 2)?, digits(14, 2)?);
+    if b.get(13) != Some(&b':') {
+        return None;
+    }
+    let mut i = 16;
+    let mut sec = 0;
+    let mut ms = 0;
+    if b.get(i) == Some(&b':') {
+        sec = digits(i + 1, 2)?;
+        i += 3;
+        if b.get(i) == Some(&b'.') || b.get(i) == Some(&b',') {
+            i += 1;
+            let start = i;
+            while b.get(i).is_some_and(u8::is_ascii_digit) {
+                i += 1;
+            }
+            let frac = s.get(start..i)?;
+            if frac.is_empty() {
+                return None;
+            }
+            let padded = format!("{:0<3}", &frac[..frac.len().min(3)]);
+            ms = padded.parse().ok()?;
+        }
+    }
+    let offset_min = match b.get(i) {
+        None => 0,
+        Some(b'Z' | b'z') if i + 1 == b.len() => 0,
+        Some(&sign @ (b'+' | b'-')) => {
+            let oh = digits(i + 1, 2)?;
+            let rest = s.get(i + 3..)?;
+            let om = match rest.strip_prefix(':').unwrap_or(rest) {
+                "" => 0,
+                m if m.len() == 2 => m.parse::<i64>().ok()?,
+                _ => return None,
+            };
+            let v = oh * 60 + om;
+            if sign == b'+' {
+                v
+            } else {
+                -v
+            }
+        }
+        _ => return None,
+    };
+    if !(1..=12).contains(&mo) || !(1..=31).contains(&d) || h > 23 || mi > 59 || sec > 60 {
+        return None;
+    }
+    let days = days_from_civil(y, mo, d);
+    Some(((days * 24 + h) * 60 + mi - offset_min) * 60_000 + sec * 1000 + ms)
+}
+
+/// Formats UTC epoch ms as `YYYY-MM-DDTHH:MM:SSZ` (whole seconds).
+pub fn format_iso_utc(ms: i64) -> String {
+    let secs = ms.div_euclid(1000);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = if z >= 0 { z } else { z - 146_096 } / 146_097;
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T0: i64 = 1_709_287_200_000; // 2024-03-01T10:00:00Z, a multiple of 3 min
+
+    fn entries(rows: &[(i64, &str)]) -> String {
+        let v: Vec<String> =
+            rows.iter().map(|(t, sgv)| format!(r#"{{"type":"sgv","sgv":{sgv},"date":{t}}}"#)).collect();
+        format!("[{}]", v.join(","))
+    }
+
+    fn run(entries_json: &str, treatments_json: &str, units: Units) -> anyhow::Result<Import> {
+        let (r, mut report) = parse_entries(entries_json, "entries.json", units)?;
+        let (t, duplicates) = parse_treatments(treatments_json, "treatments.json")?;
+        report.duplicate_treatments = duplicates;
+        resample(&r, &t, &mut report).map(|(_, g)| Import { report, ..g })
+    }
+
+    #[test]
+    fn iso_times_parse_and_format() {
+        assert_eq!(parse_iso_utc_ms("2024-03-01T10:00:00.000Z"), Some(T0));
+        assert_eq!(parse_iso_utc_ms("2024-03-01T10:00:00Z"), Some(T0));
+        assert_eq!(parse_iso_utc_ms("2024-03-01T11:00:00+01:00"), Some(T0));
+        assert_eq!(parse_iso_utc_ms("2024-03-01T05:30-0430"), Some(T0));
+        assert_eq!(parse_iso_utc_ms("2024-03-01 10:00:00.5"), Some(T0 + 500));
+        assert_eq!(parse_iso_utc_ms("1970-01-01T00:00:00Z"), Some(0));
+        for bad in ["2024-03-01", "2024-13-01T00:00Z", "yesterday", "2024-03-01T10:00:00Zjunk", ""] {
+            assert_eq!(parse_iso_utc_ms(bad), None, "{bad}");
+        }
+        assert_eq!(format_iso_utc(T0), "2024-03-01T10:00:00Z");
+        assert_eq!(format_iso_utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(format_iso_utc(951_782_400_000), "2000-02-29T00:00:00Z");
+    }
+
+    #[test]
+    fn readings_land_on_the_grid_with_gaps_kept() {
+        // 5-minute readings from 10:00, then a 30-minute gap, then one more reading
+        let m = 60_000;
+        let e = entries(&[(T0, "100"), (T0 + 5 * m, "110"), (T0 + 10 * m, "120"), (T0 + 40 * m, "200")]);
+        let g = run(&e, "[]", Units::Auto).expect("import");
+        assert_eq!(g.start_ms, T0);
+        assert_eq!(g.len(), 14); // 10:00 … 10:39 every 3 min
+        assert_eq!(g.cgm_mg_dl[0], Some(100.0));
+        assert_eq!(g.cgm_mg_dl[1], Some(106.0)); // 10:03: 100 + 10·3/5
+        assert_eq!(g.cgm_mg_dl[3], Some(118.0)); // 10:09
+        assert!(g.cgm_mg_dl[4..].iter().all(Option::is_none), "the gap stays a gap: {:?}", g.cgm_mg_dl);
+        assert_eq!(g.report.gap_steps, 10);
+        assert_eq!(g.report.units, "mg/dL");
+    }
+
+    #[test]
+    fn mmol_duplicates_and_order() {
+        let m = 60_000;
+        let e = entries(&[(T0 + 3 * m, "6.0"), (T0, "5.0"), (T0, "9.9"), (T0 + 6 * m, "7.0")]);
+        let g = run(&e, "[]", Units::Auto).expect("import");
+        assert_eq!(g.report.units, "mmol/L");
+        assert_eq!(g.report.duplicate_readings, 1);
+        assert_eq!(g.report.out_of_order, 1);
+        let mg = |v: f64| Some((v * MG_DL_PER_MMOL_L) as f32);
+        assert_eq!(g.cgm_mg_dl, vec![mg(5.0), mg(6.0), mg(7.0)]);
+        assert_eq!(run(&e, "[]", Units::MmolL).expect("import").cgm_mg_dl, g.cgm_mg_dl);
+        let err = format!("{:#}", run(&e, "[]", Units::MgDl).expect_err("mg/dL forced"));
+        assert!(err.contains("looks like mmol/L") && err.contains("--units"), "{err}");
+        // non-CGM entries are skipped, not errors
+        let mixed = format!(r#"[{{"type":"mbg","mbg":120,"date":{T0}}},{{"sgv":"140","date":{T0}}}]"#);
+        let g = run(&mixed, "[]", Units::Auto).expect("import");
+        assert_eq!((g.report.skipped_entries, g.cgm_mg_dl[0]), (1, Some(140.0)));
+    }
+
+    #[test]
+    fn treatments_give_boluses_carbs_and_temp_basals() {
+        let m = 60_000;
+        let e = entries(&(0..20).map(|k| (T0 + k * 3 * m, "120")).collect::<Vec<_>>());
+        let tr = r#"[
+          {"eventType":"Meal Bolus","insulin":4.5,"carbs":45,"created_at":"2024-03-01T10:07:00.000Z"},
+          {"eventType":"Meal Bolus","insulin":4.5,"carbs":45,"created_at":"2024-03-01T10:07:00.000Z"},
+          {"eventType":"Temp Basal","absolute":1.2,"duration":15,"created_at":"2024-03-01T10:30:00Z"},
+          {"eventType":"Temp Basal","rate":0.0,"duration":30,"created_at":"2024-03-01T10:36:00Z"},
+          {"eventType":"Note","notes":"site change","created_at":"2024-03-01T10:00:00Z"},
+          {"eventType":"Correction Bolus","insulin":1,"created_at":"2024-03-01T09:59:00+00:00"},
+          {"eventType":"Carb Correction","carbs":15,"created_at":"2024-03-01T10:01:00Z"}
+        ]"#;
+        let g = run(&e, tr, Units::Auto).expect("import");
+        assert_eq!(g.bolus_u[2], 4.5, "one copy of the duplicate, in the 10:06–10:09 step");
+        assert_eq!(g.carbs_g[2], 45.0);
+        assert_eq!(g.carbs_g[0], 15.0);
+        assert_eq!(g.report.duplicate_treatments, 1);
+        assert_eq!(g.report.skipped_treatments, 2, "the note and the bolus before the record");
+        assert_eq!(g.basal_u_per_h[9], None);
+        assert_eq!(g.basal_u_per_h[10..12], [Some(1.2), Some(1.2)]); // 10:30, 10:33
+        assert_eq!(g.basal_u_per_h[12..19], [Some(0.0); 7]); // 10:36 … 10:54
+        assert_eq!(g.basal_u_per_h[19], Some(0.0));
+    }
+
+    #[test]
+    fn malformed_records_are_named() {
+        let cases = [
+            (format!(r#"[{{"sgv":120,"date":{T0}}},{{"sgv":"high","date":{T0}}}]"#), "record 1", "not a number"),
+            (r#"[{"sgv":120}]"#.to_owned(), "record 0", "no 'date'"),
+            (r#"{"sgv":120}"#.to_owned(), "entries.json", "JSON array"),
+            (format!(r#"[{{"sgv":-5,"date":{T0}}}]"#), "record 0", "positive"),
+            ("[1,".to_owned(), "entries.json", "not valid JSON"),
+        ];
+        for (text, place, why) in cases {
+            let e = format!("{:#}", parse_entries(&text, "entries.json", Units::Auto).expect_err(&text));
+            assert!(e.contains(place) && e.contains(why), "{e}");
+        }
+        let e = format!(
+            "{:#}",
+            parse_treatments(r#"[{"insulin":1,"created_at":"tuesday"}]"#, "treatments.json").expect_err("time")
+        );
+        assert!(e.contains("treatments.json: record 0") && e.contains("tuesday") && e.contains("fix or delete"), "{e}");
+        let e = format!(
+            "{:#}",
+            parse_treatments(r#"[{"insulin":-1,"created_at":"2024-03-01T10:00:00Z"}]"#, "t.json").expect_err("neg")
+        );
+        assert!(e.contains("negative"), "{e}");
+    }
+}

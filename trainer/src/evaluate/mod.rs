@@ -1,0 +1,13 @@
+//! Closed-loop evaluation (SPEC §7): the policies under test run the simulator on an
+//! evaluation seed; episode results, per-policy summaries, the case-study metrics and the
+//! evaluation's CSV and Markdown files.
+
+pub mod case;
+pub mod closed_loop;
+pub mod report;
+pub mod summary;
+
+pub use case::{CaseMetrics, EventProfile};
+pub use closed_loop::{evaluate, evaluation_seed, EvalPolicy, EVAL_SEED_OFFSET};
+pub use report::{markdown, write_report};
+pub use summary::{median, summarize, EpisodeMetrics, EpisodeResult, PolicySummary};

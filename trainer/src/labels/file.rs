@@ -1,0 +1,233 @@
+//! The labels file: one row per labelled sample (`patient,episode,step,reward`, and a UTC
+//! `time` column before `reward` for imported records), the unlabelled samples absent.
+//! Written by `trainer label` (simulated feedback) and by the sketch tool; read back with
+//! every value checked, errors naming the file and line; joined to a dataset's rows for the
+//! reward model.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use sim_server::dataset::write_atomically;
+
+use crate::data::Transitions;
+
+/// What can be wrong with a labels file; each message names the file (and line) and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum LabelsError {
+    /// The file cannot be opened or read as CSV.
+    #[error("{what} {path}: {source}")]
+    Csv {
+        /// What was being done.
+        what: String,
+        /// The file.
+        path: PathBuf,
+        /// The CSV error.
+        source: csv::Error,
+    },
+    /// A required column is missing.
+    #[error("{path}: missing column '{column}'; a labels file has patient,episode,step,reward")]
+    MissingColumn {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+    },
+    /// A bad value on a line.
+    #[error("{path}, line {line}: {problem}")]
+    Line {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Only a header.
+    #[error("{path}: no labels after the header")]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Labels of another patient than the dataset's.
+    #[error("{path}: labels for patient {found}, but the dataset is {expected}'s; label this patient's data")]
+    OtherPatient {
+        /// The file.
+        path: PathBuf,
+        /// The patient in the file.
+        found: String,
+        /// The dataset's patient.
+        expected: String,
+    },
+    /// A label for a step the dataset does not hold.
+    #[error("{path}: a label for episode {episode} step {step}, which {dataset} does not hold; the labels belong to another dataset")]
+    NotInDataset {
+        /// The file.
+        path: PathBuf,
+        /// Episode.
+        episode: u32,
+        /// Step.
+        step: u32,
+        /// The dataset file.
+        dataset: PathBuf,
+    },
+    /// A labelling request that cannot be met (counts, faults, more labels than rows).
+    #[error("{0}")]
+    Request(String),
+    /// The file cannot be written.
+    #[error("saving the labels to {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: sim_server::SimError,
+    },
+}
+
+/// Result of the labels-file functions.
+pub type Result<T> = std::result::Result<T, LabelsError>;
+
+/// One label.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelRow {
+    /// Patient name.
+    pub patient: String,
+    /// Episode.
+    pub episode: u32,
+    /// Step within the episode.
+    pub step: u32,
+    /// UTC time of the sample (ISO 8601) for imported records; `None` for simulated ones.
+    pub time: Option<String>,
+    /// Reward label in [−1, 1] (label noise may push simulated labels beyond).
+    pub reward: f32,
+}
+
+/// Writes `rows` to `path` atomically; `with_time` adds the `time` column (imported records).
+pub fn write_labels(path: &Path, with_time: bool, rows: &[LabelRow]) -> Result<()> {
+    let mut text =
+        String::from(if with_time { "patient,episode,step,time,reward\n" } else { "patient,episode,step,reward\n" });
+    for l in rows {
+        let time = l.time.as_ref().filter(|_| with_time).map(|t| format!("{t},")).unwrap_or_default();
+        text.push_str(&format!("{},{},{},{time}{}\n", l.patient, l.episode, l.step, l.reward));
+    }
+    write_atomically(path, text.as_bytes()).map_err(|source| LabelsError::Write { path: path.to_path_buf(), source })
+}
+
+/// Reads a labels file (with or without its `time` column); `allow_outside_unit` accepts
+/// values beyond [−1, 1] (simulated label noise), otherwise they are an error.
+pub fn read_labels(path: &Path, allow_outside_unit: bool) -> Result<Vec<LabelRow>> {
+    let csv_error = |what: String| move |source| LabelsError::Csv { what, path: path.to_path_buf(), source };
+    let mut rdr = csv::Reader::from_path(path).map_err(csv_error("opening".into()))?;
+    let headers = rdr.headers().map_err(csv_error("reading the header of".into()))?.clone();
+    let col = |column: &'static str| {
+        headers
+            .iter()
+            .position(|h| h == column)
+            .ok_or_else(|| LabelsError::MissingColumn { path: path.to_path_buf(), column })
+    };
+    let (cp, ce, cs, cr) = (col("patient")?, col("episode")?, col("step")?, col("reward")?);
+    let ct = headers.iter().position(|h| h == "time");
+    let mut out = Vec::new();
+    for (i, record) in rdr.records().enumerate() {
+        let record = record.map_err(csv_error(format!("row {} of", i + 2)))?;
+        let line = record.position().map_or(i as u64 + 2, |p| p.line());
+        let bad = |problem: String| LabelsError::Line { path: path.to_path_buf(), line, problem };
+        let field = |c: usize| record.get(c).unwrap_or("").trim();
+        let int = |c: usize, what: &str| -> Result<u32> {
+            field(c).parse().map_err(|e| bad(format!("{what} '{}' is not a whole number: {e}", field(c))))
+        };
+        let reward: f32 = field(cr).parse().map_err(|e| bad(format!("reward '{}' is not a number: {e}", field(cr))))?;
+        if !reward.is_finite() || (!allow_outside_unit && !(-1.0..=1.0).contains(&reward)) {
+            return Err(bad(format!("reward {reward} is outside [-1, 1]; labels must lie in [-1, 1]")));
+        }
+        out.push(LabelRow {
+            patient: field(cp).to_owned(),
+            episode: int(ce, "episode")?,
+            step: int(cs, "step")?,
+            time: ct.map(|c| field(c).to_owned()),
+            reward,
+        });
+    }
+    if out.is_empty() {
+        return Err(LabelsError::Empty { path: path.to_path_buf() });
+    }
+    Ok(out)
+}
+
+/// The rows of `t` that `labels` (read from `file`) label, and their values in the same
+/// order; a label for another patient or for a step the dataset does not hold is an error
+/// naming the file.
+pub fn join_to_rows(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
+    let index: HashMap<(u32, u32), usize> =
+        t.episode.iter().zip(&t.step).enumerate().map(|(r, (&e, &s))| ((e, s), r)).collect();
+    let mut rows = Vec::with_capacity(labels.len());
+    let mut values = Vec::with_capacity(labels.len());
+    for l in labels {
+        if l.patient != t.patient {
+            return Err(LabelsError::OtherPatient {
+                path: file.to_path_buf(),
+                found: l.patient.clone(),
+                expected: t.patient.clone(),
+            });
+        }
+        let Some(&r) = index.get(&(l.episode, l.step)) else {
+            return Err(LabelsError::NotInDataset {
+                path: file.to_path_buf(),
+                episode: l.episode,
+                step: l.step,
+                dataset: t.file.clone(),
+            });
+        };
+        rows.push(r);
+        values.push(l.reward);
+    }
+    Ok((rows, values))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(episode: u32, step: u32, time: Option<&str>, reward: f32) -> LabelRow {
+        LabelRow { patient: "adult#003".into(), episode, step, time: time.map(str::to_owned), reward }
+    }
+
+    #[test]
+    fn round_trip_and_errors() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("labels.csv");
+        write_labels(&path, false, &[row(0, 0, None, -1.0), row(1, 0, None, 0.5)]).expect("write");
+        let back = read_labels(&path, false).expect("read");
+        assert_eq!(back[1], row(1, 0, None, 0.5));
+        std::fs::write(&path, "patient,episode,step,reward\nadult#003,0,0,1.5\n").expect("write");
+        let e = read_labels(&path, false).expect_err("outside").to_string();
+        assert!(e.contains("labels.csv, line 2") && e.contains("outside [-1, 1]"), "{e}");
+        assert!(read_labels(&path, true).is_ok());
+        std::fs::write(&path, "patient,episode,reward\nadult#003,0,1\n").expect("write");
+        assert!(read_labels(&path, false).expect_err("column").to_string().contains("missing column 'step'"));
+    }
+
+    #[test]
+    fn the_time_column_is_written_and_read_back() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("labels.csv");
+        let rows = [row(0, 7, Some("2024-03-01T10:21:00Z"), 0.25)];
+        write_labels(&path, true, &rows).expect("write");
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(text, "patient,episode,step,time,reward\nadult#003,0,7,2024-03-01T10:21:00Z,0.25\n");
+        assert_eq!(read_labels(&path, false).expect("read"), rows);
+    }
+
+    #[test]
+    fn labels_join_to_the_dataset_rows() {
+        let mut t = Transitions { patient: "adult#003".into(), ..Default::default() };
+        t.episode = vec![0, 0, 1];
+        t.step = vec![0, 1, 0];
+        let file = Path::new("l.csv");
+        let (rows, values) = join_to_rows(&t, &[row(1, 0, None, 0.5), row(0, 1, None, -0.5)], file).expect("join");
+        assert_eq!((rows, values), (vec![2, 1], vec![0.5, -0.5]));
+        let e = join_to_rows(&t, &[row(3, 0, None, 0.5)], file).expect_err("absent").to_string();
+        assert!(e.contains("episode 3 step 0"), "{e}");
+        let other = LabelRow { patient: "child#004".into(), ..row(0, 0, None, 0.0) };
+        assert!(join_to_rows(&t, &[other], file).expect_err("patient").to_string().contains("child#004"));
+    }
+}

@@ -1,0 +1,149 @@
+//! The training configuration of one pipeline: the epoch budget (`quick` or the paper's),
+//! TD3+BC's and the reward model's hyperparameters, and the safety slider λ with its rule.
+//! Written into every checkpoint; read from `--config FILE.toml` or a sweep's `[train]`.
+
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::learn::reward_model::RewardModelConfig;
+use crate::learn::td3bc::Td3BcConfig;
+
+/// Epoch budgets: `paper` is the paper's (300 π_priori, 150 tuning, ≤ 500 reward model);
+/// `quick` finishes the whole pipeline in minutes on 2 cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// Reduced epochs.
+    Quick,
+    /// The paper's epochs.
+    Paper,
+}
+
+/// The resolved training configuration of one pipeline (written into every checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Profile the epochs came from.
+    pub profile: Profile,
+    /// TD3+BC hyperparameters.
+    pub td3bc: Td3BcConfig,
+    /// π_priori epochs over the dataset.
+    pub prior_epochs: usize,
+    /// Tuning epochs over the dataset.
+    pub tune_epochs: usize,
+    /// Reward model.
+    pub reward_model: RewardModelConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self::for_profile(Profile::Quick)
+    }
+}
+
+impl TrainConfig {
+    /// The configuration of a profile.
+    pub fn for_profile(profile: Profile) -> Self {
+        let (prior_epochs, tune_epochs, max_epochs, patience) = match profile {
+            Profile::Quick => (20, 10, 60, 10),
+            Profile::Paper => (300, 150, 500, 20),
+        };
+        Self {
+            profile,
+            td3bc: Td3BcConfig::default(),
+            prior_epochs,
+            tune_epochs,
+            reward_model: RewardModelConfig { max_epochs, patience, ..RewardModelConfig::default() },
+        }
+    }
+
+    /// `profile`'s configuration, or the file's (TOML) when one is given, checked.
+    pub fn resolve(profile: Profile, file: Option<&Path>) -> anyhow::Result<Self> {
+        let Some(path) = file else { return Ok(Self::for_profile(profile)) };
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+        let config: Self = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        config.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(config)
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<(), String> {
+        self.td3bc.validate()?;
+        self.reward_model.validate()
+    }
+}
+
+/// The safety slider λ ≥ 0 of PAINT's tuning (0 gives π_priori back): the weight of the
+/// actor's Q term against staying near π_priori. The rule lives here: a `Lambda` is always
+/// a finite number ≥ 0, whether it came from the command line, a sweep file or a trial.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct Lambda(f64);
+
+impl Lambda {
+    /// λ = 0: π_priori itself.
+    pub const ZERO: Lambda = Lambda(0.0);
+
+    /// A checked λ.
+    pub fn new(value: f64) -> Result<Self, String> {
+        if value.is_finite() && value >= 0.0 {
+            Ok(Self(value))
+        } else {
+            Err(format!("λ = {value}: λ must be a number >= 0 (0 gives π_priori back)"))
+        }
+    }
+
+    /// The value.
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for Lambda {
+    type Error = String;
+    fn try_from(value: f64) -> Result<Self, String> {
+        Self::new(value)
+    }
+}
+
+impl From<Lambda> for f64 {
+    fn from(l: Lambda) -> f64 {
+        l.0
+    }
+}
+
+impl FromStr for Lambda {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let v: f64 = s.trim().parse().map_err(|_| format!("λ '{s}' is not a number"))?;
+        Self::new(v)
+    }
+}
+
+impl std::fmt::Display for Lambda {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lambda_is_checked_wherever_it_comes_from() {
+        assert_eq!("2.5".parse::<Lambda>().map(Lambda::get), Ok(2.5));
+        for bad in ["-1", "NaN", "inf", "x"] {
+            let e = bad.parse::<Lambda>().expect_err(bad);
+            assert!(e.contains("λ"), "{e}");
+        }
+        assert!(Lambda::new(-0.5).expect_err("negative").contains("λ must be a number >= 0"));
+        let l: Vec<Lambda> = serde_json::from_str("[0, 1, 2.5]").expect("json");
+        assert_eq!(serde_json::to_string(&l).expect("json"), "[0.0,1.0,2.5]");
+        assert!(serde_json::from_str::<Lambda>("-2").is_err());
+        assert_eq!(Lambda::new(2.5).expect("λ").to_string(), "2.5");
+        assert_eq!(Lambda::ZERO.to_string(), "0");
+    }
+}

@@ -1,0 +1,96 @@
+//! The training data in the form the TD3+BC updates read: normalised states and actions,
+//! n-step returns (already divided by the reward scale), bootstrap discounts and the
+//! normalised states bootstrapped from; uniform batches drawn from it with a seeded stream.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use sim_server::controller::N_FEATURES;
+
+use crate::data::Transitions;
+use crate::learn::inputs::{ModelInputs, Normalization};
+use crate::learn::nstep::n_step;
+use controller::checkpoint::ActionRange;
+
+/// Every transition, ready for the updates.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// Rows.
+    pub len: usize,
+    inputs: ModelInputs,
+    returns: Vec<f32>,
+    discounts: Vec<f32>,
+    bootstrap_states: Vec<f32>,
+}
+
+/// One batch, row-major.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    /// Rows.
+    pub n: usize,
+    /// Normalised states `[n, F]`.
+    pub states: Vec<f32>,
+    /// Normalised actions `[n]`.
+    pub actions: Vec<f32>,
+    /// Scaled n-step returns R⁽ⁿ⁾ `[n]`.
+    pub returns: Vec<f32>,
+    /// Bootstrap discounts γ^m·(1 − done) `[n]` (0 when the episode terminated within the m steps).
+    pub discounts: Vec<f32>,
+    /// Normalised states s_{t+m} bootstrapped from `[n, F]`.
+    pub bootstrap_states: Vec<f32>,
+}
+
+/// How rewards become the critics' n-step targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReturnSpec {
+    /// n of the n-step returns.
+    pub n_step: usize,
+    /// Discount.
+    pub gamma: f64,
+    /// Rewards are divided by this.
+    pub reward_scale: f64,
+}
+
+impl Replay {
+    /// Builds the replay of `t` with per-row `rewards` (Magni or reward-model labels).
+    pub fn build(
+        t: &Transitions,
+        rewards: &[f32],
+        norm: &Normalization,
+        action: ActionRange,
+        returns: ReturnSpec,
+    ) -> Self {
+        assert_eq!(rewards.len(), t.len(), "one reward per transition");
+        let scaled: Vec<f32> = rewards.iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect();
+        let ns = n_step(&scaled, &t.terminated, &t.truncated, returns.n_step, returns.gamma);
+        let mut bootstrap_states = Vec::with_capacity(t.len() * N_FEATURES);
+        for n in &ns {
+            bootstrap_states.extend_from_slice(&norm.apply(&t.next_state[n.bootstrap_row]));
+        }
+        Self {
+            len: t.len(),
+            inputs: ModelInputs::of(t, norm, action),
+            returns: ns.iter().map(|n| n.discounted_return).collect(),
+            discounts: ns.iter().map(|n| n.bootstrap_discount).collect(),
+            bootstrap_states,
+        }
+    }
+
+    /// The rows `idx`.
+    pub fn batch(&self, idx: &[usize]) -> Batch {
+        let mut b = Batch { n: idx.len(), ..Default::default() };
+        for &i in idx {
+            b.states.extend_from_slice(self.inputs.state(i));
+            b.actions.push(self.inputs.actions[i]);
+            b.returns.push(self.returns[i]);
+            b.discounts.push(self.discounts[i]);
+            b.bootstrap_states.extend_from_slice(&self.bootstrap_states[i * N_FEATURES..(i + 1) * N_FEATURES]);
+        }
+        b
+    }
+
+    /// A uniform random batch (with replacement).
+    pub fn sample(&self, batch_size: usize, rng: &mut ChaCha8Rng) -> Batch {
+        let idx: Vec<usize> = (0..batch_size).map(|_| rng.random_range(0..self.len)).collect();
+        self.batch(&idx)
+    }
+}

@@ -1,0 +1,310 @@
+//! The reward model (SPEC §4): an MLP on (normalised state, normalised action) with three
+//! hidden layers of 256 and a scalar output, trained with MSE and Adam (4e-5) on batches of
+//! 128 drawn equally from the non-empty bins of 10 equal-width label bins; 10 % of the
+//! labelled rows are held out and training stops when their MSE has not improved for
+//! `patience` epochs (at most 500); the best held-out weights are kept. It then labels the
+//! whole dataset (D′), its predictions clipped to the label range [−1, 1].
+//!
+//! Saved as a folder: `reward_model.json` (normalisation, action range, shapes, training
+//! summary) and `reward_model.bin` (weights, the checkpoint layer format).
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::Device;
+use controller::checkpoint::{read_layers, write_layers, ActionRange, StateNormalization};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use sim_server::controller::N_FEATURES;
+
+use crate::data::Transitions;
+use crate::learn::inputs::ModelInputs;
+use crate::learn::nets::{devices, matrix, values, Mlp};
+use crate::learn::stratified::StratifiedSampler;
+
+/// Metadata file of a reward-model folder.
+pub const META_FILE: &str = "reward_model.json";
+/// Weights file of a reward-model folder.
+pub const WEIGHTS_FILE: &str = "reward_model.bin";
+/// Inputs: the state and the action.
+pub const INPUTS: usize = N_FEATURES + 1;
+
+/// Reward-model hyperparameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardModelConfig {
+    /// Hidden layer sizes.
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Rows per batch.
+    pub batch_size: usize,
+    /// Equal-width label bins for stratified batches.
+    pub bins: usize,
+    /// Most epochs (one epoch = ⌈training rows / batch⌉ batches).
+    pub max_epochs: usize,
+    /// Stop after this many epochs without a better held-out MSE.
+    pub patience: usize,
+    /// Fraction of labelled rows held out.
+    pub holdout_fraction: f64,
+}
+
+impl Default for RewardModelConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256, 256],
+            lr: 4e-5,
+            batch_size: 128,
+            bins: 10,
+            max_epochs: 500,
+            patience: 20,
+            holdout_fraction: 0.1,
+        }
+    }
+}
+
+impl RewardModelConfig {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.max_epochs == 0 || self.batch_size == 0 || self.bins == 0 || self.hidden.contains(&0) {
+            return Err("reward_model.max_epochs, batch_size, bins and every hidden size must be at least 1".into());
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.holdout_fraction > 0.0 && self.holdout_fraction < 1.0) {
+            return Err("reward_model.lr must be > 0 and reward_model.holdout_fraction in (0, 1)".into());
+        }
+        Ok(())
+    }
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RewardTraining {
+    /// Labelled rows used for training.
+    pub train_rows: usize,
+    /// Held-out rows.
+    pub holdout_rows: usize,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Its held-out MSE.
+    pub best_holdout_mse: f64,
+    /// Seconds.
+    pub wall_s: f64,
+}
+
+/// `reward_model.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RewardModelMeta {
+    /// Patient.
+    pub patient: String,
+    /// State normalisation.
+    pub normalization: StateNormalization,
+    /// Action range.
+    pub action: ActionRange,
+    /// Layer shapes.
+    pub layers: Vec<[usize; 2]>,
+    /// Config.
+    pub config: RewardModelConfig,
+    /// Training summary.
+    pub training: RewardTraining,
+    /// Where the labels came from.
+    pub labels: String,
+}
+
+/// A trained reward model.
+#[derive(Debug)]
+pub struct RewardModel {
+    /// Metadata.
+    pub meta: RewardModelMeta,
+    net: Mlp,
+    dev: Device,
+}
+
+fn mse(net: &Mlp, x: &[f32], y: &[f32], dev: &Device) -> f64 {
+    let p = predict_raw(net, x, dev);
+    p.iter().zip(y).map(|(a, b)| f64::from(a - b).powi(2)).sum::<f64>() / y.len().max(1) as f64
+}
+
+fn predict_raw(net: &Mlp, x: &[f32], dev: &Device) -> Vec<f32> {
+    let mut out = Vec::with_capacity(x.len() / INPUTS);
+    for chunk in x.chunks(8192 * INPUTS) {
+        out.extend(values(net.forward(matrix(chunk.to_vec(), chunk.len() / INPUTS, INPUTS, dev))));
+    }
+    out
+}
+
+fn gather(x: &[f32], y: &[f32], rows: &[usize]) -> (Vec<f32>, Vec<f32>) {
+    let mut xs = Vec::with_capacity(rows.len() * INPUTS);
+    for &r in rows {
+        xs.extend_from_slice(&x[r * INPUTS..(r + 1) * INPUTS]);
+    }
+    (xs, rows.iter().map(|&r| y[r]).collect())
+}
+
+/// The labelled rows split, in a seeded order, into held-out and training rows.
+struct LabelledSplit {
+    train_rows: Vec<usize>,
+    holdout_rows: Vec<usize>,
+    /// The training rows' labels.
+    train_y: Vec<f32>,
+}
+
+impl LabelledSplit {
+    /// Checks the labels (finite, one per row, at least 10) and holds out
+    /// `holdout_fraction` of them (at least one), shuffled with `rng`.
+    fn new(rows: &[usize], labels: &[f32], holdout_fraction: f64, rng: &mut ChaCha8Rng) -> anyhow::Result<Self> {
+        if rows.len() != labels.len() {
+            bail!("{} labelled rows but {} labels", rows.len(), labels.len());
+        }
+        if let Some(v) = labels.iter().find(|v| !v.is_finite()) {
+            bail!("label {v} is not a finite number");
+        }
+        let holdout = ((rows.len() as f64 * holdout_fraction).round() as usize).max(1);
+        if rows.len() < holdout + 1 || rows.len() < 10 {
+            bail!("{} labelled samples are too few to train and hold out {holdout}; label at least 10", rows.len());
+        }
+        let mut order: Vec<usize> = (0..rows.len()).collect();
+        order.shuffle(rng);
+        let (ho, tr) = order.split_at(holdout);
+        Ok(Self {
+            train_rows: tr.iter().map(|&i| rows[i]).collect(),
+            holdout_rows: ho.iter().map(|&i| rows[i]).collect(),
+            train_y: tr.iter().map(|&i| labels[i]).collect(),
+        })
+    }
+}
+
+impl RewardModel {
+    /// Trains on the labelled `rows` of `t` with `labels` (same order).
+    #[allow(clippy::too_many_arguments)]
+    pub fn train(
+        t: &Transitions,
+        rows: &[usize],
+        labels: &[f32],
+        norm: &StateNormalization,
+        action: ActionRange,
+        config: &RewardModelConfig,
+        seed: u64,
+        labels_source: &str,
+        on_epoch: &mut dyn FnMut(usize, f64, f64, f64),
+    ) -> anyhow::Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7265_7761_7264); // "reward"
+        let LabelledSplit { train_rows, holdout_rows, train_y } =
+            LabelledSplit::new(rows, labels, config.holdout_fraction, &mut rng)?;
+        let all_x = ModelInputs::of(t, norm, action).state_action_rows();
+        let dense_y = {
+            let mut y = vec![0.0f32; t.len()];
+            for (&r, &v) in rows.iter().zip(labels) {
+                y[r] = v;
+            }
+            y
+        };
+        let (hx, hy) = gather(&all_x, &dense_y, &holdout_rows);
+
+        let (dev, ad) = devices();
+        dev.seed(seed);
+        ad.seed(seed);
+        let mut sizes = vec![INPUTS];
+        sizes.extend(&config.hidden);
+        sizes.push(1);
+        let mut net = Mlp::new(&sizes, &ad);
+        let mut opt = AdamConfig::new().with_epsilon(1e-8).init();
+        let sampler = StratifiedSampler::new(&train_y, config.bins);
+        let per_epoch = train_rows.len().div_ceil(config.batch_size);
+        let start = Instant::now();
+        let mut best = (f64::INFINITY, 0usize, net.valid());
+        let mut epochs = 0;
+        for epoch in 1..=config.max_epochs {
+            epochs = epoch;
+            let mut loss_sum = 0.0;
+            for _ in 0..per_epoch {
+                let batch: Vec<usize> =
+                    sampler.batch(config.batch_size, &mut rng).into_iter().map(|i| train_rows[i]).collect();
+                let (bx, by) = gather(&all_x, &dense_y, &batch);
+                let n = batch.len();
+                let pred = net.forward(matrix(bx, n, INPUTS, &ad));
+                let loss = (pred - matrix(by, n, 1, &ad)).powi_scalar(2).mean();
+                loss_sum += f64::from(loss.clone().into_scalar::<f32>());
+                let grads = GradientsParams::from_grads(loss.backward(), &net);
+                net = opt.step(config.lr, net, grads);
+            }
+            let plain = net.valid();
+            let holdout_mse = mse(&plain, &hx, &hy, &dev);
+            on_epoch(epoch, loss_sum / per_epoch as f64, holdout_mse, start.elapsed().as_secs_f64());
+            if holdout_mse < best.0 {
+                best = (holdout_mse, epoch, plain);
+            } else if epoch - best.1 >= config.patience {
+                break;
+            }
+        }
+        let (best_holdout_mse, best_epoch, net) = best;
+        let meta = RewardModelMeta {
+            patient: t.patient.clone(),
+            normalization: norm.clone(),
+            action,
+            layers: net.to_dense().iter().map(|d| [d.inputs, d.outputs]).collect(),
+            config: config.clone(),
+            training: RewardTraining {
+                train_rows: train_rows.len(),
+                holdout_rows: holdout_rows.len(),
+                epochs,
+                best_epoch,
+                best_holdout_mse,
+                wall_s: start.elapsed().as_secs_f64(),
+            },
+            labels: labels_source.to_string(),
+        };
+        Ok(Self { meta, net, dev })
+    }
+
+    /// The model's reward for every transition of `t`, clipped to [−1, 1].
+    pub fn label_all(&self, t: &Transitions) -> anyhow::Result<Vec<f32>> {
+        if t.patient != self.meta.patient {
+            bail!(
+                "the reward model was trained for patient {}, the dataset is {}'s; train one on this patient's labels",
+                self.meta.patient,
+                t.patient
+            );
+        }
+        let x = ModelInputs::of(t, &self.meta.normalization, self.meta.action).state_action_rows();
+        Ok(predict_raw(&self.net, &x, &self.dev).into_iter().map(|v| v.clamp(-1.0, 1.0)).collect())
+    }
+
+    /// Writes the folder.
+    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        write_layers(&dir.join(WEIGHTS_FILE), &self.net.to_dense())?;
+        sim_server::dataset::write_atomically(&dir.join(META_FILE), &serde_json::to_vec_pretty(&self.meta)?)?;
+        Ok(())
+    }
+
+    /// Reads a folder written by [`RewardModel::save`].
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let path = dir.join(META_FILE);
+        if !path.is_file() {
+            bail!(
+                "{} is not a reward-model folder: {META_FILE} is missing (train one with `trainer train-reward`)",
+                dir.display()
+            );
+        }
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let meta: RewardModelMeta =
+            serde_json::from_str(&text).with_context(|| format!("{} is not a valid reward model", path.display()))?;
+        if meta.layers.first().map(|l| l[0]) != Some(INPUTS) || meta.normalization.mean.len() != N_FEATURES {
+            bail!(
+                "{}: the model takes another state layout than this build's {N_FEATURES} features; retrain it",
+                path.display()
+            );
+        }
+        let dense = read_layers(&dir.join(WEIGHTS_FILE), &meta.layers)?;
+        let (dev, _) = devices();
+        let net = Mlp::from_dense(&dense, &dev);
+        Ok(Self { meta, net, dev })
+    }
+}

@@ -1,0 +1,256 @@
+//! Sweep files (`sweeps/*.toml`): a grid — patients × training seeds × preferences × λ ×
+//! label counts × negated fractions × label-noise levels, plus PID benchmarks at given
+//! targets — checked as a whole before any work starts and expanded into trials in grid order.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sim_server::{Catalog, SimConfig};
+
+use crate::labels::{LabelFaults, Preference};
+use crate::learn::{Lambda, Profile, TrainConfig};
+use crate::sweep::trial::{Arm, PaintArm, Trial};
+
+/// Layout version of sweep files.
+pub const SWEEP_FORMAT_VERSION: u32 = 1;
+
+/// What can be wrong with a sweep file; each message names the file and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepFileError {
+    /// The file cannot be read.
+    #[error("reading sweep file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// Not TOML, or not the sweep layout (the TOML error names the key and line).
+    #[error("{path}: {source}")]
+    Toml {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: toml::de::Error,
+    },
+    /// Another layout version, or none (an older layout).
+    #[error("{}", version_message(path, *found))]
+    Version {
+        /// The file.
+        path: PathBuf,
+        /// The `format_version` it has.
+        found: Option<i64>,
+    },
+    /// A value the grid cannot run.
+    #[error("{path}: {problem}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the key.
+        problem: String,
+    },
+}
+
+fn version_message(path: &Path, found: Option<i64>) -> String {
+    match found {
+        Some(v) => format!(
+            "{}: sweep layout version {v}; this build reads version {SWEEP_FORMAT_VERSION} (see sweeps/*.toml for the current layout)",
+            path.display()
+        ),
+        None => format!(
+            "{}: no format_version; an older sweep layout? Add `format_version = {SWEEP_FORMAT_VERSION}` and the [grid] table (see sweeps/*.toml)",
+            path.display()
+        ),
+    }
+}
+
+/// The grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// Patients.
+    pub patients: Vec<String>,
+    /// Training seeds (data, labels, networks; the evaluation seed derives from each).
+    pub seeds: Vec<u64>,
+    /// Preferences (as `trainer label --preference` takes them); may be empty for a PID-only sweep.
+    #[serde(default)]
+    pub preferences: Vec<String>,
+    /// λ values (each checked on reading: λ ≥ 0).
+    #[serde(default)]
+    pub lambdas: Vec<Lambda>,
+    /// Label counts.
+    #[serde(default = "default_label_counts")]
+    pub label_counts: Vec<usize>,
+    /// Negated-label fractions.
+    #[serde(default = "zero")]
+    pub negated: Vec<f64>,
+    /// Label noise, in units of the labels' SD.
+    #[serde(default = "zero")]
+    pub noise: Vec<f64>,
+    /// PID benchmark targets evaluated for every patient and seed.
+    #[serde(default)]
+    pub pid_targets: Vec<f64>,
+}
+
+fn default_label_counts() -> Vec<usize> {
+    vec![10_000]
+}
+
+fn zero() -> Vec<f64> {
+    vec![0.0]
+}
+
+/// A sweep file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// [`SWEEP_FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Name (used in reports).
+    pub name: String,
+    /// What the sweep reproduces.
+    #[serde(default)]
+    pub description: String,
+    /// Demonstrator transitions per dataset.
+    #[serde(default = "default_samples")]
+    pub samples: u64,
+    /// Evaluation episodes per trial.
+    #[serde(default = "default_episodes")]
+    pub episodes: u32,
+    /// Days per evaluation episode.
+    #[serde(default = "default_days")]
+    pub days: u32,
+    /// The grid.
+    pub grid: Grid,
+    /// Training config overriding the profile's (optional).
+    #[serde(default)]
+    pub train: Option<TrainConfig>,
+    /// Simulation config of the data and the evaluation (default: SPEC's); the
+    /// compression-lows case study sets `[sim.compression_lows]`.
+    #[serde(default)]
+    pub sim: SimConfig,
+}
+
+fn default_samples() -> u64 {
+    100_000
+}
+fn default_episodes() -> u32 {
+    5
+}
+fn default_days() -> u32 {
+    10
+}
+
+impl SweepFile {
+    /// Reads and checks a sweep file: every error comes before any work starts.
+    pub fn load(path: &Path) -> Result<Self, SweepFileError> {
+        let path_buf = || path.to_path_buf();
+        let text = std::fs::read_to_string(path).map_err(|source| SweepFileError::Read { path: path_buf(), source })?;
+        let value: toml::Value =
+            toml::from_str(&text).map_err(|source| SweepFileError::Toml { path: path_buf(), source })?;
+        match value.get("format_version").and_then(toml::Value::as_integer) {
+            Some(v) if v == i64::from(SWEEP_FORMAT_VERSION) => {}
+            found => return Err(SweepFileError::Version { path: path_buf(), found }),
+        }
+        let sweep: SweepFile =
+            toml::from_str(&text).map_err(|source| SweepFileError::Toml { path: path_buf(), source })?;
+        sweep.validate().map_err(|problem| SweepFileError::Invalid { path: path_buf(), problem })?;
+        Ok(sweep)
+    }
+
+    /// Checks the grid (λ is checked as it is read); the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let g = &self.grid;
+        let catalog = Catalog::embedded();
+        for p in &g.patients {
+            catalog.select(p).map_err(|e| format!("grid.patients: {e}"))?;
+        }
+        for p in &g.preferences {
+            p.parse::<Preference>().map_err(|e| format!("grid.preferences: {e}"))?;
+        }
+        for &negated_fraction in &g.negated {
+            for &noise_sd in &g.noise {
+                LabelFaults { negated_fraction, noise_sd }.validate().map_err(|e| format!("grid: {e}"))?;
+            }
+        }
+        if g.label_counts.contains(&0) {
+            return Err("grid.label_counts: 0 labels cannot train a reward model".into());
+        }
+        if let Some(t) = g.pid_targets.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+            return Err(format!("grid.pid_targets: {t} mg/dL is not a glucose target"));
+        }
+        if self.samples == 0 || self.episodes == 0 || self.days == 0 {
+            return Err("samples, episodes and days must be at least 1".into());
+        }
+        if let Some(t) = &self.train {
+            t.validate().map_err(|e| format!("[train]: {e}"))?;
+        }
+        self.sim.validate().map_err(|e| format!("[sim]: {e}"))?;
+        if self.expand(Path::new("."), Profile::Quick).is_empty() {
+            return Err(
+                "the grid is empty: it needs patients and seeds, and preferences with lambdas (PAINT trials) or pid_targets".into()
+            );
+        }
+        Ok(())
+    }
+
+    /// The trials, in grid order (patient, seed, preference, label count, negated, noise, λ;
+    /// then the PID benchmarks).
+    pub fn expand(&self, sweep_dir: &Path, profile: Profile) -> Vec<Trial> {
+        let g = &self.grid;
+        let train = self.train.clone().unwrap_or_else(|| TrainConfig::for_profile(profile));
+        let catalog = Catalog::embedded();
+        let patients: Vec<String> = g
+            .patients
+            .iter()
+            .flat_map(|p| {
+                catalog.select(p).map(|v| v.iter().map(|q| q.name.clone()).collect::<Vec<_>>()).unwrap_or_default()
+            })
+            .collect::<Vec<String>>();
+        let mut out = Vec::new();
+        let trial = |patient: &str, seed: u64, arm: Arm| Trial {
+            id: String::new(),
+            index: 0,
+            sweep: self.name.clone(),
+            sweep_dir: sweep_dir.to_path_buf(),
+            patient: patient.to_string(),
+            seed,
+            arm,
+            samples: self.samples,
+            episodes: self.episodes,
+            days: self.days,
+            train: train.clone(),
+            sim: self.sim.clone(),
+        };
+        for patient in &patients {
+            for &seed in &g.seeds {
+                for pref in &g.preferences {
+                    for &labels in &g.label_counts {
+                        for &negated in &g.negated {
+                            for &noise in &g.noise {
+                                for &lambda in &g.lambdas {
+                                    let arm = PaintArm {
+                                        preference: pref.clone(),
+                                        lambda,
+                                        label_count: labels,
+                                        negated,
+                                        noise,
+                                    };
+                                    out.push(trial(patient, seed, Arm::Paint(arm)));
+                                }
+                            }
+                        }
+                    }
+                }
+                for &target in &g.pid_targets {
+                    out.push(trial(patient, seed, Arm::Pid { target_mg_dl: target }));
+                }
+            }
+        }
+        for (i, t) in out.iter_mut().enumerate() {
+            t.index = i;
+            t.id = t.compute_id();
+        }
+        out
+    }
+}

@@ -1,0 +1,26 @@
+//! Scripted sweeps (`trainer sweep`, `trainer trial`, `trainer sweep-report`): a sweep
+//! file's grid expands into trials (`grid`); each trial runs its stages on data, π_priori
+//! and reward models cached under the sweep folder (`trial`, `cache`) and appends one row
+//! to `results.jsonl` (`results`); trials run on a local process pool or a Slurm array
+//! (`pool`); the report merges the rows into `trials.csv`, Markdown tables beside the
+//! paper's numbers (`tables`, `paper`) and PNG figures (`figures`, `plots`).
+
+pub mod cache;
+pub mod figures;
+pub mod grid;
+pub mod paper;
+pub mod plots;
+pub mod pool;
+pub mod report;
+pub mod results;
+pub mod tables;
+pub mod trial;
+
+#[cfg(test)]
+mod tests;
+
+pub use grid::{SweepFile, SweepFileError};
+pub use pool::{emit_slurm, run_local};
+pub use report::report;
+pub use results::{read_results, ResultRow, RESULTS_FILE};
+pub use trial::{run_trial, Arm, PaintArm, Trial};

@@ -1,0 +1,27 @@
+//! The paper's reference numbers (SPEC §8) that the sweep report prints beside ours: the
+//! BG-target table, the common goals and the two case studies.
+
+/// The BG-target table: (target mg/dL, PID reward, PAINT reward), median over patients.
+pub const BG_TARGETS: [(f64, f64, f64); 6] = [
+    (100.0, -34_490.0, -33_420.0),
+    (120.0, -28_430.0, -22_800.0),
+    (140.0, -23_320.0, -17_560.0),
+    (160.0, -18_100.0, -18_750.0),
+    (180.0, -25_220.0, -22_854.0),
+    (200.0, -35_940.0, -34_190.0),
+];
+
+/// The common goals: (goal, PID reward, PAINT reward).
+pub const GOALS: [(&str, f64, f64); 3] =
+    [("tir", -34_489.0, -24_180.0), ("tbr", -23_320.0, -23_420.0), ("cov", -25_220.0, -21_480.0)];
+
+/// Case study 1 (meal pre-emption), without and with feedback: post-meal TIR %.
+pub const MEAL_POST_TIR_PCT: (&str, &str) = ("33.2", "44.2");
+/// Case study 1: reward.
+pub const MEAL_REWARD: (&str, &str) = ("−25,470", "−21,510");
+/// Case study 2 (compression lows), without and with feedback: basal 1 h after, U/min.
+pub const COMPRESSION_BASAL_U_PER_MIN: (&str, &str) = ("0.024", "0.032");
+/// Case study 2: CoV % in the 8 h after.
+pub const COMPRESSION_COV_PCT: (&str, &str) = ("32.7", "31.1");
+/// Case study 2: reward.
+pub const COMPRESSION_REWARD: (&str, &str) = ("−23,300", "−22,210");

@@ -1,0 +1,351 @@
+//! The sweep report's Markdown tables, each with the rule that picks its λ written above
+//! it and the paper's numbers beside ours: per preference, the PID benchmarks, the common
+//! goals, the case studies and the BG targets. Rows are grouped by named settings.
+
+use std::fmt::Write as _;
+
+use crate::sweep::paper;
+use crate::sweep::results::ResultRow;
+use crate::sweep::trial::PaintArm;
+
+/// The median of `values` (NaN when empty).
+pub fn median(mut values: Vec<f64>) -> f64 {
+    crate::evaluate::median(&mut values)
+}
+
+/// The lowest and highest of `v`.
+pub fn lowest_highest(v: &[f64]) -> (f64, f64) {
+    v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)))
+}
+
+/// The median reward of `sel`, with the range over its trials (patients, seeds) when
+/// there are several.
+fn reward_cell(sel: &[&ResultRow]) -> String {
+    let v: Vec<f64> = sel.iter().map(|r| r.summary.reward_median).collect();
+    let (lo, hi) = lowest_highest(&v);
+    let m = median(v);
+    if sel.len() > 1 {
+        format!("{m:.0} ({lo:.0} … {hi:.0})")
+    } else {
+        format!("{m:.0}")
+    }
+}
+
+/// `n | reward | TIR | TBR | CoV | mean CGM` cells: medians over `sel` (the reward with its
+/// range over trials).
+fn metric_cells(sel: &[&ResultRow]) -> String {
+    let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
+    format!(
+        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1}",
+        sel.len(),
+        reward_cell(sel),
+        m(|r| r.summary.metrics.tir_pct),
+        m(|r| r.summary.metrics.tbr_pct),
+        m(|r| r.summary.metrics.cov_pct),
+        m(|r| r.summary.metrics.mean_cgm_mg_dl)
+    )
+}
+
+/// The whole Markdown report: per-preference tables, the PID benchmarks, the common goals,
+/// the case studies and the paper's BG-target table.
+pub fn markdown_report(rows: &[ResultRow]) -> String {
+    let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials; with several trials the reward's range over them (patients × seeds) follows in brackets.\n\n");
+    s.push_str(&preference_tables(rows));
+    s.push_str(&pid_table(rows));
+    s.push_str(&goals_table(rows));
+    s.push_str(&case_tables(rows));
+    s.push_str(&bg_target_table(rows));
+    s
+}
+
+/// The settings a PAINT trial varies besides its preference: one row of a preference's table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PaintSetting {
+    lambda: f64,
+    label_count: usize,
+    negated: f64,
+    noise: f64,
+}
+
+impl PaintSetting {
+    fn of(arm: &PaintArm) -> Self {
+        Self { lambda: arm.lambda.get(), label_count: arm.label_count, negated: arm.negated, noise: arm.noise }
+    }
+
+    fn order(&self, other: &Self) -> std::cmp::Ordering {
+        self.lambda
+            .total_cmp(&other.lambda)
+            .then(self.label_count.cmp(&other.label_count))
+            .then(self.negated.total_cmp(&other.negated))
+            .then(self.noise.total_cmp(&other.noise))
+    }
+}
+
+/// One table per preference: a row per λ, label count and fault setting.
+fn preference_tables(rows: &[ResultRow]) -> String {
+    let mut s = String::new();
+    let mut prefs: Vec<&str> = rows.iter().filter_map(|r| r.trial.preference()).collect();
+    prefs.sort();
+    prefs.dedup();
+    for p in prefs {
+        let _ = writeln!(s, "## Preference {p}\n\n| λ | labels | negated | noise σ | n | reward | TIR % | TBR % | CoV % | mean CGM |\n|---|---|---|---|---|---|---|---|---|---|");
+        let of_pref: Vec<(&ResultRow, PaintSetting)> = rows
+            .iter()
+            .filter_map(|r| r.trial.paint().filter(|a| a.preference == p).map(|a| (r, PaintSetting::of(a))))
+            .collect();
+        let mut settings: Vec<PaintSetting> = of_pref.iter().map(|(_, k)| *k).collect();
+        settings.sort_by(PaintSetting::order);
+        settings.dedup();
+        for k in settings {
+            let sel: Vec<&ResultRow> = of_pref.iter().filter(|(_, x)| *x == k).map(|(r, _)| *r).collect();
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} |",
+                k.lambda,
+                k.label_count,
+                k.negated,
+                k.noise,
+                metric_cells(&sel)
+            );
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The PID benchmarks, one row per target.
+fn pid_table(rows: &[ResultRow]) -> String {
+    let mut s = String::new();
+    let mut targets: Vec<f64> = rows.iter().filter_map(|r| r.trial.pid_target()).collect();
+    targets.sort_by(f64::total_cmp);
+    targets.dedup();
+    if !targets.is_empty() {
+        s.push_str("## PID benchmark\n\n| target | n | reward | TIR % | TBR % | CoV % | mean CGM |\n|---|---|---|---|---|---|---|\n");
+        for &t in &targets {
+            let sel: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(t)).collect();
+            let _ = writeln!(s, "| {t} | {} |", metric_cells(&sel));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The paper's BG-target table, λ chosen as the paper does (empty without both sides).
+fn bg_target_table(rows: &[ResultRow]) -> String {
+    let mut table = String::new();
+    for (target, paper_pid, paper_paint) in paper::BG_TARGETS {
+        let pref = format!("target{target}");
+        let pid: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(target)).collect();
+        let paint: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.preference() == Some(pref.as_str())).collect();
+        if pid.is_empty() || paint.is_empty() {
+            continue;
+        }
+        let pid_reward = median(pid.iter().map(|r| r.summary.reward_median).collect());
+        let pid_bg = median(pid.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect());
+        let mut lambdas: Vec<f64> = paint.iter().filter_map(|r| r.trial.lambda()).collect();
+        lambdas.sort_by(f64::total_cmp);
+        lambdas.dedup();
+        let per_lambda: Vec<(f64, f64, f64)> = lambdas
+            .iter()
+            .map(|&l| {
+                let sel: Vec<&&ResultRow> = paint.iter().filter(|r| r.trial.lambda() == Some(l)).collect();
+                (
+                    l,
+                    median(sel.iter().map(|r| r.summary.reward_median).collect()),
+                    median(sel.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect()),
+                )
+            })
+            .collect();
+        let achieved =
+            per_lambda.iter().filter(|(_, _, bg)| (bg - pid_bg).abs() <= 5.0).max_by(|a, b| a.1.total_cmp(&b.1));
+        let (cell, lambda) = match achieved {
+            Some(&(l, r, bg)) => (format!("{r:.0} (mean BG {bg:.1})"), format!("{l}")),
+            None => {
+                let closest = per_lambda.iter().min_by(|a, b| (a.2 - pid_bg).abs().total_cmp(&(b.2 - pid_bg).abs()));
+                match closest {
+                    Some(&(l, r, bg)) => (format!("not achieved; closest {r:.0} (mean BG {bg:.1})"), format!("{l}")),
+                    None => continue,
+                }
+            }
+        };
+        let _ = writeln!(
+            table,
+            "| {target} | {pid_reward:.0} (mean BG {pid_bg:.1}) | {cell} | {lambda} | {paper_pid:.0} | {paper_paint:.0} |"
+        );
+    }
+    if table.is_empty() {
+        return table;
+    }
+    let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ that achieve it, the one with the best median reward is shown (otherwise the λ whose mean BG is closest).\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|\n");
+    s.push_str(&table);
+    s
+}
+
+/// The case studies (paper §"Case studies", SPEC §8): without feedback (λ = 0, π_priori)
+/// against with feedback (the λ > 0 with the best median reward), each metric the median
+/// over trials of the trials' medians over episodes.
+fn case_tables(rows: &[ResultRow]) -> String {
+    type Col = (&'static str, fn(&ResultRow) -> Option<f64>, &'static str, &'static str, usize);
+    let meal: [Col; 4] = [
+        (
+            "post-meal TIR % (2 h)",
+            |r| r.summary.case.post_meal_tir_pct,
+            paper::MEAL_POST_TIR_PCT.0,
+            paper::MEAL_POST_TIR_PCT.1,
+            1,
+        ),
+        ("basal 2 h before meals, U/min", |r| r.summary.case.pre_meal_basal_u_per_min, "–", "–", 4),
+        ("basal 2 h after meals, U/min", |r| r.summary.case.post_meal_basal_u_per_min, "–", "–", 4),
+        ("reward", |r| Some(r.summary.reward_median), paper::MEAL_REWARD.0, paper::MEAL_REWARD.1, 0),
+    ];
+    let comp: [Col; 3] = [
+        (
+            "basal 1 h after a compression low, U/min",
+            |r| r.summary.case.post_compression_basal_u_per_min,
+            paper::COMPRESSION_BASAL_U_PER_MIN.0,
+            paper::COMPRESSION_BASAL_U_PER_MIN.1,
+            4,
+        ),
+        (
+            "CoV % in the 8 h after",
+            |r| r.summary.case.post_compression_cov_pct,
+            paper::COMPRESSION_COV_PCT.0,
+            paper::COMPRESSION_COV_PCT.1,
+            1,
+        ),
+        ("reward", |r| Some(r.summary.reward_median), paper::COMPRESSION_REWARD.0, paper::COMPRESSION_REWARD.1, 0),
+    ];
+    let mut s = String::new();
+    type Events = fn(&ResultRow) -> usize;
+    let meals: Events = |r| r.summary.case.meals;
+    let compressions: Events = |r| r.summary.case.compressions;
+    for (names, title, cols, events, what) in [
+        (&MEAL_NAMES[..], "Case study 1: meal pre-emption", &meal[..], meals, "meals"),
+        (&COMPRESSION_NAMES[..], "Case study 2: compression lows", &comp[..], compressions, "compression lows"),
+    ] {
+        let Some((l, without, with)) = case_split(rows, names) else { continue };
+        let sel: Vec<&ResultRow> = without.iter().chain(&with).copied().collect();
+        let cell = |v: &[&ResultRow], f: fn(&ResultRow) -> Option<f64>, digits: usize| {
+            let xs: Vec<f64> = v.iter().filter_map(|r| f(r)).collect();
+            if xs.is_empty() {
+                "–".to_owned()
+            } else {
+                format!("{:.*}", digits, median(xs))
+            }
+        };
+        let events: usize = sel.iter().map(|r| events(r)).sum();
+        let _ = writeln!(
+            s,
+            "## {title}\n\nWithout feedback: λ = 0 (π_priori); with feedback: λ = {l} (the λ > 0 with the best median reward). n = {} and {} trials; {events} {what} in their evaluation episodes.\n\n| metric | without (ours) | with (ours) | without (paper) | with (paper) |\n|---|---|---|---|---|",
+            without.len(),
+            with.len()
+        );
+        for &(name, f, paper_without, paper_with, digits) in cols {
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {} | {paper_without} | {paper_with} |",
+                cell(&without, f, digits),
+                cell(&with, f, digits)
+            );
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The case-study trials of preferences `names`: (the chosen λ, the trials without
+/// feedback (λ = 0), the trials with it (the λ > 0 with the best median reward)).
+pub fn case_split<'a>(rows: &'a [ResultRow], names: &[&str]) -> Option<(f64, Vec<&'a ResultRow>, Vec<&'a ResultRow>)> {
+    let sel: Vec<&ResultRow> =
+        rows.iter().filter(|r| r.trial.preference().is_some_and(|p| names.contains(&p))).collect();
+    let without: Vec<&ResultRow> = sel.iter().copied().filter(|r| r.trial.lambda() == Some(0.0)).collect();
+    let mut lambdas: Vec<f64> = sel.iter().filter_map(|r| r.trial.lambda()).filter(|&l| l > 0.0).collect();
+    lambdas.sort_by(f64::total_cmp);
+    lambdas.dedup();
+    let at = |l: f64| sel.iter().copied().filter(|r| r.trial.lambda() == Some(l)).collect::<Vec<_>>();
+    let best = lambdas
+        .iter()
+        .map(|&l| (l, median(at(l).iter().map(|r| r.summary.reward_median).collect())))
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    match best {
+        Some((l, _)) if !without.is_empty() => Some((l, without, at(l))),
+        _ => None,
+    }
+}
+
+/// How sweep files spell the meal pre-emption preference.
+pub const MEAL_NAMES: [&str; 2] = ["meal", "mealpreemption"];
+/// How sweep files spell the compression-lows preference.
+pub const COMPRESSION_NAMES: [&str; 2] = ["compression", "compressionlows"];
+
+/// Common goals: for each TIR/TBR/CoV preference, the PID target search (best metric among
+/// the PID targets whose median reward is above −35,000) against PAINT's best λ (the best
+/// median reward among the λ whose metric beats the PID's).
+fn goals_table(rows: &[ResultRow]) -> String {
+    let mut prefs: Vec<String> = rows
+        .iter()
+        .filter_map(|r| r.trial.preference().map(str::to_owned))
+        .filter(|p| ["tir", "tbr", "cov"].iter().any(|g| p.starts_with(g)))
+        .collect();
+    prefs.sort();
+    prefs.dedup();
+    let mut targets: Vec<f64> = rows.iter().filter_map(|r| r.trial.pid_target()).collect();
+    targets.sort_by(f64::total_cmp);
+    targets.dedup();
+    if prefs.is_empty() || targets.len() < 2 {
+        return String::new();
+    }
+    let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for p in prefs {
+        let goal = &p[..3];
+        let (metric, higher): (fn(&ResultRow) -> f64, bool) = match goal {
+            "tir" => (|r| r.summary.metrics.tir_pct, true),
+            "tbr" => (|r| r.summary.metrics.tbr_pct, false),
+            _ => (|r| r.summary.metrics.cov_pct, false),
+        };
+        let better = |a: f64, b: f64| if higher { a > b } else { a < b };
+        let pid = targets
+            .iter()
+            .filter_map(|&t| {
+                let sel: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(t)).collect();
+                let reward = median(sel.iter().map(|r| r.summary.reward_median).collect());
+                (reward > -35_000.0).then(|| (t, median(sel.iter().map(|r| metric(r)).collect()), reward))
+            })
+            .reduce(|a, b| if better(b.1, a.1) { b } else { a });
+        let Some((pid_t, pid_m, pid_r)) = pid else { continue };
+        let mut lambdas: Vec<f64> =
+            rows.iter().filter(|r| r.trial.preference() == Some(p.as_str())).filter_map(|r| r.trial.lambda()).collect();
+        lambdas.sort_by(f64::total_cmp);
+        lambdas.dedup();
+        let per: Vec<(f64, f64, f64)> = lambdas
+            .iter()
+            .map(|&l| {
+                let sel: Vec<&ResultRow> = rows
+                    .iter()
+                    .filter(|r| r.trial.preference() == Some(p.as_str()) && r.trial.lambda() == Some(l))
+                    .collect();
+                (
+                    l,
+                    median(sel.iter().map(|r| metric(r)).collect()),
+                    median(sel.iter().map(|r| r.summary.reward_median).collect()),
+                )
+            })
+            .collect();
+        let chosen = per
+            .iter()
+            .filter(|x| better(x.1, pid_m))
+            .max_by(|a, b| a.2.total_cmp(&b.2))
+            .or_else(|| per.iter().reduce(|a, b| if better(b.1, a.1) { b } else { a }));
+        let Some(&(l, m, r)) = chosen else { continue };
+        let paper = paper::GOALS.iter().find(|g| g.0 == goal).map_or((f64::NAN, f64::NAN), |g| (g.1, g.2));
+        let _ = writeln!(
+            s,
+            "| {p} | {goal} % | {pid_t} | {pid_m:.1} | {pid_r:.0} | {l} | {m:.1}{} | {r:.0} | {:.0} | {:.0} |",
+            if better(m, pid_m) { "" } else { " (not beyond PID)" },
+            paper.0,
+            paper.1
+        );
+    }
+    s.push('\n');
+    s
+}

@@ -1,0 +1,171 @@
+//! Tests of the sweep files, trial ids, cache keys and the report from result rows.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use sim_server::SimConfig;
+
+use crate::evaluate::{CaseMetrics, EpisodeMetrics, EventProfile};
+use crate::learn::{Lambda, Profile};
+use crate::sweep::cache::{data_key, hash_of, prior_key, reward_key};
+use crate::sweep::grid::SweepFile;
+use crate::sweep::report::report;
+use crate::sweep::results::{ResultRow, RESULTS_FILE};
+use crate::sweep::trial::{Arm, PaintArm, Trial};
+
+fn sweep(text: &str) -> Result<SweepFile, crate::sweep::SweepFileError> {
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("s.toml");
+    std::fs::write(&path, text).expect("write");
+    SweepFile::load(&path)
+}
+
+const GRID: &str = "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"target120\"]\nlambdas = [0, 1, 2.5]\nlabel_counts = [1000, 10000]\npid_targets = [120, 140]\n";
+
+#[test]
+fn the_repository_sweep_files_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sweeps");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).expect("sweeps/") {
+        let path = e.expect("entry").path();
+        if path.extension().is_some_and(|x| x == "toml") {
+            SweepFile::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "{n} sweep files");
+    let lows = SweepFile::load(&dir.join("case-compression.toml")).expect("load");
+    let t = &lows.expand(Path::new("."), Profile::Quick)[0];
+    assert_eq!(t.sim.compression_lows.probability_per_step, 0.02, "the data and evaluation see compression lows");
+}
+
+/// Rows as a sweep of the robustness and case-study kind would leave them (no training).
+#[test]
+fn report_tables_and_figures_from_rows() {
+    use crate::evaluate::PolicySummary;
+    let file: SweepFile = toml::from_str(
+        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
+    )
+    .expect("toml");
+    let dir = tempfile::tempdir().expect("tmp");
+    let trials = file.expand(dir.path(), Profile::Quick);
+    let profile =
+        |lift: f64| EventProfile::of(&[50, 150], -40, 100, &vec![120.0 + lift; 300], &vec![0.02 + lift / 1e4; 300]);
+    let mut text = String::new();
+    for t in &trials {
+        let lambda = t.lambda().unwrap_or(0.0);
+        let label_count = t.paint().map_or(0, |a| a.label_count);
+        let reward = -30_000.0 + 1_000.0 * lambda + label_count as f64 + 10.0 * t.seed as f64;
+        let summary = PolicySummary {
+            policy: "paint".into(),
+            episodes: 5,
+            failures: 0,
+            reward_median: reward,
+            reward_min: reward,
+            reward_max: reward,
+            metrics: EpisodeMetrics {
+                tir_pct: 90.0,
+                tbr_pct: 1.0,
+                tar_pct: 9.0,
+                cov_pct: 30.0,
+                mean_cgm_mg_dl: 140.0,
+                mean_basal_u_per_min: 0.02,
+            },
+            case: CaseMetrics {
+                meals: 2,
+                post_meal_tir_pct: Some(30.0 + 4.0 * lambda),
+                meal_profile: profile(lambda),
+                ..Default::default()
+            },
+        };
+        let row = ResultRow { trial: t.clone(), summary, wall_s: [1.0, 2.0, 3.0] };
+        text.push_str(&serde_json::to_string(&row).expect("json"));
+        text.push('\n');
+    }
+    std::fs::write(dir.path().join(RESULTS_FILE), &text).expect("results");
+    let out = dir.path().join("report");
+    let rows = report(&[dir.path().to_path_buf()], &out).expect("report");
+    assert_eq!(rows.len(), trials.len());
+    let md = std::fs::read_to_string(out.join("report.md")).expect("md");
+    // the range over the two seeds, the case table with the paper's numbers, the figures
+    assert!(md.contains("| 2 | -29745 (-29750 … -29740) |"), "{md}");
+    assert!(md.contains("## Case study 1: meal pre-emption") && md.contains("λ = 2.5"), "{md}");
+    assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 40.0 | 33.2 | 44.2 |"), "{md}");
+    for f in ["robustness-label-count.png", "case-meal.png"] {
+        assert!(md.contains(&format!("]({f})")), "{f} linked");
+        assert_eq!(&std::fs::read(out.join(f)).expect("png")[1..4], b"PNG");
+    }
+    assert!(!out.join("robustness-noise.png").exists(), "no curve where nothing varies");
+    // rows of an earlier build (no case metrics, mean CGM named mean_bg_mg_dl) still read
+    let old = text.lines().next().expect("row").replace(",\"meals\":2", "").replace("mean_cgm_mg_dl", "mean_bg_mg_dl");
+    let old: ResultRow = serde_json::from_str(&old).expect("older row");
+    assert_eq!((old.summary.case.meals, old.summary.metrics.mean_cgm_mg_dl), (0, 140.0));
+}
+
+#[test]
+fn grid_expansion_and_stable_ids() {
+    let s = sweep(GRID).expect("sweep");
+    let trials = s.expand(Path::new("/x"), Profile::Quick);
+    // 2 patients × 2 seeds × (2 preferences × 2 label counts × 3 λ + 2 PID targets)
+    assert_eq!(trials.len(), 2 * 2 * (2 * 2 * 3 + 2));
+    assert_eq!(trials.iter().filter(|t| t.pid_target().is_some()).count(), 8);
+    assert!(trials.iter().enumerate().all(|(i, t)| t.index == i));
+    let ids: BTreeSet<&str> = trials.iter().map(|t| t.id.as_str()).collect();
+    assert_eq!(ids.len(), trials.len(), "ids are unique");
+    // the id does not depend on where the sweep runs
+    assert_eq!(s.expand(Path::new("/elsewhere"), Profile::Quick)[5].id, trials[5].id);
+    assert_ne!(s.expand(Path::new("/x"), Profile::Paper)[5].id, trials[5].id);
+}
+
+#[test]
+fn cache_keys_change_when_and_only_when_a_relevant_value_does() {
+    let s = sweep(GRID).expect("sweep");
+    let trials = s.expand(Path::new("/x"), Profile::Quick);
+    let t = trials[0].clone();
+    let arm = t.paint().expect("a PAINT trial").clone();
+    let reward_key = |t: &Trial| reward_key(t, t.paint().expect("a PAINT trial"));
+    let with_arm = |arm: PaintArm| Trial { arm: Arm::Paint(arm), ..t.clone() };
+    // λ changes neither the prior nor the reward model
+    let other_lambda = with_arm(PaintArm { lambda: Lambda::new(2.5).expect("λ"), ..arm.clone() });
+    assert_eq!(prior_key(&other_lambda), prior_key(&t));
+    assert_eq!(reward_key(&other_lambda), reward_key(&t));
+    // the preference changes the reward model, not the prior
+    let other_pref = with_arm(PaintArm { preference: "tbr1".into(), ..arm.clone() });
+    assert_eq!(prior_key(&other_pref), prior_key(&t));
+    assert_ne!(reward_key(&other_pref), reward_key(&t));
+    // the prior's epochs change the prior only
+    let mut more = t.clone();
+    more.train.prior_epochs += 1;
+    assert_ne!(prior_key(&more), prior_key(&t));
+    assert_eq!(reward_key(&more), reward_key(&t));
+    // the seed changes the data, hence both
+    let seed = Trial { seed: 9, ..t.clone() };
+    assert_ne!(prior_key(&seed), prior_key(&t));
+    assert_ne!(reward_key(&seed), reward_key(&t));
+    let d = SimConfig::default();
+    assert_ne!(data_key("adult#003", 0, 100, &d), data_key("adult#003", 0, 101, &d));
+    // compression lows in the data change the data, hence both, and the trial's id
+    let mut lows = t.clone();
+    lows.sim.compression_lows.probability_per_step = 0.02;
+    assert_ne!(prior_key(&lows), prior_key(&t));
+    assert_ne!(reward_key(&lows), reward_key(&t));
+    assert_ne!(hash_of(&lows), hash_of(&t));
+    // the default config is left out of the trial file, so earlier sweeps keep their ids
+    assert!(!serde_json::to_string(&t).expect("json").contains("compression_lows"));
+}
+
+#[test]
+fn bad_sweep_files_are_errors_before_any_work() {
+    let e = format!("{:#}", sweep(&GRID.replace("tir2", "tir9")).unwrap_err());
+    assert!(e.contains("unknown preference 'tir9'"), "{e}");
+    let e = format!("{:#}", sweep(&GRID.replace("lambdas = [0, 1, 2.5]", "lambdas = [-1]")).unwrap_err());
+    assert!(e.contains("λ must be a number >= 0"), "{e}");
+    let empty = "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = []\n";
+    assert!(format!("{:#}", sweep(empty).unwrap_err()).contains("the grid is empty"));
+    let old = GRID.replace("format_version = 1\n", "");
+    assert!(format!("{:#}", sweep(&old).unwrap_err()).contains("older sweep layout"));
+    let newer = GRID.replace("format_version = 1", "format_version = 2");
+    assert!(format!("{:#}", sweep(&newer).unwrap_err()).contains("version 2"));
+    let e = format!("{:#}", sweep(&GRID.replace("child#004", "child#099")).unwrap_err());
+    assert!(e.contains("child#099"), "{e}");
+}

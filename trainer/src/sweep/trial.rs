@@ -1,0 +1,276 @@
+//! One trial of a sweep: its resolved configuration (what `trainer trial` reads) and how it
+//! runs. A PAINT trial is labels → reward model → tuning from π_priori → evaluation; a PID
+//! trial evaluates the benchmark. On disk (trial files, `results.jsonl`) a trial keeps the
+//! flat layout of earlier builds, [`TrialRecord`], and its id is the hash of that record,
+//! so sweeps written by earlier builds still resume.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use sim_server::{Catalog, SimConfig};
+
+use crate::data::demonstrator::generate_demonstrator_data;
+use crate::data::load_data;
+use crate::evaluate::{evaluate, evaluation_seed, summarize, EvalPolicy};
+use crate::labels::{label, LabelConfig, LabelFaults, Preference};
+use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, TrainConfig};
+use crate::sweep::cache::{cached, data_key, hash_of, prior_key, reward_key};
+use crate::sweep::results::{append_line, ResultRow, RESULTS_FILE};
+
+/// What a PAINT trial varies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PaintArm {
+    /// Preference, as the sweep file spells it (`trainer label --preference` takes it).
+    pub preference: String,
+    /// λ.
+    pub lambda: Lambda,
+    /// Labelled samples.
+    pub label_count: usize,
+    /// Fraction of labels negated.
+    pub negated: f64,
+    /// Label noise, in units of the labels' SD.
+    pub noise: f64,
+}
+
+/// What a trial runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Arm {
+    /// Labels → reward model → tuning → evaluation.
+    Paint(PaintArm),
+    /// The PID benchmark at this target, mg/dL.
+    Pid {
+        /// Target, mg/dL.
+        target_mg_dl: f64,
+    },
+}
+
+/// One trial's resolved configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "TrialRecord", try_from = "TrialRecord")]
+pub struct Trial {
+    /// Stable id: the hash of the trial's record with `id` empty and `sweep_dir` empty.
+    pub id: String,
+    /// Position in the grid.
+    pub index: usize,
+    /// Sweep name.
+    pub sweep: String,
+    /// Sweep folder (results and cache).
+    pub sweep_dir: PathBuf,
+    /// Patient.
+    pub patient: String,
+    /// Training seed.
+    pub seed: u64,
+    /// PAINT or the PID benchmark, with what it varies.
+    pub arm: Arm,
+    /// Dataset size.
+    pub samples: u64,
+    /// Evaluation episodes.
+    pub episodes: u32,
+    /// Days per episode.
+    pub days: u32,
+    /// Training config.
+    pub train: TrainConfig,
+    /// Simulation config.
+    pub sim: SimConfig,
+}
+
+/// The kind tag of [`TrialRecord`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialKind {
+    /// A PAINT trial.
+    Paint,
+    /// A PID trial.
+    Pid,
+}
+
+fn is_default_sim(sim: &SimConfig) -> bool {
+    *sim == SimConfig::default()
+}
+
+/// A trial as files hold it: the layout (and so the id) of every build since sweeps began.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialRecord {
+    id: String,
+    index: usize,
+    sweep: String,
+    sweep_dir: PathBuf,
+    kind: TrialKind,
+    patient: String,
+    seed: u64,
+    preference: Option<String>,
+    lambda: Option<Lambda>,
+    label_count: Option<usize>,
+    negated: Option<f64>,
+    noise: Option<f64>,
+    pid_target: Option<f64>,
+    samples: u64,
+    episodes: u32,
+    days: u32,
+    train: TrainConfig,
+    /// Left out of the file, and of the id, when it is the default, so earlier sweeps keep
+    /// their ids.
+    #[serde(default, skip_serializing_if = "is_default_sim")]
+    sim: SimConfig,
+}
+
+impl From<Trial> for TrialRecord {
+    fn from(t: Trial) -> Self {
+        let (kind, paint, pid_target) = match t.arm {
+            Arm::Paint(p) => (TrialKind::Paint, Some(p), None),
+            Arm::Pid { target_mg_dl } => (TrialKind::Pid, None, Some(target_mg_dl)),
+        };
+        Self {
+            id: t.id,
+            index: t.index,
+            sweep: t.sweep,
+            sweep_dir: t.sweep_dir,
+            kind,
+            patient: t.patient,
+            seed: t.seed,
+            preference: paint.as_ref().map(|p| p.preference.clone()),
+            lambda: paint.as_ref().map(|p| p.lambda),
+            label_count: paint.as_ref().map(|p| p.label_count),
+            negated: paint.as_ref().map(|p| p.negated),
+            noise: paint.as_ref().map(|p| p.noise),
+            pid_target,
+            samples: t.samples,
+            episodes: t.episodes,
+            days: t.days,
+            train: t.train,
+            sim: t.sim,
+        }
+    }
+}
+
+impl TryFrom<TrialRecord> for Trial {
+    type Error = String;
+    fn try_from(r: TrialRecord) -> Result<Self, String> {
+        let arm = match r.kind {
+            TrialKind::Paint => Arm::Paint(PaintArm {
+                preference: r.preference.ok_or("a PAINT trial has a preference")?,
+                lambda: r.lambda.unwrap_or(Lambda::ZERO),
+                label_count: r.label_count.unwrap_or(crate::labels::simulate::DEFAULT_LABEL_COUNT),
+                negated: r.negated.unwrap_or(0.0),
+                noise: r.noise.unwrap_or(0.0),
+            }),
+            TrialKind::Pid => Arm::Pid { target_mg_dl: r.pid_target.ok_or("a PID trial has a target")? },
+        };
+        Ok(Self {
+            id: r.id,
+            index: r.index,
+            sweep: r.sweep,
+            sweep_dir: r.sweep_dir,
+            patient: r.patient,
+            seed: r.seed,
+            arm,
+            samples: r.samples,
+            episodes: r.episodes,
+            days: r.days,
+            train: r.train,
+            sim: r.sim,
+        })
+    }
+}
+
+impl Trial {
+    /// The id of this trial's values (see [`Trial::id`]).
+    pub fn compute_id(&self) -> String {
+        let mut keyed = self.clone();
+        keyed.id = String::new();
+        keyed.sweep_dir = PathBuf::new();
+        hash_of(&keyed)
+    }
+
+    /// The PAINT settings (`None` for a PID trial).
+    pub fn paint(&self) -> Option<&PaintArm> {
+        match &self.arm {
+            Arm::Paint(p) => Some(p),
+            Arm::Pid { .. } => None,
+        }
+    }
+
+    /// The PID target (`None` for a PAINT trial).
+    pub fn pid_target(&self) -> Option<f64> {
+        match self.arm {
+            Arm::Pid { target_mg_dl } => Some(target_mg_dl),
+            Arm::Paint(_) => None,
+        }
+    }
+
+    /// The preference of a PAINT trial.
+    pub fn preference(&self) -> Option<&str> {
+        self.paint().map(|p| p.preference.as_str())
+    }
+
+    /// The λ of a PAINT trial.
+    pub fn lambda(&self) -> Option<f64> {
+        self.paint().map(|p| p.lambda.get())
+    }
+
+    /// "paint" or "pid".
+    pub fn kind_name(&self) -> &'static str {
+        match self.arm {
+            Arm::Paint(_) => "paint",
+            Arm::Pid { .. } => "pid",
+        }
+    }
+}
+
+/// Runs one trial and appends its row to the sweep's results file.
+pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
+    let catalog = Catalog::embedded();
+    let cache = t.sweep_dir.join("cache");
+    let data_dir = cache.join(format!("data-{}", data_key(&t.patient, t.seed, t.samples, &t.sim)));
+    cached(&data_dir, |dir| {
+        Ok(generate_demonstrator_data(&catalog, &t.patient, t.samples, t.seed, t.sim.clone(), dir)?)
+    })?;
+    let data = load_data(&data_dir, &t.patient)?;
+    let eval_seed = evaluation_seed(t.seed, data.data_seed)?;
+    let mut wall = [0.0; 3];
+    let policy = match &t.arm {
+        Arm::Pid { target_mg_dl } => EvalPolicy::Pid { target_mg_dl: *target_mg_dl },
+        Arm::Paint(arm) => {
+            let prior_dir = cache.join(format!("prior-{}", prior_key(t)));
+            cached(&prior_dir, |dir| train_prior(&data, &t.train, t.seed, dir).map(|_| ()))?;
+            let preference: Preference = arm.preference.parse().map_err(anyhow::Error::msg)?;
+            let reward_dir = cache.join(format!("reward-{}", reward_key(t, arm)));
+            let clock = Instant::now();
+            cached(&reward_dir, |dir| {
+                let config = LabelConfig {
+                    label_count: arm.label_count,
+                    faults: LabelFaults { negated_fraction: arm.negated, noise_sd: arm.noise },
+                    seed: t.seed,
+                    ..LabelConfig::new(preference)
+                };
+                let labels = label(&data.transitions, &config)?;
+                let source = format!("simulated {preference:?}");
+                train_reward(&data, &labels.rows, &labels.values, &t.train, t.seed, &source, dir).map(|_| ())
+            })?;
+            wall[0] = clock.elapsed().as_secs_f64();
+            // λ = 0 gives π_priori's actor back bit for bit (tested in td3bc and the
+            // pipeline test), so its trial evaluates π_priori without tuning
+            let policy_dir = if arm.lambda == Lambda::ZERO {
+                prior_dir
+            } else {
+                let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
+                let clock = Instant::now();
+                let tuned = t.sweep_dir.join("trials").join(format!("{}-tuned", t.id));
+                tune(&data, &prior_dir, &rewards, arm.lambda, &t.train, t.seed, &tuned)?;
+                wall[1] = clock.elapsed().as_secs_f64();
+                tuned
+            };
+            EvalPolicy::checkpoint("paint".into(), &policy_dir)?
+        }
+    };
+    let clock = Instant::now();
+    let results = evaluate(&catalog, &data.sim, t.days, &data.transitions.patient, eval_seed, t.episodes, &[policy])?;
+    wall[2] = clock.elapsed().as_secs_f64();
+    let summary = summarize(&results).into_iter().next().context("one policy evaluated")?;
+    let row = ResultRow { trial: t.clone(), summary, wall_s: wall };
+    append_line(&t.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
+    Ok(row)
+}
