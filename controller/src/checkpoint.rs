@@ -262,7 +262,7 @@ impl Checkpoint {
         meta.actor_layers = self.actor.shapes();
         let path = dir.join(META_FILE);
         let json =
-            serde_json::to_vec_pretty(&meta).map_err(|source| CheckpointError::Json { path: path.clone(), source })?;
+            serde_json::to_vec_pretty(&meta).map_err(|e| invalid(&path, format!("cannot write the metadata: {e}")))?;
         sim_server::dataset::write_atomically(&path, &json)?;
         Ok(())
     }

@@ -26,7 +26,8 @@ pub trait Policy: Send {
 pub enum PolicySpec {
     /// The PID of SPEC §2: `pid` at the run's (or the data's) target, `pid:TARGET` at
     /// another target in mg/dL. The controller serves the demonstrator (with its noise, as
-    /// in the data); the evaluator runs the noise-free benchmark (SPEC §7).
+    /// in the data) at the run config's target only, so that a recording's sidecar always
+    /// says what was served; the evaluator runs the noise-free benchmark (SPEC §7).
     Pid {
         /// Target, mg/dL; `None` for the configured one.
         target_mg_dl: Option<f64>,
@@ -47,12 +48,9 @@ impl std::str::FromStr for PolicySpec {
             "basal" => Ok(Self::Basal),
             _ => {
                 if let Some(t) = s.strip_prefix("pid:") {
-                    match t.parse::<f64>() {
-                        Ok(target) if target.is_finite() && target > 0.0 => {
-                            Ok(Self::Pid { target_mg_dl: Some(target) })
-                        }
-                        _ => Err(format!("policy {s}: '{t}' is not a glucose target in mg/dL")),
-                    }
+                    let target = t.parse::<f64>().map_err(|_| format!("policy {s}: '{t}' is not a number"))?;
+                    let target = check_glucose_target(target).map_err(|e| format!("policy {s}: {e}"))?;
+                    Ok(Self::Pid { target_mg_dl: Some(target) })
                 } else {
                     match s.strip_prefix("checkpoint:") {
                         Some(dir) if !dir.is_empty() => Ok(Self::Checkpoint(dir.into())),
@@ -64,6 +62,16 @@ impl std::str::FromStr for PolicySpec {
     }
 }
 
+/// A PID target must be a glucose value: finite and > 0 mg/dL (the one check, for policy
+/// specs and sweep files alike).
+pub fn check_glucose_target(target_mg_dl: f64) -> Result<f64, String> {
+    if target_mg_dl.is_finite() && target_mg_dl > 0.0 {
+        Ok(target_mg_dl)
+    } else {
+        Err(format!("{target_mg_dl} mg/dL is not a glucose target"))
+    }
+}
+
 /// Each slot's patient and copy, in cohort order.
 pub type Slots = Vec<(Arc<PatientParams>, u32)>;
 
@@ -71,15 +79,17 @@ pub type Slots = Vec<(Arc<PatientParams>, u32)>;
 pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<(Box<dyn Policy>, Slots)> {
     let slots = config.slots(catalog)?;
     let policy: Box<dyn Policy> = match spec {
-        PolicySpec::Pid { target_mg_dl } => {
-            let mut demonstrator = config.sim.demonstrator.clone();
-            demonstrator.target_mg_dl = target_mg_dl.unwrap_or(demonstrator.target_mg_dl);
+        PolicySpec::Pid { target_mg_dl: Some(t) } => anyhow::bail!(
+            "--policy pid:{t}: the controller serves the demonstrator at the run config's target; set [sim.demonstrator] target_mg_dl = {t} in the run config instead, so the recording's sidecar says what was served"
+        ),
+        PolicySpec::Pid { target_mg_dl: None } => {
+            let demonstrator = &config.sim.demonstrator;
             Box::new(PidBatch(
                 slots
                     .iter()
                     .map(|(p, copy)| {
                         let seed = SlotSeed { run_seed: config.run.seed, patient_index: p.index, copy: *copy };
-                        Ok(PidDemonstrator::new(&demonstrator, p, seed, config.action_max_u_per_min(catalog, p)?))
+                        Ok(PidDemonstrator::new(demonstrator, p, seed, config.action_max_u_per_min(catalog, p)?))
                     })
                     .collect::<anyhow::Result<_>>()?,
             ))
@@ -149,7 +159,11 @@ mod tests {
     fn parses_policy_specs() {
         assert_eq!("pid".parse::<PolicySpec>(), Ok(PolicySpec::Pid { target_mg_dl: None }));
         assert_eq!("pid:120".parse::<PolicySpec>(), Ok(PolicySpec::Pid { target_mg_dl: Some(120.0) }));
-        assert!("pid:x".parse::<PolicySpec>().unwrap_err().contains("'x' is not a glucose target"));
+        assert!("pid:x".parse::<PolicySpec>().unwrap_err().contains("'x' is not a number"));
+        let e = build(&PolicySpec::Pid { target_mg_dl: Some(120.0) }, &ServeConfig::default(), &Catalog::embedded())
+            .err()
+            .expect("pid:TARGET is for the evaluator");
+        assert!(e.to_string().contains("target_mg_dl = 120"), "{e}");
         assert!("pid:-5".parse::<PolicySpec>().is_err());
         assert_eq!("checkpoint:/x".parse::<PolicySpec>(), Ok(PolicySpec::Checkpoint("/x".into())));
         assert!("checkpoint:".parse::<PolicySpec>().is_err());

@@ -43,8 +43,8 @@ pub enum SimError {
     /// An input value that cannot be simulated (NaN, negative, out of range).
     #[error("invalid input: {0}")]
     InvalidInput(String),
-    /// The shared-memory service of a run failed, or a peer process did not come (iceoryx2
-    /// service, loan, send, the simulator's threads).
+    /// The shared-memory service of a run failed (iceoryx2 node, service, loan, send), or a
+    /// peer process did not subscribe in time.
     #[error("IPC: {0}")]
     Ipc(String),
     /// A configuration value out of its allowed range.

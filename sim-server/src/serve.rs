@@ -124,7 +124,7 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     let pool = rayon::ThreadPoolBuilder::new()
         .thread_name(|i| format!("sim-{i}"))
         .build()
-        .map_err(|e| SimError::Ipc(format!("cannot start the simulator's threads: {e}")))?;
+        .map_err(|e| SimError::InvalidInput(format!("cannot start the simulator's threads: {e}")))?;
     pool.install(|| serve_in_pool(catalog, config))
 }
 

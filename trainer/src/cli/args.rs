@@ -174,6 +174,37 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// π_priori's closed-loop reward against its epochs, per patient and seed (resumable),
+    /// to choose the epoch budgets: `curve.csv`, `curve.md` and one PNG per patient.
+    PriorCurve {
+        /// Patients (comma-separated names or groups).
+        #[arg(long, value_delimiter = ',', default_value = "adolescent#006,adult#003,child#004")]
+        patients: Vec<String>,
+        /// Training seeds (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+        seeds: Vec<u64>,
+        /// Epochs evaluated (comma-separated); the largest is each run's budget.
+        #[arg(long, value_delimiter = ',', default_value = "10,20,30,40,60,80,150,300")]
+        snapshots: Vec<usize>,
+        /// Demonstrator transitions per dataset.
+        #[arg(long, default_value_t = 100_000)]
+        samples: u64,
+        /// Evaluation episodes.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per evaluation episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Training config (TOML); its prior_epochs is replaced by the largest snapshot.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Runs at once, one thread each (default: one per core).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Output folder (resumed when it holds a curve.csv).
+        #[arg(long, default_value = "runs/prior-curve")]
+        out: PathBuf,
+    },
     /// Time TD3+BC updates (the paper's networks, batch 256); prints one JSON line.
     BenchTd3 {
         /// Timed updates.
@@ -200,7 +231,7 @@ pub enum Command {
         /// Replace a dataset already in --out.
         #[arg(long)]
         force: bool,
-        /// Policy for the controller: pid or basal.
+        /// Policy for the controller: pid, basal or checkpoint:DIR.
         #[arg(long, default_value = "pid")]
         policy: String,
     },

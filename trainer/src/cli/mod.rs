@@ -1,6 +1,8 @@
 //! `trainer`'s command line: arguments are parsed (`args`), each command turns them into a
 //! library request, calls the library and prints what it did (`collect`, `learn`, `sweep`,
-//! `sketch`). Every check of a value lives in the library; errors end here as exit code 1.
+//! `sketch`). Every check of a value lives in the library (values clap parses, such as λ and
+//! policies, are checked by their types' parsers, and clap exits with 2); errors end here as
+//! exit code 1.
 
 mod args;
 mod collect;
@@ -60,5 +62,22 @@ fn run(cli: Cli) -> Result<()> {
         Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
         Command::BenchTd3 { updates, warmup, threads } => learn::bench_td3(updates, warmup, threads),
         Command::Sketch(args) => sketch::sketch(args),
+        Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, workers, out } => {
+            let request = trainer::sweep::curve::CurveRequest {
+                patients,
+                seeds,
+                snapshot_epochs: snapshots,
+                samples,
+                episodes,
+                days,
+                config: trainer::learn::TrainConfig::resolve(trainer::learn::Profile::Paper, config.as_deref())?,
+                workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                out,
+            };
+            let ran = trainer::sweep::curve::run(&sim_server::Catalog::embedded(), &request)?;
+            println!("{ran} runs; {}", request.out.join("curve.md").display());
+            print!("{}", std::fs::read_to_string(request.out.join("curve.md"))?);
+            Ok(())
+        }
     }
 }

@@ -51,8 +51,9 @@ struct Td3Stage<'a> {
     log_name: String,
     /// The checkpoint's kind ("prior" or "tuned").
     kind: &'a str,
-    /// Epochs over the replay.
-    epochs: usize,
+    /// Where its checkpoints go: after how many epochs (ascending), into which folder. The
+    /// last is the stage's whole budget and its result.
+    checkpoints: Vec<(usize, PathBuf)>,
     /// The actor's Q weight: α or λ.
     q_weight: f64,
     /// Seed of the networks (already in the agent) and of the batch stream.
@@ -60,8 +61,9 @@ struct Td3Stage<'a> {
 }
 
 /// Builds the agent with `make_agent` and trains it on `replay` on one thread (a batch
-/// stream seeded from the stage's seed), then writes its checkpoint into `out`: the
-/// normalisation `norm`, the data's action range and `training` with the epoch logs added.
+/// stream seeded from the stage's seed), writing a checkpoint at each of the stage's
+/// checkpoint epochs: the normalisation `norm`, the data's action range and `training`
+/// with the epoch logs so far. The summary is the last checkpoint's.
 fn run_stage(
     data: &PatientData,
     replay: &Replay,
@@ -69,44 +71,67 @@ fn run_stage(
     stage: Td3Stage<'_>,
     make_agent: impl FnOnce() -> Agent + Send,
     mut training: serde_json::Value,
-    out: &Path,
 ) -> anyhow::Result<StageSummary> {
+    let total = stage.checkpoints.last().map_or(0, |c| c.0);
     single_threaded(|| {
         let mut agent = make_agent();
         let mut rng = ChaCha8Rng::seed_from_u64(stage.seed ^ 0x0074_6433_6263); // "td3bc"
         let start = Instant::now();
-        let logs = train(
-            &mut agent,
-            replay,
-            stage.epochs,
-            stage.q_weight,
-            &mut rng,
-            &mut log_epoch(&stage.log_name, stage.epochs),
-        );
-        let wall_s = start.elapsed().as_secs_f64();
-        let updates = (updates_per_epoch(replay, agent.config()) * stage.epochs) as u64;
-        training["epochs"] = serde_json::json!(logs);
-        let record = PolicyRecord {
-            patient: &data.transitions.patient,
-            kind: stage.kind,
-            q_weight: stage.q_weight,
-            normalization: norm,
-            action: data.action,
-            training,
-        };
-        save_policy(out, &agent, record)?;
-        Ok(StageSummary {
-            out: out.to_path_buf(),
-            epochs: logs,
-            updates,
-            wall_s,
-            updates_per_s: updates as f64 / wall_s,
-        })
+        let mut log = log_epoch(&stage.log_name, total);
+        let (mut logs, mut done, mut wall_s) = (Vec::new(), 0, 0.0);
+        let mut out = PathBuf::new();
+        for (epochs, dir) in &stage.checkpoints {
+            logs.extend(train(&mut agent, replay, done + 1..=*epochs, stage.q_weight, &mut rng, start, &mut log));
+            wall_s = start.elapsed().as_secs_f64();
+            done = *epochs;
+            training["epochs"] = serde_json::json!(logs);
+            let record = PolicyRecord {
+                patient: &data.transitions.patient,
+                kind: stage.kind,
+                q_weight: stage.q_weight,
+                normalization: norm,
+                action: data.action,
+                training: training.clone(),
+            };
+            save_policy(dir, &agent, record)?;
+            out.clone_from(dir);
+        }
+        let updates = (updates_per_epoch(replay, agent.config()) * total) as u64;
+        Ok(StageSummary { out, epochs: logs, updates, wall_s, updates_per_s: updates as f64 / wall_s })
     })
 }
 
 /// Trains π_priori on the Magni reward of the dataset and writes its checkpoint.
 pub fn train_prior(data: &PatientData, config: &TrainConfig, seed: u64, out: &Path) -> anyhow::Result<StageSummary> {
+    prior_stage(data, config, seed, vec![(config.prior_epochs, out.to_path_buf())])
+}
+
+/// π_priori as [`train_prior`] trains it for `config.prior_epochs`, with a checkpoint in
+/// `out/epoch-N` after each of `snapshot_epochs` (the budget itself included): the same
+/// networks at each epoch as a run of that many epochs. Returns the folders, by epoch.
+pub fn train_prior_snapshots(
+    data: &PatientData,
+    config: &TrainConfig,
+    seed: u64,
+    snapshot_epochs: &[usize],
+    out: &Path,
+) -> anyhow::Result<(StageSummary, Vec<(usize, PathBuf)>)> {
+    let mut epochs: Vec<usize> =
+        snapshot_epochs.iter().copied().filter(|&e| e > 0 && e < config.prior_epochs).collect();
+    epochs.push(config.prior_epochs);
+    epochs.sort_unstable();
+    epochs.dedup();
+    let checkpoints: Vec<(usize, PathBuf)> = epochs.iter().map(|&e| (e, out.join(format!("epoch-{e}")))).collect();
+    let summary = prior_stage(data, config, seed, checkpoints.clone())?;
+    Ok((summary, checkpoints))
+}
+
+fn prior_stage(
+    data: &PatientData,
+    config: &TrainConfig,
+    seed: u64,
+    checkpoints: Vec<(usize, PathBuf)>,
+) -> anyhow::Result<StageSummary> {
     config.validate().map_err(anyhow::Error::msg)?;
     let t = &data.transitions;
     let norm = fit(&t.state);
@@ -115,9 +140,8 @@ pub fn train_prior(data: &PatientData, config: &TrainConfig, seed: u64, out: &Pa
         "stage": "prior", "config": config, "seed": seed, "data": data.dir, "data_seed": data.data_seed,
         "rows": t.len(), "reward": "magni (dataset reward column)",
     });
-    let stage =
-        Td3Stage { log_name: "prior".into(), kind: "prior", epochs: config.prior_epochs, q_weight: PRIOR_ALPHA, seed };
-    run_stage(data, &replay, &norm, stage, || Agent::new(config.td3bc.clone(), seed), training, out)
+    let stage = Td3Stage { log_name: "prior".into(), kind: "prior", checkpoints, q_weight: PRIOR_ALPHA, seed };
+    run_stage(data, &replay, &norm, stage, || Agent::new(config.td3bc.clone(), seed), training)
 }
 
 /// PAINT's tuning: from π_priori (`prior_dir`), critics on `rewards` (the reward model's
@@ -144,12 +168,12 @@ pub fn tune(
     let stage = Td3Stage {
         log_name: format!("tune λ={lambda}"),
         kind: "tuned",
-        epochs: config.tune_epochs,
+        checkpoints: vec![(config.tune_epochs, out.to_path_buf())],
         q_weight: lambda.get(),
         seed,
     };
     let make_agent = || Agent::from_networks(config.td3bc.clone(), actor, critic, true, seed);
-    run_stage(data, &replay, &norm, stage, make_agent, training, out)
+    run_stage(data, &replay, &norm, stage, make_agent, training)
 }
 
 /// Trains the reward model on labelled rows and writes its folder.

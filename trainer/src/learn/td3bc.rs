@@ -282,20 +282,22 @@ pub fn updates_per_epoch(replay: &Replay, config: &Td3BcConfig) -> usize {
     replay.len.div_ceil(config.batch_size)
 }
 
-/// Trains for `epochs` passes over the replay (⌈len / batch⌉ updates each) with the actor's
-/// Q weight `q_weight` (α or λ, see [`Agent::update`]).
+/// Trains for the passes `epochs` (numbered from 1 over a whole stage, so a stage can run in
+/// segments: the same `rng` and agent over `1..=10` then `11..=20` give exactly one run of
+/// `1..=20`) over the replay, ⌈len / batch⌉ updates each, with the actor's Q weight
+/// `q_weight` (α or λ, see [`Agent::update`]); the logs' times count from `since`.
 pub fn train(
     agent: &mut Agent,
     replay: &Replay,
-    epochs: usize,
+    epochs: std::ops::RangeInclusive<usize>,
     q_weight: f64,
     rng: &mut ChaCha8Rng,
+    since: Instant,
     on_epoch: &mut dyn FnMut(&EpochLog),
 ) -> Vec<EpochLog> {
     let per_epoch = updates_per_epoch(replay, &agent.config);
-    let start = Instant::now();
-    let mut logs = Vec::with_capacity(epochs);
-    for epoch in 1..=epochs {
+    let mut logs = Vec::with_capacity(epochs.clone().count());
+    for epoch in epochs {
         let (mut critic, mut actor, mut q, mut actor_n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
         for _ in 0..per_epoch {
             let batch = replay.sample(agent.config.batch_size, rng);
@@ -312,7 +314,7 @@ pub fn train(
             critic_loss: critic / per_epoch as f64,
             actor_loss: actor / actor_n.max(1) as f64,
             mean_abs_q: q / per_epoch as f64,
-            wall_s: start.elapsed().as_secs_f64(),
+            wall_s: since.elapsed().as_secs_f64(),
         };
         on_epoch(&log);
         logs.push(log);

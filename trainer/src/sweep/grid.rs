@@ -170,14 +170,16 @@ impl SweepFile {
         }
         for &negated_fraction in &g.negated {
             for &noise_sd in &g.noise {
-                LabelFaults { negated_fraction, noise_sd }.validate().map_err(|e| format!("grid: {e}"))?;
+                LabelFaults { negated_fraction, noise_sd }
+                    .validate()
+                    .map_err(|e| format!("grid.negated / grid.noise: {e}"))?;
             }
         }
         if g.label_counts.contains(&0) {
             return Err("grid.label_counts: 0 labels cannot train a reward model".into());
         }
-        if let Some(t) = g.pid_targets.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
-            return Err(format!("grid.pid_targets: {t} mg/dL is not a glucose target"));
+        for &t in &g.pid_targets {
+            controller::policy::check_glucose_target(t).map_err(|e| format!("grid.pid_targets: {e}"))?;
         }
         if self.samples == 0 || self.episodes == 0 || self.days == 0 {
             return Err("samples, episodes and days must be at least 1".into());

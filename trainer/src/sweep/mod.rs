@@ -6,6 +6,7 @@
 //! paper's numbers (`tables`, `paper`) and PNG figures (`figures`, `plots`).
 
 pub mod cache;
+pub mod curve;
 pub mod figures;
 pub mod grid;
 pub mod paper;

@@ -1,0 +1,284 @@
+//! `trainer prior-curve`: how π_priori's closed-loop reward grows with its epochs, measured
+//! to choose the epoch budgets. For each patient and seed: the demonstrator's data (SPEC §2,
+//! generated in process), one π_priori run with a checkpoint at each snapshot epoch (each
+//! the same networks as a run of that many epochs), and the PID benchmark and every snapshot
+//! evaluated in closed loop (SPEC §7). Rows go to `curve.csv` as each run finishes, so a
+//! killed run loses only the runs in flight and a rerun skips the finished ones; `curve.md`
+//! and one PNG per patient summarise them (median over seeds, bars from the lowest to the
+//! highest seed, the PID as a line).
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use anyhow::Context;
+use sim_server::{Catalog, SimConfig};
+
+use crate::data::demonstrator::generate_demonstrator_data;
+use crate::data::load_data;
+use crate::evaluate::{evaluate, evaluation_seed, summarize, EvalPolicy, PolicySummary};
+use crate::learn::stages::train_prior_snapshots;
+use crate::learn::TrainConfig;
+use crate::sweep::plots::{robustness, Curve};
+use crate::sweep::tables::{lowest_highest, median};
+
+/// What one curve measures.
+#[derive(Debug, Clone)]
+pub struct CurveRequest {
+    /// Patients (one run per patient and seed).
+    pub patients: Vec<String>,
+    /// Training seeds (data, networks, batches; the evaluation seed derives from each).
+    pub seeds: Vec<u64>,
+    /// Epochs at which π_priori is evaluated; the largest is the runs' budget.
+    pub snapshot_epochs: Vec<usize>,
+    /// Demonstrator transitions per dataset.
+    pub samples: u64,
+    /// Evaluation episodes.
+    pub episodes: u32,
+    /// Days per evaluation episode.
+    pub days: u32,
+    /// Training config (its `prior_epochs` is replaced by the largest snapshot).
+    pub config: TrainConfig,
+    /// Runs at once (each on one thread).
+    pub workers: usize,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+const HEADER: &str =
+    "patient,seed,epochs,policy,episodes,failures,reward_median,reward_min,reward_max,tir_pct,tbr_pct,mean_cgm_mg_dl,train_s\n";
+
+/// One row of `curve.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CurveRow {
+    /// Patient.
+    pub patient: String,
+    /// Training seed.
+    pub seed: u64,
+    /// π_priori's epochs; `None` for the PID benchmark.
+    pub epochs: Option<usize>,
+    /// The evaluation summary.
+    pub summary: PolicySummary,
+    /// Training seconds up to this snapshot (0 for the PID).
+    pub train_s: f64,
+}
+
+impl CurveRow {
+    fn csv(&self) -> String {
+        let s = &self.summary;
+        let m = &s.metrics;
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            self.patient,
+            self.seed,
+            self.epochs.map(|e| e.to_string()).unwrap_or_default(),
+            s.policy,
+            s.episodes,
+            s.failures,
+            s.reward_median,
+            s.reward_min,
+            s.reward_max,
+            m.tir_pct,
+            m.tbr_pct,
+            m.mean_cgm_mg_dl,
+            self.train_s
+        )
+    }
+}
+
+/// The (patient, seed) runs already in `curve.csv`.
+fn finished(path: &Path) -> anyhow::Result<Vec<(String, u64)>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut done = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let seed = f.get(1).and_then(|s| s.parse().ok());
+        match (f.first(), seed) {
+            (Some(p), Some(s)) if f.len() == HEADER.split(',').count() => done.push(((*p).to_owned(), s)),
+            _ => anyhow::bail!("{}, line {}: not a curve row; delete the line or the file", path.display(), i + 1),
+        }
+    }
+    done.sort();
+    done.dedup();
+    Ok(done)
+}
+
+/// One patient and seed: data, π_priori with snapshots, evaluation of the PID and each snapshot.
+fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> anyhow::Result<Vec<CurveRow>> {
+    let name = format!("{}-seed-{seed}", patient.replace('#', "_"));
+    let data_dir = req.out.join("data").join(&name);
+    generate_demonstrator_data(catalog, patient, req.samples, seed, SimConfig::default(), &data_dir)?;
+    let data = load_data(&data_dir, patient)?;
+    let eval_seed = evaluation_seed(seed, data.data_seed)?;
+    let mut config = req.config.clone();
+    config.prior_epochs = req.snapshot_epochs.iter().copied().max().unwrap_or(config.prior_epochs);
+    let out = req.out.join("prior").join(&name);
+    let (summary, snapshots) = train_prior_snapshots(&data, &config, seed, &req.snapshot_epochs, &out)?;
+    let mut policies = vec![EvalPolicy::Pid { target_mg_dl: data.sim.demonstrator.target_mg_dl }];
+    for (epochs, dir) in &snapshots {
+        policies.push(EvalPolicy::checkpoint(format!("prior-{epochs}"), dir)?);
+    }
+    let results = evaluate(catalog, &data.sim, req.days, patient, eval_seed, req.episodes, &policies)?;
+    let summaries = summarize(&results);
+    let epochs = std::iter::once(None).chain(snapshots.iter().map(|(e, _)| Some(*e)));
+    Ok(summaries
+        .into_iter()
+        .zip(epochs)
+        .map(|(s, epochs)| CurveRow {
+            patient: patient.to_owned(),
+            seed,
+            epochs,
+            train_s: epochs.and_then(|e| summary.epochs.get(e - 1)).map_or(0.0, |l| l.wall_s),
+            summary: s,
+        })
+        .collect())
+}
+
+/// Runs every unfinished (patient, seed) on `req.workers` threads, appending each run's
+/// rows to `curve.csv` when it finishes, then writes the report.
+pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
+    std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    let csv = req.out.join("curve.csv");
+    let done = finished(&csv)?;
+    if !csv.is_file() {
+        std::fs::write(&csv, HEADER).with_context(|| format!("writing {}", csv.display()))?;
+    }
+    let mut names = Vec::new();
+    for p in &req.patients {
+        names.extend(catalog.select(p)?.iter().map(|q| q.name.clone()));
+    }
+    let todo: Vec<(String, u64)> = req
+        .seeds
+        .iter()
+        .flat_map(|&s| names.iter().map(move |p| (p.clone(), s)))
+        .filter(|job| !done.contains(job))
+        .collect();
+    eprintln!(
+        "prior-curve: {} runs, {} already done, {} to run on {} workers",
+        todo.len() + done.len(),
+        done.len(),
+        todo.len(),
+        req.workers
+    );
+    let queue = Mutex::new(todo.into_iter());
+    let file = Mutex::new(
+        std::fs::OpenOptions::new().append(true).open(&csv).with_context(|| format!("opening {}", csv.display()))?,
+    );
+    let ran = Mutex::new(0usize);
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let workers: Vec<_> = (0..req.workers.max(1))
+            .map(|_| {
+                scope.spawn(|| -> anyhow::Result<()> {
+                    loop {
+                        let Some((patient, seed)) =
+                            queue.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))?.next()
+                        else {
+                            return Ok(());
+                        };
+                        let rows = run_one(catalog, req, &patient, seed)?;
+                        let text: String = rows.iter().map(CurveRow::csv).collect();
+                        let mut f = file.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))?;
+                        f.write_all(text.as_bytes())
+                            .and_then(|()| f.sync_data())
+                            .with_context(|| format!("appending to {}", csv.display()))?;
+                        *ran.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))? += 1;
+                        eprintln!("prior-curve: {patient} seed {seed} done");
+                    }
+                })
+            })
+            .collect();
+        for w in workers {
+            w.join().map_err(|_| anyhow::anyhow!("a prior-curve worker panicked"))??;
+        }
+        Ok(())
+    })?;
+    report(&req.out)?;
+    Ok(ran.into_inner().unwrap_or(0))
+}
+
+/// What the report reads of a `curve.csv` row.
+struct Measured {
+    patient: String,
+    /// `None` for the PID benchmark.
+    epochs: Option<usize>,
+    reward: f64,
+    tbr_pct: f64,
+    tir_pct: f64,
+    failures: usize,
+}
+
+/// Writes `curve.md` and `curve-<patient>.png` from `dir/curve.csv`.
+pub fn report(dir: &Path) -> anyhow::Result<()> {
+    let csv = dir.join("curve.csv");
+    let mut rdr = csv::Reader::from_path(&csv).with_context(|| format!("opening {}", csv.display()))?;
+    let mut rows: Vec<Measured> = Vec::new();
+    for (i, r) in rdr.records().enumerate() {
+        let r = r.with_context(|| format!("{}, row {}", csv.display(), i + 2))?;
+        let num = |k: usize| -> anyhow::Result<f64> {
+            r.get(k).unwrap_or("").parse().with_context(|| format!("{}, line {}: column {k}", csv.display(), i + 2))
+        };
+        let epochs = r.get(2).filter(|e| !e.is_empty()).map(str::parse).transpose()?;
+        rows.push(Measured {
+            patient: r[0].to_owned(),
+            epochs,
+            reward: num(6)?,
+            tbr_pct: num(10)?,
+            tir_pct: num(9)?,
+            failures: num(5)? as usize,
+        });
+    }
+    let mut patients: Vec<String> = rows.iter().map(|r| r.patient.clone()).collect();
+    patients.sort();
+    patients.dedup();
+    let mut figures = String::new();
+    let mut md = String::from("# π_priori against its epochs\n\nMedian over seeds of each run's median reward (Σ −Magni over 5 ten-day episodes), the range over seeds in brackets; TBR and TIR are medians over seeds; failures are summed.\n\n| patient | epochs | seeds | reward | TBR % | TIR % | failed episodes |\n|---|---|---|---|---|---|---|\n");
+    for p in &patients {
+        let of = |e: Option<usize>| rows.iter().filter(|r| &r.patient == p && r.epochs == e).collect::<Vec<_>>();
+        let mut epochs: Vec<usize> = rows.iter().filter(|r| &r.patient == p).filter_map(|r| r.epochs).collect();
+        epochs.sort_unstable();
+        epochs.dedup();
+        let cell = |sel: &[&Measured]| {
+            let v: Vec<f64> = sel.iter().map(|r| r.reward).collect();
+            let (lo, hi) = lowest_highest(&v);
+            (median(v), lo, hi)
+        };
+        let mut points = Vec::new();
+        for e in std::iter::once(None).chain(epochs.iter().map(|&e| Some(e))) {
+            let sel = of(e);
+            let (m, lo, hi) = cell(&sel);
+            let _ = writeln!(
+                md,
+                "| {p} | {} | {} | {m:.0} ({lo:.0} … {hi:.0}) | {:.1} | {:.1} | {} |",
+                e.map_or("PID".to_owned(), |e| e.to_string()),
+                sel.len(),
+                median(sel.iter().map(|r| r.tbr_pct).collect()),
+                median(sel.iter().map(|r| r.tir_pct).collect()),
+                sel.iter().map(|r| r.failures).sum::<usize>()
+            );
+            if let Some(e) = e {
+                points.push((e as f64, m, lo, hi));
+            }
+        }
+        let pid = cell(&of(None)).0;
+        let curve = Curve { name: "π_priori (median over seeds)".into(), points };
+        let file = format!("curve-{}.png", p.replace('#', "_"));
+        robustness(
+            &dir.join(&file),
+            &format!("π_priori against its epochs: {p}"),
+            "epochs (log scale)",
+            &[curve],
+            Some(("PID benchmark", pid)),
+            true,
+        )?;
+        let _ = writeln!(figures, "![{p}]({file})\n");
+    }
+    md.push('\n');
+    md.push_str(&figures);
+    sim_server::dataset::write_atomically(&dir.join("curve.md"), md.as_bytes())?;
+    Ok(())
+}
