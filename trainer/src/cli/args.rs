@@ -175,7 +175,8 @@ pub enum Command {
         out: PathBuf,
     },
     /// π_priori's closed-loop reward against its epochs, per patient and seed (resumable),
-    /// to choose the epoch budgets: `curve.csv`, `curve.md` and one PNG per patient.
+    /// to choose the epoch budgets: `curve.csv`, `curve.md` and one PNG per patient. Runs one
+    /// at a time; start one per core on disjoint --patients or --seeds with the same --out.
     PriorCurve {
         /// Patients (comma-separated names or groups).
         #[arg(long, value_delimiter = ',', default_value = "adolescent#006,adult#003,child#004")]
@@ -198,9 +199,6 @@ pub enum Command {
         /// Training config (TOML); its prior_epochs is replaced by the largest snapshot.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Runs at once, one thread each (default: one per core).
-        #[arg(long)]
-        workers: Option<usize>,
         /// Output folder (resumed when it holds a curve.csv).
         #[arg(long, default_value = "runs/prior-curve")]
         out: PathBuf,

@@ -62,7 +62,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
         Command::BenchTd3 { updates, warmup, threads } => learn::bench_td3(updates, warmup, threads),
         Command::Sketch(args) => sketch::sketch(args),
-        Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, workers, out } => {
+        Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, out } => {
             let request = trainer::sweep::curve::CurveRequest {
                 patients,
                 seeds,
@@ -71,7 +71,6 @@ fn run(cli: Cli) -> Result<()> {
                 episodes,
                 days,
                 config: trainer::learn::TrainConfig::resolve(trainer::learn::Profile::Paper, config.as_deref())?,
-                workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
                 out,
             };
             let ran = trainer::sweep::curve::run(&sim_server::Catalog::embedded(), &request)?;

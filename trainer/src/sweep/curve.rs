@@ -8,9 +8,7 @@
 //! highest seed, the PID as a line).
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use anyhow::Context;
 use sim_server::{Catalog, SimConfig};
@@ -21,6 +19,7 @@ use crate::evaluate::{evaluate, evaluation_seed, summarize, EvalPolicy, PolicySu
 use crate::learn::stages::train_prior_snapshots;
 use crate::learn::TrainConfig;
 use crate::sweep::plots::{robustness, Curve};
+use crate::sweep::results::append_line;
 use crate::sweep::tables::{lowest_highest, median};
 
 /// What one curve measures.
@@ -40,8 +39,6 @@ pub struct CurveRequest {
     pub days: u32,
     /// Training config (its `prior_epochs` is replaced by the largest snapshot).
     pub config: TrainConfig,
-    /// Runs at once (each on one thread).
-    pub workers: usize,
     /// Output folder.
     pub out: PathBuf,
 }
@@ -95,7 +92,7 @@ fn finished(path: &Path) -> anyhow::Result<Vec<(String, u64)>> {
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
     let mut done = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| *l != HEADER.trim_end()) {
         let f: Vec<&str> = line.split(',').collect();
         let seed = f.get(1).and_then(|s| s.parse().ok());
         match (f.first(), seed) {
@@ -139,14 +136,19 @@ fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> a
         .collect())
 }
 
-/// Runs every unfinished (patient, seed) on `req.workers` threads, appending each run's
-/// rows to `curve.csv` when it finishes, then writes the report.
+/// Runs every unfinished (patient, seed), one after the other, appending each run's rows to
+/// `curve.csv` (one write under a lock) when it finishes, then writes the report. Runs are
+/// never trained side by side in one process: burn's `flex` backend draws its random numbers
+/// (initial weights, target-policy noise) from one process-wide generator, so two trainings
+/// in one process would interleave their draws and neither would be reproducible. To use
+/// more cores, start one `trainer prior-curve` per core on disjoint patients or seeds with
+/// the same `--out`.
 pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
     let csv = req.out.join("curve.csv");
     let done = finished(&csv)?;
     if !csv.is_file() {
-        std::fs::write(&csv, HEADER).with_context(|| format!("writing {}", csv.display()))?;
+        append_line(&csv, HEADER.trim_end())?;
     }
     let mut names = Vec::new();
     for p in &req.patients {
@@ -158,47 +160,15 @@ pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
         .flat_map(|&s| names.iter().map(move |p| (p.clone(), s)))
         .filter(|job| !done.contains(job))
         .collect();
-    eprintln!(
-        "prior-curve: {} runs, {} already done, {} to run on {} workers",
-        todo.len() + done.len(),
-        done.len(),
-        todo.len(),
-        req.workers
-    );
-    let queue = Mutex::new(todo.into_iter());
-    let file = Mutex::new(
-        std::fs::OpenOptions::new().append(true).open(&csv).with_context(|| format!("opening {}", csv.display()))?,
-    );
-    let ran = Mutex::new(0usize);
-    std::thread::scope(|scope| -> anyhow::Result<()> {
-        let workers: Vec<_> = (0..req.workers.max(1))
-            .map(|_| {
-                scope.spawn(|| -> anyhow::Result<()> {
-                    loop {
-                        let Some((patient, seed)) =
-                            queue.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))?.next()
-                        else {
-                            return Ok(());
-                        };
-                        let rows = run_one(catalog, req, &patient, seed)?;
-                        let text: String = rows.iter().map(CurveRow::csv).collect();
-                        let mut f = file.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))?;
-                        f.write_all(text.as_bytes())
-                            .and_then(|()| f.sync_data())
-                            .with_context(|| format!("appending to {}", csv.display()))?;
-                        *ran.lock().map_err(|_| anyhow::anyhow!("a worker panicked"))? += 1;
-                        eprintln!("prior-curve: {patient} seed {seed} done");
-                    }
-                })
-            })
-            .collect();
-        for w in workers {
-            w.join().map_err(|_| anyhow::anyhow!("a prior-curve worker panicked"))??;
-        }
-        Ok(())
-    })?;
+    eprintln!("prior-curve: {} runs to do ({} already in {})", todo.len(), done.len(), csv.display());
+    for (patient, seed) in &todo {
+        let rows = run_one(catalog, req, patient, seed.to_owned())?;
+        let text: String = rows.iter().map(CurveRow::csv).collect();
+        append_line(&csv, text.trim_end())?;
+        eprintln!("prior-curve: {patient} seed {seed} done");
+    }
     report(&req.out)?;
-    Ok(ran.into_inner().unwrap_or(0))
+    Ok(todo.len())
 }
 
 /// What the report reads of a `curve.csv` row.
