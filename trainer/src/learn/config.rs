@@ -11,7 +11,8 @@ use crate::learn::reward_model::RewardModelConfig;
 use crate::learn::td3bc::Td3BcConfig;
 
 /// Epoch budgets: `paper` is the paper's (300 π_priori, 150 tuning, ≤ 500 reward model);
-/// `quick` finishes the whole pipeline in minutes on 2 cores.
+/// `quick` (80 π_priori epochs, chosen from the measured curve in `docs/prior-curve/`, 10
+/// tuning, ≤ 60 reward model) finishes the whole pipeline in minutes on 2 cores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
@@ -47,7 +48,7 @@ impl TrainConfig {
     /// The configuration of a profile.
     pub fn for_profile(profile: Profile) -> Self {
         let (prior_epochs, tune_epochs, max_epochs, patience) = match profile {
-            Profile::Quick => (20, 10, 60, 10),
+            Profile::Quick => (80, 10, 60, 10),
             Profile::Paper => (300, 150, 500, 20),
         };
         Self {
