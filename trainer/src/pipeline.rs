@@ -73,6 +73,8 @@ pub struct PipelineSummary {
     pub reward_model_holdout_mse: f64,
     /// Reward-model epochs run.
     pub reward_model_epochs: usize,
+    /// Reward-model updates (batches) per second of its training.
+    pub reward_model_updates_per_s: f64,
     /// Tuned policies.
     pub tuned: Vec<StageSummary>,
     /// Evaluation per policy.
@@ -120,6 +122,10 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
         prior,
         reward_model_holdout_mse: model.meta.training.best_holdout_mse,
         reward_model_epochs: model.meta.training.epochs,
+        reward_model_updates_per_s: {
+            let tr = &model.meta.training;
+            (tr.epochs * tr.train_rows.div_ceil(req.config.reward_model.batch_size)) as f64 / tr.wall_s
+        },
         tuned,
         evaluation,
         stage_times: times,

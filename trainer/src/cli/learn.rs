@@ -136,9 +136,11 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
     print!("{}", std::fs::read_to_string(request.out.join("evaluation.md"))?);
     let t = &s.stage_times;
     let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
+    let tuning_updates: u64 = s.tuned.iter().map(|t| t.updates).sum();
+    let tuning_rate = tuning_updates as f64 / s.tuned.iter().map(|t| t.wall_s).sum::<f64>();
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s, tuning {:.1} s, evaluation {:.1} s",
-        t.data_s, t.prior_s, t.reward_model_s, t.tuning_s, t.evaluation_s
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({tuning_rate:.0} updates/s), evaluation {:.1} s",
+        t.data_s, t.prior_s, t.reward_model_s, s.reward_model_updates_per_s, t.tuning_s, t.evaluation_s
     );
     println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", request.out.display());
     Ok(())
