@@ -122,10 +122,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
         prior,
         reward_model_holdout_mse: model.meta.training.best_holdout_mse,
         reward_model_epochs: model.meta.training.epochs,
-        reward_model_updates_per_s: {
-            let tr = &model.meta.training;
-            (tr.epochs * tr.train_rows.div_ceil(req.config.reward_model.batch_size)) as f64 / tr.wall_s
-        },
+        reward_model_updates_per_s: model.updates_per_s(),
         tuned,
         evaluation,
         stage_times: times,

@@ -263,6 +263,12 @@ impl RewardModel {
         Ok(Self { meta, net, dev })
     }
 
+    /// Updates (batches) per second of its training.
+    pub fn updates_per_s(&self) -> f64 {
+        let tr = &self.meta.training;
+        (tr.epochs * tr.train_rows.div_ceil(self.meta.config.batch_size)) as f64 / tr.wall_s
+    }
+
     /// The model's reward for every transition of `t`, clipped to [−1, 1].
     pub fn label_all(&self, t: &Transitions) -> anyhow::Result<Vec<f32>> {
         if t.patient != self.meta.patient {

@@ -86,20 +86,7 @@ impl CurveRow {
 
 /// The (patient, seed) runs already in `curve.csv`.
 fn finished(path: &Path) -> anyhow::Result<Vec<(String, u64)>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-    };
-    let mut done = Vec::new();
-    for (i, line) in text.lines().enumerate().filter(|(_, l)| *l != HEADER.trim_end()) {
-        let f: Vec<&str> = line.split(',').collect();
-        let seed = f.get(1).and_then(|s| s.parse().ok());
-        match (f.first(), seed) {
-            (Some(p), Some(s)) if f.len() == HEADER.split(',').count() => done.push(((*p).to_owned(), s)),
-            _ => anyhow::bail!("{}, line {}: not a curve row; delete the line or the file", path.display(), i + 1),
-        }
-    }
+    let mut done: Vec<(String, u64)> = read_rows(path)?.into_iter().map(|r| (r.patient, r.seed)).collect();
     done.sort();
     done.dedup();
     Ok(done)
@@ -174,6 +161,7 @@ pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
 /// What the report reads of a `curve.csv` row.
 struct Measured {
     patient: String,
+    seed: u64,
     /// `None` for the PID benchmark.
     epochs: Option<usize>,
     reward: f64,
@@ -182,19 +170,38 @@ struct Measured {
     failures: usize,
 }
 
-/// Writes `curve.md` and `curve-<patient>.png` from `dir/curve.csv`.
-pub fn report(dir: &Path) -> anyhow::Result<()> {
-    let csv = dir.join("curve.csv");
-    let mut rdr = csv::Reader::from_path(&csv).with_context(|| format!("opening {}", csv.display()))?;
-    let mut rows: Vec<Measured> = Vec::new();
+/// The rows of a `curve.csv` (none when it does not exist yet); a header line repeated by
+/// two processes that started together is skipped.
+fn read_rows(path: &Path) -> anyhow::Result<Vec<Measured>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let mut rdr = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
+    let header: Vec<&str> = HEADER.trim_end().split(',').collect();
+    let mut rows = Vec::new();
     for (i, r) in rdr.records().enumerate() {
-        let r = r.with_context(|| format!("{}, row {}", csv.display(), i + 2))?;
+        let line = i + 2;
+        let r = r.with_context(|| {
+            format!("{}, line {line}: not a curve row; delete the line or the file", path.display())
+        })?;
+        if r.iter().eq(header.iter().copied()) {
+            continue;
+        }
         let num = |k: usize| -> anyhow::Result<f64> {
-            r.get(k).unwrap_or("").parse().with_context(|| format!("{}, line {}: column {k}", csv.display(), i + 2))
+            r.get(k).unwrap_or("").parse().with_context(|| {
+                format!(
+                    "{}, line {line}: column {} is not a number; delete the line or the file",
+                    path.display(),
+                    header[k]
+                )
+            })
         };
-        let epochs = r.get(2).filter(|e| !e.is_empty()).map(str::parse).transpose()?;
+        let epochs = r.get(2).filter(|e| !e.is_empty()).map(str::parse).transpose().with_context(|| {
+            format!("{}, line {line}: epochs is not a whole number; delete the line or the file", path.display())
+        })?;
         rows.push(Measured {
             patient: r[0].to_owned(),
+            seed: num(1)? as u64,
             epochs,
             reward: num(6)?,
             tbr_pct: num(10)?,
@@ -202,6 +209,12 @@ pub fn report(dir: &Path) -> anyhow::Result<()> {
             failures: num(5)? as usize,
         });
     }
+    Ok(rows)
+}
+
+/// Writes `curve.md` and `curve-<patient>.png` from `dir/curve.csv`.
+pub fn report(dir: &Path) -> anyhow::Result<()> {
+    let rows = read_rows(&dir.join("curve.csv"))?;
     let mut patients: Vec<String> = rows.iter().map(|r| r.patient.clone()).collect();
     patients.sort();
     patients.dedup();

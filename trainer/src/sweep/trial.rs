@@ -86,6 +86,26 @@ pub enum TrialKind {
     Pid,
 }
 
+impl TrialKind {
+    /// "paint" or "pid", as trial files and `trials.csv` spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paint => "paint",
+            Self::Pid => "pid",
+        }
+    }
+}
+
+impl Arm {
+    /// The kind tag of this arm.
+    pub fn kind(&self) -> TrialKind {
+        match self {
+            Arm::Paint(_) => TrialKind::Paint,
+            Arm::Pid { .. } => TrialKind::Pid,
+        }
+    }
+}
+
 fn is_default_sim(sim: &SimConfig) -> bool {
     *sim == SimConfig::default()
 }
@@ -119,9 +139,10 @@ pub struct TrialRecord {
 
 impl From<Trial> for TrialRecord {
     fn from(t: Trial) -> Self {
-        let (kind, paint, pid_target) = match t.arm {
-            Arm::Paint(p) => (TrialKind::Paint, Some(p), None),
-            Arm::Pid { target_mg_dl } => (TrialKind::Pid, None, Some(target_mg_dl)),
+        let kind = t.arm.kind();
+        let (paint, pid_target) = match t.arm {
+            Arm::Paint(p) => (Some(p), None),
+            Arm::Pid { target_mg_dl } => (None, Some(target_mg_dl)),
         };
         Self {
             id: t.id,
@@ -213,10 +234,7 @@ impl Trial {
 
     /// "paint" or "pid".
     pub fn kind_name(&self) -> &'static str {
-        match self.arm {
-            Arm::Paint(_) => "paint",
-            Arm::Pid { .. } => "pid",
-        }
+        self.arm.kind().name()
     }
 }
 
