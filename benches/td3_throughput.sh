@@ -1,19 +1,23 @@
 #!/usr/bin/env bash
-# TD3+BC updates per second: trainer's burn implementation against PyTorch, same update,
-# same networks (the paper's: actor and twin critics 2 x 256), batch 256, same thread
-# count, in one run on this machine. Prints both and the ratio.
+# TD3+BC updates per second: the trainer's hand-written update ("fast", what training runs)
+# and burn's autodiff reference against PyTorch — same update, same networks (the paper's:
+# actor and twin critics 2 x 256), batch 256 — on 1 and on 2 threads, in one run on this
+# machine. Our two time the real training loop (batches sampled from a replay of real
+# demonstrator data, target noise, the anchor, the loss bookkeeping); PyTorch cycles 16
+# prepared batches, which flatters it a little. This machine's speed drifts, so the
+# set-ups take turns over ROUNDS rounds and each figure is the median of its rounds.
 #
-#   benches/td3_throughput.sh                 # 2,000 timed updates after 200 warm-up, 1 thread
-#   THREADS=2 UPDATES=4000 benches/td3_throughput.sh
-#   TORCH_VENV=/path/to/venv ...              # reuse a virtualenv with torch
+#   benches/td3_throughput.sh                  # 3 rounds of 1,500 timed updates after 150 warm-up
+#   ROUNDS=5 UPDATES=3000 benches/td3_throughput.sh
+#   TORCH_VENV=/path/to/venv ...               # reuse a virtualenv with torch
 #
 # PyTorch is installed from PyPI into a throwaway virtualenv under the temp folder
 # (about 2.8 GB download: PyPI's torch wheel carries CUDA libraries).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-THREADS="${THREADS:-1}"
-UPDATES="${UPDATES:-2000}"
-WARMUP="${WARMUP:-200}"
+ROUNDS="${ROUNDS:-3}"
+UPDATES="${UPDATES:-1500}"
+WARMUP="${WARMUP:-150}"
 venv="${TORCH_VENV:-${TMPDIR:-/tmp}/paint-rs-torch-venv}"
 if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
   echo "installing torch into $venv ..." >&2
@@ -22,15 +26,32 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/
 fi
 cargo build --release -q -p trainer
 bin="${CARGO_TARGET_DIR:-target}/release/trainer"
-echo "== burn 0.22 (flex), trainer bench-td3, $THREADS thread(s)"
-rs=$(RAYON_NUM_THREADS="$THREADS" "$bin" bench-td3 --updates "$UPDATES" --warmup "$WARMUP" --threads "$THREADS" | tail -n 1)
-echo "$rs"
-echo "== PyTorch, $THREADS thread(s)"
-py=$("$venv/bin/python" benches/scripts/td3_torch.py "$UPDATES" "$WARMUP" "$THREADS" | tail -n 1)
-echo "$py"
-python3 - "$rs" "$py" <<'PY'
-import json, sys
-rs, py = (json.loads(a) for a in sys.argv[1:])
-print(f"burn {rs['updates_per_s']:.0f} updates/s vs PyTorch {py['version']} {py['updates_per_s']:.0f} updates/s "
-      f"-> {rs['updates_per_s'] / py['updates_per_s']:.2f}x ({rs['threads']} thread(s))")
+out="$(mktemp)"
+trap 'rm -f "$out"' EXIT
+for round in $(seq "$ROUNDS"); do
+  for threads in 1 2; do
+    for engine in fast burn; do
+      RAYON_NUM_THREADS="$threads" "$bin" bench-td3 --engine "$engine" --updates "$UPDATES" --warmup "$WARMUP" \
+        --threads "$threads" 2>/dev/null | tail -n 1 >>"$out"
+    done
+    "$venv/bin/python" benches/scripts/td3_torch.py "$UPDATES" "$WARMUP" "$threads" | tail -n 1 >>"$out"
+  done
+  echo "round $round of $ROUNDS done" >&2
+done
+python3 - "$out" <<'PY'
+import json, statistics, sys
+rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
+med = {}
+for r in rows:
+    med.setdefault((r["impl"], r["threads"]), []).append(r["updates_per_s"])
+med = {k: statistics.median(v) for k, v in med.items()}
+torch_version = next(r["version"] for r in rows if r["impl"] == "pytorch")
+print(f"TD3+BC updates/s, median of {len(rows) // 6} rounds (PyTorch {torch_version}):")
+print(f"{'':>22} {'1 thread':>10} {'2 threads':>10} {'2t / 1t':>8}")
+for impl in ["fast", "burn", "pytorch"]:
+    a, b = med[(impl, 1)], med[(impl, 2)]
+    print(f"{impl:>22} {a:10.0f} {b:10.0f} {b / a:8.2f}")
+for impl in ["fast", "burn"]:
+    print(f"{impl} / PyTorch: {med[(impl, 1)] / med[('pytorch', 1)]:.2f}x on 1 thread, "
+          f"{med[(impl, 2)] / med[('pytorch', 2)]:.2f}x on 2 threads")
 PY

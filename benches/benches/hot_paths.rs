@@ -48,14 +48,17 @@ fn cohort_tick(c: &mut Criterion) {
 }
 
 fn td3_update(c: &mut Criterion) {
-    let (mut agent, batches) = trainer::learn::bench::bench_setup();
-    let mut k = 0;
-    c.bench_function("td3bc_update/paper_networks_batch_256", |b| {
-        b.iter(|| {
-            k = (k + 1) % batches.len();
-            black_box(agent.update(&batches[k], trainer::learn::PRIOR_ALPHA))
-        })
-    });
+    use trainer::learn::bench::{bench_setup, Engine};
+    for (engine, name) in [(Engine::Fast, "fast"), (Engine::Burn, "burn")] {
+        let (mut agent, batches) = bench_setup(engine);
+        let mut k = 0;
+        c.bench_function(&format!("td3bc_update/{name}/paper_networks_batch_256"), |b| {
+            b.iter(|| {
+                k = (k + 1) % batches.len();
+                black_box(agent.update(&batches[k], trainer::learn::PRIOR_ALPHA))
+            })
+        });
+    }
 }
 
 fn dataset_row(c: &mut Criterion) {

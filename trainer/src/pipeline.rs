@@ -107,14 +107,11 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
     let (prior_dir, prior) = timed(&mut times.prior_s, || prior_stage(req, &data))?;
     let (model, rewards) = timed(&mut times.reward_model_s, || reward_model_stage(req, &data))?;
     let tuned = timed(&mut times.tuning_s, || {
-        req.lambdas
-            .iter()
-            .map(|&lambda| {
-                eprintln!("pipeline: tuning with λ = {lambda}, {} epochs", req.config.tune_epochs);
-                let dir = req.out.join(tuned_dir_name(lambda));
-                tune(&data, &prior_dir, &rewards, lambda, &req.config, req.seed, &dir)
-            })
-            .collect::<anyhow::Result<Vec<_>>>()
+        let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
+        eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", req.config.tune_epochs);
+        let members: Vec<(Lambda, PathBuf)> =
+            req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
+        tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed)
     })?;
     let evaluation = timed(&mut times.evaluation_s, || evaluation_stage(catalog, req, &data, &prior_dir, eval_seed))?;
     let summary = PipelineSummary {
@@ -192,7 +189,7 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
 fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(PathBuf, Option<StageSummary>)> {
     match &req.prior {
         Some(dir) => {
-            let (checkpoint, _, _) = load_networks(dir)?;
+            let (checkpoint, _) = load_networks(dir)?;
             check_same_patient(&checkpoint, dir, data)?;
             eprintln!("pipeline: reusing π_priori {}", dir.display());
             Ok((dir.clone(), None))

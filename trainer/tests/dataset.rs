@@ -33,7 +33,8 @@ fn loads_a_generated_dataset_and_cuts_n_step_targets_at_episode_ends() {
     assert_eq!((t.episode[480], t.step[480]), (1, 0));
     // the state after a step is the state before the next one, within an episode
     assert_eq!(t.next_state[10], t.state[11]);
-    let v = n_step(&t.reward, &t.terminated, &t.truncated, 10, 0.999);
+    let worst = t.reward.iter().copied().fold(0.0f32, f32::min);
+    let v = n_step(&t.reward, &t.terminated, &t.truncated, 10, 0.999, worst);
     assert_eq!(v[0].steps, 10);
     assert_eq!(v[475].steps, 5);
     assert_eq!(v[475].bootstrap_row, 479);

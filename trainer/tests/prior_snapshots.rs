@@ -1,19 +1,27 @@
 //! π_priori's snapshots (`trainer prior-curve`) are the networks of separate runs of that
-//! many epochs, bit for bit: the batch stream and the agent carry over between segments.
+//! many epochs, bit for bit: the batch stream and the agent carry over between segments;
+//! and the members of a tuning ensemble are the networks of separate tunings.
+
+use std::path::{Path, PathBuf};
 
 use sim_server::{Catalog, SimConfig};
 use trainer::data::demonstrator::generate_demonstrator_data;
-use trainer::data::load_data;
-use trainer::learn::stages::{train_prior, train_prior_snapshots};
-use trainer::learn::TrainConfig;
+use trainer::data::{load_data, PatientData};
+use trainer::learn::stages::{train_prior, train_prior_snapshots, tune};
+use trainer::learn::{Lambda, TrainConfig};
+
+/// 600 demonstrator transitions of adult#003 (data seed `seed`) under `dir/data`.
+fn small_data(dir: &Path, seed: u64) -> PatientData {
+    let data_dir = dir.join("data");
+    generate_demonstrator_data(&Catalog::embedded(), "adult#003", 600, seed, SimConfig::default(), &data_dir)
+        .expect("data");
+    load_data(&data_dir, "adult#003").expect("load")
+}
 
 #[test]
 fn snapshots_equal_separate_runs_of_their_epochs() {
     let dir = tempfile::tempdir().expect("tmp");
-    let data_dir = dir.path().join("data");
-    let catalog = Catalog::embedded();
-    generate_demonstrator_data(&catalog, "adult#003", 600, 4, SimConfig::default(), &data_dir).expect("data");
-    let data = load_data(&data_dir, "adult#003").expect("load");
+    let data = small_data(dir.path(), 4);
     let mut config = TrainConfig::default();
     config.td3bc.hidden = vec![8, 8];
     config.prior_epochs = 3;
@@ -29,6 +37,45 @@ fn snapshots_equal_separate_runs_of_their_epochs() {
         for file in ["actor.bin", "critic.bin"] {
             let a = std::fs::read(snapshot.join(file)).expect("snapshot");
             assert_eq!(a, std::fs::read(single.join(file)).expect("single"), "epoch {e}: {file}");
+        }
+    }
+}
+
+/// `trainer tune --lambda 0.5,1,2.5`: each member of the ensemble is the checkpoint a run of
+/// its λ alone writes, bit for bit, on one thread and on two.
+#[test]
+fn ensemble_members_equal_separate_tunings() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let data = small_data(dir.path(), 5);
+    let mut config = TrainConfig::default();
+    config.td3bc.hidden = vec![16, 16];
+    config.prior_epochs = 2;
+    config.tune_epochs = 3;
+    let prior = dir.path().join("prior");
+    train_prior(&data, &config, 3, &prior).expect("prior");
+    // any per-row reward will do: a smooth function of glucose
+    let rewards: Vec<f32> =
+        data.transitions.state.iter().map(|s| (1.0 - ((s[0] - 120.0) / 80.0).powi(2)).clamp(-1.0, 1.0)).collect();
+    let lambdas: Vec<Lambda> = ["0.5", "1", "2.5"].iter().map(|l| l.parse().expect("λ")).collect();
+    for threads in [1, 2] {
+        let members: Vec<(Lambda, PathBuf)> =
+            lambdas.iter().map(|&l| (l, dir.path().join(format!("ensemble-{threads}-{l}")))).collect();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        let summaries = pool.install(|| tune(&data, &prior, &rewards, &members, &config, 9)).expect("ensemble");
+        assert_eq!(summaries.len(), 3);
+        for (lambda, member_dir) in &members {
+            let single = dir.path().join(format!("single-{lambda}"));
+            if !single.exists() {
+                tune(&data, &prior, &rewards, &[(*lambda, single.clone())], &config, 9).expect("single");
+            }
+            for file in ["actor.bin", "critic.bin"] {
+                let a = std::fs::read(member_dir.join(file)).expect("member");
+                assert_eq!(
+                    a,
+                    std::fs::read(single.join(file)).expect("single"),
+                    "λ = {lambda}, {threads} threads: {file}"
+                );
+            }
         }
     }
 }

@@ -112,14 +112,20 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     assert_eq!(table_b, table_a);
     assert_eq!(md_b, md_a);
 
-    // the Slurm array, run here by looping over its task ids
+    // the Slurm array, run here by looping over its task ids: one task per job (the PAINT
+    // trials of one preference, λ = 0 and 1, are one job; each PID trial is its own)
     let c = tmp.path().join("c");
     let o =
         ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
     assert!(o.contains("6 trial configs"), "{o}");
     let script = std::fs::read_to_string(c.join("sweep.sbatch")).expect("script");
-    assert!(script.contains("#SBATCH --array=0-5") && script.contains("trial"), "{script}");
-    for task in 0..6 {
+    assert!(script.contains("#SBATCH --array=0-3") && script.contains("trial"), "{script}");
+    let job_sizes: Vec<usize> = (0..4)
+        .map(|k| std::fs::read_to_string(c.join(format!("jobs/{k}.txt"))).expect("job list").lines().count())
+        .collect();
+    assert_eq!(job_sizes.iter().sum::<usize>(), 6, "{job_sizes:?}");
+    assert_eq!(job_sizes.iter().filter(|&&n| n == 2).count(), 2, "two PAINT jobs of two trials: {job_sizes:?}");
+    for task in 0..4 {
         ok(&Command::new("bash")
             .arg(c.join("sweep.sbatch"))
             .env("SLURM_ARRAY_TASK_ID", task.to_string())

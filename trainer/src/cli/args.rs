@@ -101,13 +101,15 @@ pub enum Command {
         /// Reward-model folder.
         #[arg(long)]
         reward_model: PathBuf,
-        /// λ >= 0: how far the policy may move from π_priori (0 gives π_priori back).
-        #[arg(long)]
-        lambda: Lambda,
+        /// λ >= 0: how far the policy may move from π_priori (0 gives π_priori back); a
+        /// list (`0.5,1,2.5,5`) trains every λ at once, as an ensemble on one batch stream.
+        #[arg(long, value_delimiter = ',', required = true)]
+        lambda: Vec<Lambda>,
         /// Epochs over the dataset (default: the profile's).
         #[arg(long)]
         epochs: Option<usize>,
-        /// Checkpoint folder to write.
+        /// Checkpoint folder to write; with several λ, the folder holding one
+        /// `tuned-lambda-λ` checkpoint folder per λ.
         #[arg(long)]
         out: PathBuf,
     },
@@ -160,10 +162,12 @@ pub enum Command {
         #[arg(long, num_args = 2, value_names = ["ENGINE", "DIR"])]
         emit: Option<Vec<String>>,
     },
-    /// Run one trial from its resolved config (what each sweep worker or Slurm task runs).
+    /// Run one job of a sweep from its trials' resolved configs (what each sweep worker or
+    /// Slurm task runs): trials that differ only in λ, whose tunings train as one ensemble.
     Trial {
-        /// Trial config (JSON, written by `trainer sweep`).
-        config: PathBuf,
+        /// Trial configs (JSON, written by `trainer sweep`).
+        #[arg(required = true)]
+        configs: Vec<PathBuf>,
     },
     /// Merge the results of sweep folders (from any number of machines) into tables.
     SweepReport {
@@ -214,6 +218,16 @@ pub enum Command {
         /// rayon threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// The implementation: the hand-written update training uses, or burn's reference.
+        #[arg(long, value_enum, default_value = "fast")]
+        engine: trainer::learn::bench::Engine,
+        /// Tuning mode (actor anchored to a frozen π_priori, λ = 1) instead of π_priori mode.
+        #[arg(long)]
+        tune: bool,
+        /// Instead: time a tuning ensemble of this many λ against as many separate runs
+        /// (`--updates` rounded up to whole epochs of the bench replay, per member).
+        #[arg(long)]
+        members: Option<usize>,
     },
     /// Draw reward labels over a glucose history in the browser (SPEC §6); the labels file
     /// feeds `train-reward --labels`.

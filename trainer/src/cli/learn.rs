@@ -1,7 +1,8 @@
 //! The learning commands: `label`, `train-prior`, `train-reward`, `tune`, `evaluate`,
 //! `pipeline` and `bench-td3`, each one library call and a line (or table) of what it did.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use trainer::learn::bench::Engine;
 
 use anyhow::Result;
 use controller::PolicySpec;
@@ -76,16 +77,22 @@ pub fn tune(
     common: &Common,
     prior: &Path,
     reward_model: &Path,
-    lambda: Lambda,
+    lambdas: &[Lambda],
     epochs: Option<usize>,
     out: &Path,
 ) -> Result<()> {
     let mut config = config_of(common)?;
     config.tune_epochs = epochs.unwrap_or(config.tune_epochs);
+    let members: Vec<(Lambda, PathBuf)> = match lambdas {
+        [lambda] => vec![(*lambda, out.to_path_buf())],
+        _ => lambdas.iter().map(|&l| (l, out.join(trainer::pipeline::tuned_dir_name(l)))).collect(),
+    };
     let data = load_data(&common.data, &common.patient)?;
     let rewards = RewardModel::load(reward_model)?.label_all(&data.transitions)?;
-    let s = trainer::learn::tune(&data, prior, &rewards, lambda, &config, common.seed, out)?;
-    print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), &s);
+    let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed)?;
+    for ((lambda, _), s) in members.iter().zip(&summaries) {
+        print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), s);
+    }
     Ok(())
 }
 
@@ -137,18 +144,32 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
     let t = &s.stage_times;
     let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
     let tuning_updates: u64 = s.tuned.iter().map(|t| t.updates).sum();
-    let tuning_rate = tuning_updates as f64 / s.tuned.iter().map(|t| t.wall_s).sum::<f64>();
+    // the λ are trained as one ensemble: its members share the stage's wall time
+    let tuning_rate = tuning_updates as f64 / s.tuned.iter().map(|t| t.wall_s).fold(0.0, f64::max);
+    let members = s.tuned.len();
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({tuning_rate:.0} updates/s), evaluation {:.1} s",
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({members} λ, {tuning_rate:.0} updates/s in all), evaluation {:.1} s",
         t.data_s, t.prior_s, t.reward_model_s, s.reward_model_updates_per_s, t.tuning_s, t.evaluation_s
     );
     println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", request.out.display());
     Ok(())
 }
 
-pub fn bench_td3(updates: u64, warmup: u64, threads: usize) -> Result<()> {
-    let r = trainer::learn::bench::bench_td3(updates, warmup, threads)?;
-    eprintln!("burn flex: {:.0} TD3+BC updates/s ({} threads)", r.updates_per_s, r.threads);
+pub fn bench_td3(updates: u64, warmup: u64, threads: usize, engine: Engine, tune: bool) -> Result<()> {
+    let r = trainer::learn::bench::bench_td3(engine, updates, warmup, threads, tune)?;
+    eprintln!("{engine:?}, {} mode: {:.0} TD3+BC updates/s ({} threads)", r.mode, r.updates_per_s, r.threads);
+    println!("{}", serde_json::to_string(&r)?);
+    Ok(())
+}
+
+pub fn bench_ensemble(members: usize, updates: u64, threads: usize) -> Result<()> {
+    // the bench replay's 20,000 rows give 79 updates per epoch
+    let epochs = (updates as usize).div_ceil(79).max(1);
+    let r = trainer::learn::bench::bench_ensemble(members, epochs, threads)?;
+    eprintln!(
+        "{members} λ, {} updates each, {threads} thread(s): separate runs {:.1} s, one ensemble {:.1} s -> {:.2}x; members equal their separate runs: {}",
+        r.updates_per_member, r.separate_s, r.ensemble_s, r.speedup, r.same_weights
+    );
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

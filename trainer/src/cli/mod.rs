@@ -49,7 +49,7 @@ fn run(cli: Cli) -> Result<()> {
             learn::train_reward(&common, &labels, allow_outside_unit, &out)
         }
         Command::Tune { common, prior, reward_model, lambda, epochs, out } => {
-            learn::tune(&common, &prior, &reward_model, lambda, epochs, &out)
+            learn::tune(&common, &prior, &reward_model, &lambda, epochs, &out)
         }
         Command::Evaluate { data, patient, policies, episodes, days, seed, out } => {
             learn::evaluate(&data, &patient, &policies, episodes, days, seed, &out)
@@ -58,9 +58,14 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
             sweep::sweep(&file, profile, workers, out, patients, seeds, emit)
         }
-        Command::Trial { config } => sweep::trial(&config),
+        Command::Trial { configs } => sweep::trial(&configs),
         Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
-        Command::BenchTd3 { updates, warmup, threads } => learn::bench_td3(updates, warmup, threads),
+        Command::BenchTd3 { updates, warmup, threads, engine, tune, members: None } => {
+            learn::bench_td3(updates, warmup, threads, engine, tune)
+        }
+        Command::BenchTd3 { updates, threads, members: Some(members), .. } => {
+            learn::bench_ensemble(members, updates, threads)
+        }
         Command::Sketch(args) => sketch::sketch(args),
         Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, out } => {
             let request = trainer::sweep::curve::CurveRequest {

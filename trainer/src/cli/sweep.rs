@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use trainer::learn::Profile;
-use trainer::sweep::{emit_slurm, report as write_report, run_local, run_trial, SweepFile, Trial};
+use trainer::sweep::{emit_slurm, report as write_report, run_job, run_local, SweepFile, Trial};
 
 pub fn sweep(
     file: &Path,
@@ -57,12 +57,19 @@ pub fn sweep(
     Ok(())
 }
 
-pub fn trial(config: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
-    let trial: Trial = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a trial config (write them with `trainer sweep`)", config.display()))?;
-    let row = run_trial(&trial)?;
-    println!("{}", serde_json::to_string(&row)?);
+pub fn trial(configs: &[PathBuf]) -> Result<()> {
+    let trials = configs
+        .iter()
+        .map(|config| {
+            let text = std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+            serde_json::from_str::<Trial>(&text).with_context(|| {
+                format!("{} is not a trial config (write them with `trainer sweep`)", config.display())
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    for row in run_job(&trials)? {
+        println!("{}", serde_json::to_string(&row)?);
+    }
     Ok(())
 }
 

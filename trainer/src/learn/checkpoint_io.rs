@@ -7,15 +7,14 @@ use std::path::Path;
 
 use anyhow::bail;
 use controller::checkpoint::{
-    read_layers, write_layers, ActionRange, Checkpoint, CheckpointMeta, Dense, CRITIC_FILE, FORMAT, FORMAT_VERSION,
-    STATE_LAYOUT,
+    read_layers, write_layers, ActionRange, ActorNet, Checkpoint, CheckpointMeta, Dense, CRITIC_FILE, FORMAT,
+    FORMAT_VERSION, STATE_LAYOUT,
 };
 use sim_server::controller::N_FEATURES;
 
 use crate::data::PatientData;
 use crate::learn::inputs::Normalization;
-use crate::learn::nets::{devices, Actor, Mlp, TwinCritic};
-use crate::learn::td3bc::Agent;
+use crate::learn::td3bc::{Learner, Networks};
 
 /// What a checkpoint says about how it was made.
 pub struct PolicyRecord<'a> {
@@ -33,14 +32,9 @@ pub struct PolicyRecord<'a> {
     pub training: serde_json::Value,
 }
 
-fn critic_dense(c: &TwinCritic) -> Vec<Dense> {
-    let mut v = c.q1.to_dense();
-    v.extend(c.q2.to_dense());
-    v
-}
-
 /// Writes `agent`'s actor and critics into checkpoint folder `out`.
-pub fn save_policy(out: &Path, agent: &Agent, record: PolicyRecord<'_>) -> anyhow::Result<()> {
+pub fn save_policy(out: &Path, agent: &dyn Learner, record: PolicyRecord<'_>) -> anyhow::Result<()> {
+    let nets = agent.networks();
     let meta = CheckpointMeta {
         format: FORMAT.into(),
         format_version: FORMAT_VERSION,
@@ -52,16 +46,17 @@ pub fn save_policy(out: &Path, agent: &Agent, record: PolicyRecord<'_>) -> anyho
         normalization: record.normalization.clone(),
         action: record.action,
         actor_layers: Vec::new(),
-        critic_layers: agent.critic.q1.to_dense().iter().map(|d| [d.inputs, d.outputs]).collect(),
+        critic_layers: nets.q1.iter().map(|d| [d.inputs, d.outputs]).collect(),
         created_by: format!("trainer {}", env!("CARGO_PKG_VERSION")),
         training: record.training,
     };
-    Checkpoint { meta, actor: agent.actor.export() }.save(out)?;
-    Ok(write_layers(&out.join(CRITIC_FILE), &critic_dense(&agent.critic))?)
+    let critics: Vec<Dense> = nets.q1.iter().chain(&nets.q2).cloned().collect();
+    Checkpoint { meta, actor: ActorNet { layers: nets.actor } }.save(out)?;
+    Ok(write_layers(&out.join(CRITIC_FILE), &critics)?)
 }
 
 /// Loads a checkpoint with its critics (to resume training).
-pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Actor, TwinCritic)> {
+pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
     let checkpoint = Checkpoint::load(dir)?;
     let shapes = &checkpoint.meta.critic_layers;
     if shapes.is_empty() {
@@ -70,10 +65,8 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Actor, TwinCriti
     let both: Vec<[usize; 2]> = shapes.iter().chain(shapes).copied().collect();
     let mut dense = read_layers(&dir.join(CRITIC_FILE), &both)?;
     let q2 = dense.split_off(shapes.len());
-    let (dev, _) = devices();
-    let critic = TwinCritic { q1: Mlp::from_dense(&dense, &dev), q2: Mlp::from_dense(&q2, &dev) };
-    let actor = Actor { net: Mlp::from_dense(&checkpoint.actor.layers, &dev) };
-    Ok((checkpoint, actor, critic))
+    let nets = Networks { actor: checkpoint.actor.layers.clone(), q1: dense, q2 };
+    Ok((checkpoint, nets))
 }
 
 /// Checks that a checkpoint (from `dir`) was trained for this dataset's patient and action range.

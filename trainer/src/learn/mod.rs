@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod checkpoint_io;
 pub mod config;
+pub mod fast;
 pub mod inputs;
 pub mod nets;
 pub mod nstep;

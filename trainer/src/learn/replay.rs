@@ -37,6 +37,9 @@ pub struct Batch {
     pub discounts: Vec<f32>,
     /// Normalised states s_{t+m} bootstrapped from `[n, F]`.
     pub bootstrap_states: Vec<f32>,
+    /// Target-policy smoothing noise ε `[n]` (clipped; empty when the config has none),
+    /// drawn by [`crate::learn::td3bc::Td3BcConfig::target_noise`].
+    pub noise: Vec<f32>,
 }
 
 /// How rewards become the critics' n-step targets.
@@ -61,7 +64,9 @@ impl Replay {
     ) -> Self {
         assert_eq!(rewards.len(), t.len(), "one reward per transition");
         let scaled: Vec<f32> = rewards.iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect();
-        let ns = n_step(&scaled, &t.terminated, &t.truncated, returns.n_step, returns.gamma);
+        // after a termination every step costs the data's worst reward (see `nstep`)
+        let worst = scaled.iter().copied().fold(0.0f32, f32::min);
+        let ns = n_step(&scaled, &t.terminated, &t.truncated, returns.n_step, returns.gamma, worst);
         let mut bootstrap_states = Vec::with_capacity(t.len() * N_FEATURES);
         for n in &ns {
             bootstrap_states.extend_from_slice(&norm.apply(&t.next_state[n.bootstrap_row]));

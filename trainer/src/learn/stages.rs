@@ -1,7 +1,9 @@
 //! The learning stages as library functions: π_priori (`train-prior`), the reward model
 //! (`train-reward`) and PAINT's tuning (`tune`), each reading a dataset and writing a
-//! self-contained folder. Training runs on one thread (burn's `flex` backend was fastest
-//! here single-threaded, and the numbers then do not depend on the machine's core count).
+//! self-contained folder. TD3+BC runs the hand-written update ([`FastAgent`]) on a rayon
+//! pool of `RAYON_NUM_THREADS` threads (all cores by default): its numbers do not depend
+//! on the thread count. The reward model (burn) trains on one thread, where burn's kernels
+//! give the same numbers on every machine.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,18 +15,28 @@ use serde::Serialize;
 use crate::data::PatientData;
 use crate::learn::checkpoint_io::{check_same_patient, load_networks, save_policy, PolicyRecord};
 use crate::learn::config::{Lambda, TrainConfig};
+use crate::learn::fast::FastAgent;
 use crate::learn::inputs::{fit, Normalization};
 use crate::learn::progress::{epoch_bar, epoch_line, log_epoch};
 use crate::learn::replay::Replay;
 use crate::learn::reward_model::RewardModel;
-use crate::learn::td3bc::{train, updates_per_epoch, Agent, EpochLog};
+use crate::learn::td3bc::{train, updates_per_epoch, EpochLog};
 
 /// TD3+BC's α: the Q weight while training π_priori (SPEC §5).
 pub const PRIOR_ALPHA: f64 = 2.5;
 
-/// Runs `f` on a one-thread rayon pool (burn's CPU kernels use rayon).
+/// Runs `f` on a one-thread rayon pool (burn's CPU kernels use rayon, and split their work
+/// by the pool's size).
 pub fn single_threaded<T: Send>(f: impl FnOnce() -> T + Send) -> T {
-    match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+    on_pool(1, f)
+}
+
+/// Runs `f` inside a rayon pool of `threads` threads (0: `RAYON_NUM_THREADS`, else every
+/// core). Inside, the update's `rayon::join`s run on the pool's own workers; called from a
+/// thread outside any pool, each join would wake a worker and wait for it (the first
+/// paper-profile run trained at 190 instead of ~280 updates/s that way).
+pub fn on_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
         Ok(pool) => pool.install(f),
         Err(_) => f(),
     }
@@ -45,60 +57,95 @@ pub struct StageSummary {
     pub updates_per_s: f64,
 }
 
-/// A TD3+BC stage: what it is called in the log and the checkpoint, and how it trains.
-struct Td3Stage<'a> {
+/// One learner of a TD3+BC stage: its log prefix, Q weight (α or λ), checkpoint folders
+/// (one per checkpoint epoch of the stage) and training record.
+struct Member {
     /// Log prefix.
     log_name: String,
-    /// The checkpoint's kind ("prior" or "tuned").
-    kind: &'a str,
-    /// Where its checkpoints go: after how many epochs (ascending), into which folder. The
-    /// last is the stage's whole budget and its result.
-    checkpoints: Vec<(usize, PathBuf)>,
     /// The actor's Q weight: α or λ.
     q_weight: f64,
-    /// Seed of the networks (already in the agent) and of the batch stream.
+    /// Where its checkpoints go, one per entry of [`Td3Stage::epochs`].
+    dirs: Vec<PathBuf>,
+    /// What its checkpoints say about how they were made (the epoch logs are added).
+    training: serde_json::Value,
+}
+
+/// A TD3+BC stage: one learner (π_priori) or an ensemble of them (tuning for several λ),
+/// trained on one batch stream.
+struct Td3Stage<'a> {
+    /// The checkpoints' kind ("prior" or "tuned").
+    kind: &'a str,
+    /// After how many epochs (ascending) checkpoints are written. The last is the stage's
+    /// whole budget and its result.
+    epochs: Vec<usize>,
+    /// The learners.
+    members: Vec<Member>,
+    /// Seed of the batch stream (the networks' is already in the agents).
     seed: u64,
 }
 
-/// Builds the agent with `make_agent` and trains it on `replay` on one thread (a batch
-/// stream seeded from the stage's seed), writing a checkpoint at each of the stage's
-/// checkpoint epochs: the normalisation `norm`, the data's action range and `training`
-/// with the epoch logs so far. The summary is the last checkpoint's.
+/// Trains `agents` (one per member of `stage`) on `replay` with one batch stream seeded
+/// from the stage's seed, writing each member's checkpoint at each of the stage's
+/// checkpoint epochs: the normalisation `norm`, the data's action range and its training
+/// record with the epoch logs so far. One summary per member, of its last checkpoint; the
+/// wall time is the stage's.
 fn run_stage(
     data: &PatientData,
     replay: &Replay,
     norm: &Normalization,
     stage: Td3Stage<'_>,
-    make_agent: impl FnOnce() -> Agent + Send,
-    mut training: serde_json::Value,
-) -> anyhow::Result<StageSummary> {
-    let total = stage.checkpoints.last().map_or(0, |c| c.0);
-    single_threaded(|| {
-        let mut agent = make_agent();
-        let mut rng = ChaCha8Rng::seed_from_u64(stage.seed ^ 0x0074_6433_6263); // "td3bc"
-        let start = Instant::now();
-        let mut log = log_epoch(&stage.log_name, total);
-        let (mut logs, mut done, mut wall_s) = (Vec::new(), 0, 0.0);
-        let mut out = PathBuf::new();
-        for (epochs, dir) in &stage.checkpoints {
-            logs.extend(train(&mut agent, replay, done + 1..=*epochs, stage.q_weight, &mut rng, start, &mut log));
-            wall_s = start.elapsed().as_secs_f64();
-            done = *epochs;
-            training["epochs"] = serde_json::json!(logs);
+    agents: Vec<FastAgent>,
+) -> anyhow::Result<Vec<StageSummary>> {
+    on_pool(0, || train_stage(data, replay, norm, stage, agents))
+}
+
+fn train_stage(
+    data: &PatientData,
+    replay: &Replay,
+    norm: &Normalization,
+    mut stage: Td3Stage<'_>,
+    mut agents: Vec<FastAgent>,
+) -> anyhow::Result<Vec<StageSummary>> {
+    assert_eq!(agents.len(), stage.members.len(), "one agent per member");
+    let total = stage.epochs.last().copied().unwrap_or(0);
+    let mut rng = ChaCha8Rng::seed_from_u64(stage.seed ^ 0x0074_6433_6263); // "td3bc"
+    let q_weights: Vec<f64> = stage.members.iter().map(|m| m.q_weight).collect();
+    let start = Instant::now();
+    let mut loggers: Vec<_> = stage.members.iter().map(|m| log_epoch(&m.log_name, total)).collect();
+    let mut on_epoch = |member: usize, l: &EpochLog| loggers[member](l);
+    let mut logs = vec![Vec::new(); agents.len()];
+    let (mut done, mut wall_s) = (0, 0.0);
+    for (k, &epochs) in stage.epochs.iter().enumerate() {
+        let more = train(&mut agents, &q_weights, replay, done + 1..=epochs, &mut rng, start, &mut on_epoch);
+        wall_s = start.elapsed().as_secs_f64();
+        done = epochs;
+        for ((member, agent), (logs, more)) in stage.members.iter_mut().zip(&agents).zip(logs.iter_mut().zip(more)) {
+            logs.extend(more);
+            member.training["epochs"] = serde_json::json!(logs);
             let record = PolicyRecord {
                 patient: &data.transitions.patient,
                 kind: stage.kind,
-                q_weight: stage.q_weight,
+                q_weight: member.q_weight,
                 normalization: norm,
                 action: data.action,
-                training: training.clone(),
+                training: member.training.clone(),
             };
-            save_policy(dir, &agent, record)?;
-            out.clone_from(dir);
+            save_policy(&member.dirs[k], agent, record)?;
         }
-        let updates = (updates_per_epoch(replay, agent.config()) * total) as u64;
-        Ok(StageSummary { out, epochs: logs, updates, wall_s, updates_per_s: updates as f64 / wall_s })
-    })
+    }
+    let updates = agents.first().map_or(0, |a| (updates_per_epoch(replay, a.config()) * total) as u64);
+    Ok(stage
+        .members
+        .into_iter()
+        .zip(logs)
+        .map(|(member, epochs)| StageSummary {
+            out: member.dirs.last().cloned().unwrap_or_default(),
+            epochs,
+            updates,
+            wall_s,
+            updates_per_s: updates as f64 / wall_s,
+        })
+        .collect())
 }
 
 /// Trains π_priori on the Magni reward of the dataset and writes its checkpoint.
@@ -140,40 +187,55 @@ fn prior_stage(
         "stage": "prior", "config": config, "seed": seed, "data": data.dir, "data_seed": data.data_seed,
         "rows": t.len(), "reward": "magni (dataset reward column)",
     });
-    let stage = Td3Stage { log_name: "prior".into(), kind: "prior", checkpoints, q_weight: PRIOR_ALPHA, seed };
-    run_stage(data, &replay, &norm, stage, || Agent::new(config.td3bc.clone(), seed), training)
+    let (epochs, dirs) = checkpoints.into_iter().unzip();
+    let member = Member { log_name: "prior".into(), q_weight: PRIOR_ALPHA, dirs, training };
+    let stage = Td3Stage { kind: "prior", epochs, members: vec![member], seed };
+    let agent = FastAgent::new(config.td3bc.clone(), seed);
+    let mut summaries = run_stage(data, &replay, &norm, stage, vec![agent])?;
+    Ok(summaries.remove(0))
 }
 
 /// PAINT's tuning: from π_priori (`prior_dir`), critics on `rewards` (the reward model's
-/// labels of every transition), actor anchored to π_priori with the Q weight `lambda`.
+/// labels of every transition), actor anchored to π_priori with the Q weight λ — for every
+/// `(λ, checkpoint folder)` of `members` at once, as an ensemble on one batch stream (each
+/// member's checkpoint is the one a run of that λ alone writes). One summary per member.
 pub fn tune(
     data: &PatientData,
     prior_dir: &Path,
     rewards: &[f32],
-    lambda: Lambda,
+    members: &[(Lambda, PathBuf)],
     config: &TrainConfig,
     seed: u64,
-    out: &Path,
-) -> anyhow::Result<StageSummary> {
+) -> anyhow::Result<Vec<StageSummary>> {
     config.validate().map_err(anyhow::Error::msg)?;
-    let (checkpoint, actor, critic) = load_networks(prior_dir)?;
+    for (k, (lambda, dir)) in members.iter().enumerate() {
+        if let Some((other, _)) = members[..k].iter().find(|(l, d)| l == lambda || d == dir) {
+            anyhow::bail!(
+                "λ = {lambda} and λ = {other} would be tuned twice or into one folder ({}); give each λ once",
+                dir.display()
+            );
+        }
+    }
+    let (checkpoint, nets) = load_networks(prior_dir)?;
     check_same_patient(&checkpoint, prior_dir, data)?;
     let t = &data.transitions;
     let norm = checkpoint.meta.normalization.clone();
     let replay = Replay::build(t, rewards, &norm, data.action, config.td3bc.returns());
-    let training = serde_json::json!({
-        "stage": "tune", "config": config, "seed": seed, "lambda": lambda, "prior": prior_dir,
-        "data": data.dir, "data_seed": data.data_seed, "rows": t.len(), "reward": "reward-model labels",
-    });
-    let stage = Td3Stage {
-        log_name: format!("tune λ={lambda}"),
-        kind: "tuned",
-        checkpoints: vec![(config.tune_epochs, out.to_path_buf())],
-        q_weight: lambda.get(),
-        seed,
-    };
-    let make_agent = || Agent::from_networks(config.td3bc.clone(), actor, critic, true, seed);
-    run_stage(data, &replay, &norm, stage, make_agent, training)
+    let members: Vec<Member> = members
+        .iter()
+        .map(|(lambda, out)| Member {
+            log_name: format!("tune λ={lambda}"),
+            q_weight: lambda.get(),
+            dirs: vec![out.clone()],
+            training: serde_json::json!({
+                "stage": "tune", "config": config, "seed": seed, "lambda": lambda, "prior": prior_dir,
+                "data": data.dir, "data_seed": data.data_seed, "rows": t.len(), "reward": "reward-model labels",
+            }),
+        })
+        .collect();
+    let agents = members.iter().map(|_| FastAgent::from_networks(config.td3bc.clone(), &nets, true)).collect();
+    let stage = Td3Stage { kind: "tuned", epochs: vec![config.tune_epochs], members, seed };
+    run_stage(data, &replay, &norm, stage, agents)
 }
 
 /// Trains the reward model on labelled rows and writes its folder.

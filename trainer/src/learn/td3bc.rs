@@ -9,16 +9,23 @@
 //! with R⁽ⁿ⁾ and m from [`crate::learn::nstep`] (cut at episode ends) and ε ~ N(0, 0.2²)
 //! clipped to ±0.5 in normalised action units. Rewards are divided by `reward_scale` before
 //! the critics see them (see [`Td3BcConfig::reward_scale`]).
+//!
+//! [`Agent`] writes the update with burn's autodiff: the reference that the hand-written
+//! update training runs ([`crate::learn::fast::FastAgent`]) is tested against. Both are
+//! [`Learner`]s; [`train`] runs either, alone or as an ensemble on one batch stream.
 
 use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::Device;
+use controller::checkpoint::Dense;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution as _, StandardNormal};
 use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
+use crate::learn::fast::FastAgent;
 use crate::learn::nets::{devices, matrix, values, Actor, Mlp, TwinCritic};
 use crate::learn::replay::{Batch, Replay, ReturnSpec};
 
@@ -102,6 +109,88 @@ impl Td3BcConfig {
     pub fn returns(&self) -> ReturnSpec {
         ReturnSpec { n_step: self.n_step, gamma: self.gamma, reward_scale: self.reward_scale }
     }
+
+    /// The target-policy smoothing noise of one batch of `n` rows: ε ~ N(0, σ²) clipped to
+    /// ±noise_clip, drawn from the trainer's seeded batch stream (not burn's device RNG, so
+    /// that both learners take the same draws and no other training in the process can
+    /// interleave with them). Empty when σ = 0.
+    pub fn target_noise(&self, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        if self.policy_noise <= 0.0 {
+            return Vec::new();
+        }
+        (0..n)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(rng);
+                (z * self.policy_noise).clamp(-self.noise_clip, self.noise_clip) as f32
+            })
+            .collect()
+    }
+}
+
+/// The weights of the actor and the twin critics, as checkpoints hold them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Networks {
+    /// Actor layers.
+    pub actor: Vec<Dense>,
+    /// Q₁ layers.
+    pub q1: Vec<Dense>,
+    /// Q₂ layers.
+    pub q2: Vec<Dense>,
+}
+
+impl Networks {
+    /// Fresh networks of `config`'s shape, with burn's (PyTorch-like Kaiming-uniform)
+    /// initialisation seeded by `seed`: the same weights for either learner.
+    pub fn init(config: &Td3BcConfig, seed: u64) -> Self {
+        let (_, ad) = devices();
+        ad.seed(seed);
+        let sizes = |inputs: usize| {
+            let mut s = vec![inputs];
+            s.extend(&config.hidden);
+            s.push(1);
+            s
+        };
+        let actor = Mlp::new(&sizes(N_FEATURES), &ad);
+        let q1 = Mlp::new(&sizes(N_FEATURES + 1), &ad);
+        let q2 = Mlp::new(&sizes(N_FEATURES + 1), &ad);
+        Self { actor: actor.to_dense(), q1: q1.to_dense(), q2: q2.to_dense() }
+    }
+}
+
+/// A TD3+BC learner: the hand-written one that trains ([`FastAgent`]) or burn's reference
+/// ([`Agent`]).
+pub trait Learner {
+    /// Hyperparameters.
+    fn config(&self) -> &Td3BcConfig;
+    /// One update (see [`Agent::update`]).
+    fn update(&mut self, b: &Batch, q_weight: f64) -> Losses;
+    /// The online networks' weights.
+    fn networks(&self) -> Networks;
+}
+
+impl Learner for Agent {
+    fn config(&self) -> &Td3BcConfig {
+        &self.config
+    }
+    fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
+        Agent::update(self, b, q_weight)
+    }
+    fn networks(&self) -> Networks {
+        Networks { actor: self.actor.net.to_dense(), q1: self.critic.q1.to_dense(), q2: self.critic.q2.to_dense() }
+    }
+}
+
+impl Learner for FastAgent {
+    fn config(&self) -> &Td3BcConfig {
+        FastAgent::config(self)
+    }
+    fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
+        FastAgent::update(self, b, q_weight)
+    }
+    fn networks(&self) -> Networks {
+        let (q1, q2) = self.critic_layers();
+        Networks { actor: self.actor_layers().to_vec(), q1: q1.to_vec(), q2: q2.to_vec() }
+    }
 }
 
 /// The losses of one update.
@@ -145,37 +234,19 @@ fn replace_with<M: Default>(slot: &mut M, f: impl FnOnce(M) -> M) {
 }
 
 impl Agent {
-    /// Fresh networks, initialised from `seed`.
+    /// Fresh networks, initialised from `seed` ([`Networks::init`]).
     pub fn new(config: Td3BcConfig, seed: u64) -> Self {
-        let (dev, ad) = devices();
-        dev.seed(seed);
-        ad.seed(seed);
-        let sizes = |inputs: usize| {
-            let mut s = vec![inputs];
-            s.extend(&config.hidden);
-            s.push(1);
-            s
-        };
-        let actor = Actor { net: Mlp::new(&sizes(N_FEATURES), &ad) };
-        let critic =
-            TwinCritic { q1: Mlp::new(&sizes(N_FEATURES + 1), &ad), q2: Mlp::new(&sizes(N_FEATURES + 1), &ad) };
-        Self::from_networks(config, actor, critic, false, seed)
+        let nets = Networks::init(&config, seed);
+        Self::from_networks(config, &nets, false)
     }
 
-    /// An agent starting from these networks (on any device); with `anchor_to_prior` the
-    /// actor is anchored to a frozen copy of `actor` (PAINT's tuning) instead of the data.
-    pub fn from_networks(
-        config: Td3BcConfig,
-        actor: Actor,
-        critic: TwinCritic,
-        anchor_to_prior: bool,
-        seed: u64,
-    ) -> Self {
+    /// An agent starting from these weights; with `anchor_to_prior` the actor is anchored
+    /// to a frozen copy of the actor (PAINT's tuning) instead of the data.
+    pub fn from_networks(config: Td3BcConfig, nets: &Networks, anchor_to_prior: bool) -> Self {
         let (dev, ad) = devices();
-        dev.seed(seed);
-        ad.seed(seed);
-        let actor = actor.train().fork(&ad);
-        let critic = critic.train().fork(&ad);
+        let actor = Actor { net: Mlp::from_dense(&nets.actor, &dev) }.train().fork(&ad);
+        let critic =
+            TwinCritic { q1: Mlp::from_dense(&nets.q1, &dev), q2: Mlp::from_dense(&nets.q2, &dev) }.train().fork(&ad);
         let actor_target = actor.valid();
         let critic_target = critic.valid();
         let prior = anchor_to_prior.then(|| actor.valid());
@@ -209,9 +280,9 @@ impl Agent {
         let s_boot = matrix(b.bootstrap_states.clone(), n, f, &self.dev);
         let mut a_boot = self.actor_target.forward(s_boot.clone());
         if c.policy_noise > 0.0 {
-            // ε ~ N(0, σ²) clipped to ±noise_clip; the smoothed action stays in [−1, 1].
-            let noise = Tensor::<2>::random([n, 1], Distribution::Normal(0.0, c.policy_noise), &self.dev)
-                .clamp(-c.noise_clip, c.noise_clip);
+            // ε (the batch's draws, already clipped); the smoothed action stays in [−1, 1].
+            assert_eq!(b.noise.len(), n, "the batch carries one target-noise draw per row");
+            let noise = matrix(b.noise.clone(), n, 1, &self.dev);
             a_boot = (a_boot + noise).clamp(-1.0, 1.0);
         }
         let (q1_target, q2_target) = self.critic_target.forward(s_boot, a_boot);
@@ -282,42 +353,98 @@ pub fn updates_per_epoch(replay: &Replay, config: &Td3BcConfig) -> usize {
     replay.len.div_ceil(config.batch_size)
 }
 
-/// Trains for the passes `epochs` (numbered from 1 over a whole stage, so a stage can run in
-/// segments: the same `rng` and agent over `1..=10` then `11..=20` give exactly one run of
-/// `1..=20`) over the replay, ⌈len / batch⌉ updates each, with the actor's Q weight
-/// `q_weight` (α or λ, see [`Agent::update`]); the logs' times count from `since`.
-pub fn train(
-    agent: &mut Agent,
+/// Running sums of an epoch's losses.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LossSums {
+    critic: f64,
+    actor: f64,
+    mean_abs_q: f64,
+    updates: usize,
+    actor_updates: usize,
+}
+
+impl LossSums {
+    /// Adds one update's losses.
+    pub fn add(&mut self, l: &Losses) {
+        self.critic += f64::from(l.critic);
+        self.mean_abs_q += f64::from(l.mean_abs_q);
+        self.updates += 1;
+        if let Some(a) = l.actor {
+            self.actor += f64::from(a);
+            self.actor_updates += 1;
+        }
+    }
+
+    /// The epoch's log line.
+    pub fn log(&self, epoch: usize, wall_s: f64) -> EpochLog {
+        EpochLog {
+            epoch,
+            critic_loss: self.critic / self.updates.max(1) as f64,
+            actor_loss: self.actor / self.actor_updates.max(1) as f64,
+            mean_abs_q: self.mean_abs_q / self.updates.max(1) as f64,
+            wall_s,
+        }
+    }
+}
+
+/// One training-loop batch: uniform rows of `replay` and their target noise, both drawn
+/// from `rng`.
+pub fn sample_batch(config: &Td3BcConfig, replay: &Replay, rng: &mut ChaCha8Rng) -> Batch {
+    let mut batch = replay.sample(config.batch_size, rng);
+    batch.noise = config.target_noise(batch.n, rng);
+    batch
+}
+
+/// One step of the training loop: [`sample_batch`] and one update with the actor's Q
+/// weight `q_weight`.
+pub fn train_step(agent: &mut dyn Learner, replay: &Replay, q_weight: f64, rng: &mut ChaCha8Rng) -> Losses {
+    let batch = sample_batch(agent.config(), replay, rng);
+    agent.update(&batch, q_weight)
+}
+
+/// Trains `agents` (an ensemble: one learner per Q weight in `q_weights`, α or λ, see
+/// [`Agent::update`]) for the passes `epochs` over the replay, ⌈len / batch⌉ updates each.
+/// Every member takes the same batch stream, so each ends exactly as it would trained
+/// alone on `rng`; members update side by side on rayon's pool. Epochs are numbered from 1
+/// over a whole stage, so a stage can run in segments: the same `rng` and agents over
+/// `1..=10` then `11..=20` give exactly one run of `1..=20`. `on_epoch(member, log)`; the
+/// logs' times count from `since`. Returns each member's logs.
+#[allow(clippy::too_many_arguments)]
+pub fn train<L: Learner + Send>(
+    agents: &mut [L],
+    q_weights: &[f64],
     replay: &Replay,
     epochs: std::ops::RangeInclusive<usize>,
-    q_weight: f64,
     rng: &mut ChaCha8Rng,
     since: Instant,
-    on_epoch: &mut dyn FnMut(&EpochLog),
-) -> Vec<EpochLog> {
-    let per_epoch = updates_per_epoch(replay, &agent.config);
-    let mut logs = Vec::with_capacity(epochs.clone().count());
+    on_epoch: &mut dyn FnMut(usize, &EpochLog),
+) -> Vec<Vec<EpochLog>> {
+    use rayon::prelude::*;
+    assert_eq!(agents.len(), q_weights.len(), "one Q weight per member");
+    let Some(first) = agents.first() else { return Vec::new() };
+    let config = first.config().clone();
+    assert!(agents.iter().all(|a| *a.config() == config), "members share one TD3+BC config (one batch stream)");
+    let per_epoch = updates_per_epoch(replay, &config);
+    let mut logs = vec![Vec::with_capacity(epochs.clone().count()); agents.len()];
     for epoch in epochs {
-        let (mut critic, mut actor, mut q, mut actor_n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+        let mut sums = vec![LossSums::default(); agents.len()];
         for _ in 0..per_epoch {
-            let batch = replay.sample(agent.config.batch_size, rng);
-            let l = agent.update(&batch, q_weight);
-            critic += f64::from(l.critic);
-            q += f64::from(l.mean_abs_q);
-            if let Some(a) = l.actor {
-                actor += f64::from(a);
-                actor_n += 1;
+            let batch = sample_batch(&config, replay, rng);
+            if let [agent] = agents {
+                sums[0].add(&agent.update(&batch, q_weights[0]));
+            } else {
+                agents
+                    .par_iter_mut()
+                    .zip(q_weights)
+                    .zip(sums.par_iter_mut())
+                    .for_each(|((agent, &w), sum)| sum.add(&agent.update(&batch, w)));
             }
         }
-        let log = EpochLog {
-            epoch,
-            critic_loss: critic / per_epoch as f64,
-            actor_loss: actor / actor_n.max(1) as f64,
-            mean_abs_q: q / per_epoch as f64,
-            wall_s: since.elapsed().as_secs_f64(),
-        };
-        on_epoch(&log);
-        logs.push(log);
+        for (member, (sum, log)) in sums.iter().zip(&mut logs).enumerate() {
+            let line = sum.log(epoch, since.elapsed().as_secs_f64());
+            on_epoch(member, &line);
+            log.push(line);
+        }
     }
     logs
 }
@@ -359,6 +486,7 @@ mod tests {
             returns: vec![-0.3, -1.2],
             discounts: vec![0.99, 0.0],
             bootstrap_states: (0..2 * f).map(|k| ((k * 7 % 9) as f32 - 4.0) / 3.0).collect(),
+            noise: vec![0.1, -0.3],
         }
     }
 
@@ -405,7 +533,7 @@ mod tests {
         let config = Td3BcConfig { hidden: vec![8, 8], ..Default::default() };
         let prior = Agent::new(config.clone(), 5);
         let before = prior.actor.export();
-        let mut tuned = Agent::from_networks(config, prior.actor.valid(), prior.critic.valid(), true, 6);
+        let mut tuned = Agent::from_networks(config, &Learner::networks(&prior), true);
         for _ in 0..6 {
             tuned.update(&tiny_batch(), 0.0);
         }

@@ -2,7 +2,8 @@
 //! file's grid expands into trials (`grid`); each trial runs its stages on data, π_priori
 //! and reward models cached under the sweep folder (`trial`, `cache`) and appends one row
 //! to `results.jsonl` (`results`); trials run on a local process pool or a Slurm array
-//! (`pool`); the report merges the rows into `trials.csv`, Markdown tables beside the
+//! (`pool`), trials that differ only in λ as one job whose tunings train as an ensemble;
+//! the report merges the rows into `trials.csv`, Markdown tables beside the
 //! paper's numbers (`tables`, `paper`) and PNG figures (`figures`, `plots`).
 
 pub mod cache;
@@ -24,4 +25,4 @@ pub use grid::{SweepFile, SweepFileError};
 pub use pool::{emit_slurm, run_local};
 pub use report::report;
 pub use results::{read_results, ResultRow, RESULTS_FILE};
-pub use trial::{run_trial, Arm, PaintArm, Trial};
+pub use trial::{group_jobs, job_key, run_job, run_trial, Arm, PaintArm, Trial};

@@ -238,8 +238,57 @@ impl Trial {
     }
 }
 
+/// The key of the job a trial belongs to: PAINT trials that differ only in λ share one (the
+/// same data, π_priori, labels and reward model; their tunings train as one ensemble); a
+/// PID trial is a job of its own.
+pub fn job_key(t: &Trial) -> String {
+    match &t.arm {
+        Arm::Pid { .. } => t.compute_id(),
+        Arm::Paint(arm) => {
+            let mut keyed = t.clone();
+            keyed.id = String::new();
+            keyed.index = 0;
+            keyed.arm = Arm::Paint(PaintArm { lambda: Lambda::ZERO, ..arm.clone() });
+            hash_of(&("job", &keyed))
+        }
+    }
+}
+
+/// Groups `trials` into jobs ([`job_key`]), in the order of each job's first trial; each job
+/// lists positions in `trials`.
+pub fn group_jobs<'a>(trials: impl IntoIterator<Item = &'a Trial>) -> Vec<Vec<usize>> {
+    let mut jobs: Vec<(String, Vec<usize>)> = Vec::new();
+    for (i, t) in trials.into_iter().enumerate() {
+        let key = job_key(t);
+        match jobs.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, members)) => members.push(i),
+            None => jobs.push((key, vec![i])),
+        }
+    }
+    jobs.into_iter().map(|(_, members)| members).collect()
+}
+
 /// Runs one trial and appends its row to the sweep's results file.
 pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
+    Ok(run_job(std::slice::from_ref(t))?.remove(0))
+}
+
+/// Runs one job — trials that share a [`job_key`] — and appends each trial's row to the
+/// sweep's results file: the data, π_priori and the reward model once (cached), the tuning
+/// of every λ > 0 as one ensemble (each member's checkpoint is the one a trial alone
+/// trains, bit for bit), then each trial's evaluation. The reward model's wall time goes to
+/// the job's first trial, and a member's tuning wall time is the ensemble's divided by its
+/// members, so that the rows' times add up to the job's.
+pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
+    let Some(t) = trials.first() else { return Ok(Vec::new()) };
+    let key = job_key(t);
+    if let Some(other) = trials.iter().find(|o| job_key(o) != key) {
+        anyhow::bail!(
+            "trial {} does not share trial {}'s job (the same patient, seed, data, training config, preference and labels, differing only in λ); run it as a job of its own",
+            other.index,
+            t.index
+        );
+    }
     let catalog = Catalog::embedded();
     let cache = t.sweep_dir.join("cache");
     let data_dir = cache.join(format!("data-{}", data_key(&t.patient, t.seed, t.samples, &t.sim)));
@@ -249,8 +298,8 @@ pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     let data = load_data(&data_dir, &t.patient)?;
     let eval_seed = evaluation_seed(t.seed, data.data_seed)?;
     let mut wall = [0.0; 3];
-    let policy = match &t.arm {
-        Arm::Pid { target_mg_dl } => EvalPolicy::Pid { target_mg_dl: *target_mg_dl },
+    let policies: Vec<EvalPolicy> = match &t.arm {
+        Arm::Pid { target_mg_dl } => vec![EvalPolicy::Pid { target_mg_dl: *target_mg_dl }],
         Arm::Paint(arm) => {
             let prior_dir = cache.join(format!("prior-{}", prior_key(t)));
             cached(&prior_dir, |dir| train_prior(&data, &t.train, t.seed, dir).map(|_| ()))?;
@@ -271,24 +320,40 @@ pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
             wall[0] = clock.elapsed().as_secs_f64();
             // λ = 0 gives π_priori's actor back bit for bit (tested in td3bc and the
             // pipeline test), so its trial evaluates π_priori without tuning
-            let policy_dir = if arm.lambda == Lambda::ZERO {
-                prior_dir
-            } else {
+            let policy_dirs: Vec<PathBuf> = trials
+                .iter()
+                .map(|m| match m.lambda() {
+                    Some(l) if l != 0.0 => m.sweep_dir.join("trials").join(format!("{}-tuned", m.id)),
+                    _ => prior_dir.clone(),
+                })
+                .collect();
+            let members: Vec<(Lambda, PathBuf)> = trials
+                .iter()
+                .zip(&policy_dirs)
+                .filter_map(|(m, dir)| m.paint().filter(|p| p.lambda != Lambda::ZERO).map(|p| (p.lambda, dir.clone())))
+                .collect();
+            if !members.is_empty() {
                 let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
                 let clock = Instant::now();
-                let tuned = t.sweep_dir.join("trials").join(format!("{}-tuned", t.id));
-                tune(&data, &prior_dir, &rewards, arm.lambda, &t.train, t.seed, &tuned)?;
-                wall[1] = clock.elapsed().as_secs_f64();
-                tuned
-            };
-            EvalPolicy::checkpoint("paint".into(), &policy_dir)?
+                tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed)?;
+                wall[1] = clock.elapsed().as_secs_f64() / members.len() as f64;
+            }
+            policy_dirs.iter().map(|dir| EvalPolicy::checkpoint("paint".into(), dir)).collect::<anyhow::Result<_>>()?
         }
     };
-    let clock = Instant::now();
-    let results = evaluate(&catalog, &data.sim, t.days, &data.transitions.patient, eval_seed, t.episodes, &[policy])?;
-    wall[2] = clock.elapsed().as_secs_f64();
-    let summary = summarize(&results).into_iter().next().context("one policy evaluated")?;
-    let row = ResultRow { trial: t.clone(), summary, wall_s: wall };
-    append_line(&t.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
-    Ok(row)
+    let mut rows = Vec::with_capacity(trials.len());
+    for (k, (trial, policy)) in trials.iter().zip(policies).enumerate() {
+        let clock = Instant::now();
+        let results =
+            evaluate(&catalog, &data.sim, trial.days, &data.transitions.patient, eval_seed, trial.episodes, &[policy])?;
+        let summary = summarize(&results).into_iter().next().context("one policy evaluated")?;
+        let mut w = wall;
+        w[0] = if k == 0 { wall[0] } else { 0.0 };
+        w[1] = if trial.lambda().is_some_and(|l| l != 0.0) { wall[1] } else { 0.0 };
+        w[2] = clock.elapsed().as_secs_f64();
+        let row = ResultRow { trial: trial.clone(), summary, wall_s: w };
+        append_line(&trial.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
+        rows.push(row);
+    }
+    Ok(rows)
 }

@@ -1,0 +1,226 @@
+//! The TD3+BC update written out by hand (SPEC §5, the same equations as
+//! [`crate::learn::td3bc::Agent`], which stays as the reference it is tested against):
+//! forward and backward passes of the paper's MLPs on preallocated buffers, burn's Adam,
+//! and the twin critics (and π_priori's forward beside the actor's) as independent pieces
+//! of work that `rayon::join` runs side by side on a multi-thread pool. Only what the
+//! update needs is computed: the actor step back-propagates through Q₁ to its action input
+//! only, not into Q₁'s weights.
+//!
+//! The numbers do not depend on the thread count: each product is one gemm call on one
+//! thread (see [`linalg`]), and the pieces that run side by side share nothing.
+
+pub mod linalg;
+pub mod mlp;
+
+use controller::checkpoint::Dense;
+use sim_server::controller::N_FEATURES;
+
+use crate::learn::replay::Batch;
+use crate::learn::td3bc::{Losses, Networks, Td3BcConfig};
+use mlp::{Activations, Adam, Mlp, Scratch};
+
+/// A network trained by the update: online weights, target weights, optimiser and buffers.
+#[derive(Debug, Clone)]
+struct Trained {
+    net: Mlp,
+    target: Mlp,
+    adam: Adam,
+    grads: Vec<Dense>,
+    acts: Activations,
+    target_acts: Activations,
+    scratch: Scratch,
+}
+
+impl Trained {
+    fn new(net: Mlp) -> Self {
+        Self {
+            target: net.clone(),
+            adam: Adam::new(&net),
+            grads: net.zeros_like(),
+            acts: Activations::default(),
+            target_acts: Activations::default(),
+            scratch: Scratch::default(),
+            net,
+        }
+    }
+
+    /// One critic step on inputs `x` towards targets `y`: returns (MSE, mean |Q|).
+    fn critic_step(&mut self, x: &[f32], y: &[f32], lr: f32) -> (f64, f64) {
+        let n = y.len();
+        self.net.forward(x, n, &mut self.acts);
+        let q = self.acts.output();
+        let (mut mse, mut abs) = (0.0f64, 0.0f64);
+        let mut d_q = vec![0.0f32; n];
+        for ((d, q), y) in d_q.iter_mut().zip(q).zip(y) {
+            let e = q - y;
+            mse += f64::from(e * e);
+            abs += f64::from(q.abs());
+            *d = 2.0 * e / n as f32;
+        }
+        self.net.backward(x, n, &self.acts, &d_q, Some(&mut self.grads), None, &mut self.scratch);
+        self.adam.step(&mut self.net, &self.grads, lr);
+        (mse / n as f64, abs / n as f64)
+    }
+}
+
+/// `[s | a]`, `n × (F + 1)`: the critics' input.
+fn state_action(states: &[f32], actions: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    for (s, a) in states.chunks_exact(N_FEATURES).zip(actions) {
+        out.extend_from_slice(s);
+        out.push(*a);
+    }
+}
+
+/// The hand-written TD3+BC learner: π_priori mode (anchor: the data's action) or tuning
+/// mode (anchor: a frozen π_priori), exactly as [`crate::learn::td3bc::Agent::update`].
+#[derive(Debug, Clone)]
+pub struct FastAgent {
+    config: Td3BcConfig,
+    actor: Trained,
+    q1: Trained,
+    q2: Trained,
+    prior: Option<(Mlp, Activations)>,
+    updates: u64,
+    x: Vec<f32>,
+    x_boot: Vec<f32>,
+}
+
+impl FastAgent {
+    /// Fresh networks, initialised from `seed` as burn's reference initialises them
+    /// ([`Networks::init`]).
+    pub fn new(config: Td3BcConfig, seed: u64) -> Self {
+        let nets = Networks::init(&config, seed);
+        Self::from_networks(config, &nets, false)
+    }
+
+    /// An agent starting from these weights; with `anchor_to_prior` the actor is anchored
+    /// to a frozen copy of the actor (PAINT's tuning) instead of the data.
+    pub fn from_networks(config: Td3BcConfig, nets: &Networks, anchor_to_prior: bool) -> Self {
+        let actor = Mlp { layers: nets.actor.clone() };
+        assert_eq!(actor.inputs(), N_FEATURES, "the actor reads the {N_FEATURES} features");
+        let prior = anchor_to_prior.then(|| (actor.clone(), Activations::default()));
+        Self {
+            config,
+            actor: Trained::new(actor),
+            q1: Trained::new(Mlp { layers: nets.q1.clone() }),
+            q2: Trained::new(Mlp { layers: nets.q2.clone() }),
+            prior,
+            updates: 0,
+            x: Vec::new(),
+            x_boot: Vec::new(),
+        }
+    }
+
+    /// Hyperparameters.
+    pub fn config(&self) -> &Td3BcConfig {
+        &self.config
+    }
+
+    /// The online actor's layers.
+    pub fn actor_layers(&self) -> &[Dense] {
+        &self.actor.net.layers
+    }
+
+    /// The online critics' layers (Q₁, Q₂).
+    pub fn critic_layers(&self) -> (&[Dense], &[Dense]) {
+        (&self.q1.net.layers, &self.q2.net.layers)
+    }
+
+    /// One critic update, and every `policy_delay`-th an actor and target update, with the
+    /// actor's Q weight `q_weight` (α or λ); the target-policy noise is the batch's.
+    pub fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
+        let c = &self.config;
+        let n = b.n;
+        // Critic target: y = R⁽ⁿ⁾ + γ^m(1 − done)·min_j Q′_j(s_{t+m}, clip(π′(s_{t+m}) + ε)).
+        self.actor.target.forward(&b.bootstrap_states, n, &mut self.actor.target_acts);
+        let mut a_boot: Vec<f32> = self.actor.target_acts.output().iter().map(|z| z.tanh()).collect();
+        if c.policy_noise > 0.0 {
+            assert_eq!(b.noise.len(), n, "the batch carries one target-noise draw per row");
+            for (a, e) in a_boot.iter_mut().zip(&b.noise) {
+                *a = (*a + e).clamp(-1.0, 1.0);
+            }
+        }
+        state_action(&b.bootstrap_states, &a_boot, &mut self.x_boot);
+        let (q1, q2, x_boot) = (&mut self.q1, &mut self.q2, &self.x_boot);
+        rayon::join(
+            || q1.target.forward(x_boot, n, &mut q1.target_acts),
+            || q2.target.forward(x_boot, n, &mut q2.target_acts),
+        );
+        let y: Vec<f32> = (0..n)
+            .map(|i| {
+                let target = q1.target_acts.output()[i].min(q2.target_acts.output()[i]);
+                b.returns[i] + b.discounts[i] * target
+            })
+            .collect();
+
+        // Critic loss MSE(Q₁(s, a), y) + MSE(Q₂(s, a), y); each critic's own gradient.
+        state_action(&b.states, &b.actions, &mut self.x);
+        let (x, lr) = (&self.x, c.critic_lr as f32);
+        let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, &y, lr), || q2.critic_step(x, &y, lr));
+        self.updates += 1;
+
+        let mut actor_loss = None;
+        if self.updates.is_multiple_of(c.policy_delay) {
+            actor_loss = Some(self.actor_step(b, q_weight) as f32);
+        }
+        Losses { critic: (mse1 + mse2) as f32, actor: actor_loss, mean_abs_q: mean_abs_q as f32 }
+    }
+
+    /// Actor loss −w·mean Q₁(s, π(s)) / mean|Q₁(s, π(s))| + mean (π(s) − anchor)², its
+    /// step, and the soft target updates.
+    fn actor_step(&mut self, b: &Batch, q_weight: f64) -> f64 {
+        let c = &self.config;
+        let n = b.n;
+        let (actor, prior) = (&mut self.actor, &mut self.prior);
+        rayon::join(
+            || actor.net.forward(&b.states, n, &mut actor.acts),
+            || {
+                if let Some((net, acts)) = prior {
+                    net.forward(&b.states, n, acts);
+                }
+            },
+        );
+        let pi: Vec<f32> = actor.acts.output().iter().map(|z| z.tanh()).collect();
+        let anchor: Vec<f32> = match prior {
+            Some((_, acts)) => acts.output().iter().map(|z| z.tanh()).collect(),
+            None => b.actions.clone(),
+        };
+        state_action(&b.states, &pi, &mut self.x);
+        let q1 = &mut self.q1;
+        q1.net.forward(&self.x, n, &mut q1.acts);
+        let q = q1.acts.output();
+        let (q_sum, q_abs) = q.iter().fold((0.0f64, 0.0f64), |(s, a), &v| (s + f64::from(v), a + f64::from(v.abs())));
+        let q_scale = ((q_abs / n as f64) as f32).max(1e-6);
+        let bc: f64 = pi.iter().zip(&anchor).map(|(p, a)| f64::from((p - a) * (p - a))).sum::<f64>() / n as f64;
+        let loss = -q_weight * (q_sum / n as f64) / f64::from(q_scale) + bc;
+
+        // dL/dQ₁ is the same for every row; back through Q₁ to its action input only.
+        let d_q = vec![(-q_weight as f32) / (n as f32 * q_scale); n];
+        let mut d_pi = vec![0.0f32; n];
+        q1.net.backward(&self.x, n, &q1.acts, &d_q, None, Some((N_FEATURES, &mut d_pi)), &mut q1.scratch);
+        // … plus the anchor term, through tanh.
+        let d_z: Vec<f32> = d_pi
+            .iter()
+            .zip(&pi)
+            .zip(&anchor)
+            .map(|((d, p), a)| (d + 2.0 * (p - a) / n as f32) * (1.0 - p * p))
+            .collect();
+        actor.net.backward(&b.states, n, &actor.acts, &d_z, Some(&mut actor.grads), None, &mut actor.scratch);
+        actor.adam.step(&mut actor.net, &actor.grads, c.actor_lr as f32);
+
+        // Targets: θ′ ← τ·θ + (1 − τ)·θ′.
+        let tau = c.tau as f32;
+        actor.target.soft_update(&actor.net, tau);
+        let (q1, q2) = (&mut self.q1, &mut self.q2);
+        rayon::join(|| q1.target.soft_update(&q1.net, tau), || q2.target.soft_update(&q2.net, tau));
+        loss
+    }
+
+    /// The online actor's normalised actions for normalised states (row-major).
+    pub fn act_normalized(&self, states: &[f32]) -> Vec<f32> {
+        let mut acts = Activations::default();
+        self.actor.net.forward(states, states.len() / N_FEATURES, &mut acts);
+        acts.output().iter().map(|z| z.tanh()).collect()
+    }
+}
