@@ -15,6 +15,20 @@ pub fn devices() -> (Device, Device) {
     (dev, ad)
 }
 
+/// Initialises networks with `init` on the autodiff device after seeding burn's generator
+/// with `seed`, holding a process-wide lock for both. burn-flex keeps its generator in a
+/// process-wide static, so two initialisations on two threads (two tests of one binary, or
+/// two trainings in one process) would otherwise interleave their draws and give other
+/// weights than a run alone.
+pub fn seeded_init<T>(seed: u64, init: impl FnOnce(&Device) -> T) -> T {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (dev, ad) = devices();
+    dev.seed(seed);
+    ad.seed(seed);
+    init(&ad)
+}
+
 /// A `rows × cols` tensor from row-major values.
 pub fn matrix(values: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(values, [rows, cols]), device)

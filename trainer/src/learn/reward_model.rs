@@ -24,7 +24,7 @@ use sim_server::controller::N_FEATURES;
 
 use crate::data::Transitions;
 use crate::learn::inputs::ModelInputs;
-use crate::learn::nets::{devices, matrix, values, Mlp};
+use crate::learn::nets::{devices, matrix, seeded_init, values, Mlp};
 use crate::learn::stratified::StratifiedSampler;
 
 /// Metadata file of a reward-model folder.
@@ -208,12 +208,10 @@ impl RewardModel {
         let (hx, hy) = gather(&all_x, &dense_y, &holdout_rows);
 
         let (dev, ad) = devices();
-        dev.seed(seed);
-        ad.seed(seed);
         let mut sizes = vec![INPUTS];
         sizes.extend(&config.hidden);
         sizes.push(1);
-        let mut net = Mlp::new(&sizes, &ad);
+        let mut net = seeded_init(seed, |ad| Mlp::new(&sizes, ad));
         let mut opt = AdamConfig::new().with_epsilon(1e-8).init();
         let sampler = StratifiedSampler::new(&train_y, config.bins);
         let per_epoch = train_rows.len().div_ceil(config.batch_size);

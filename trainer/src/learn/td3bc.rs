@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
 use crate::learn::fast::FastAgent;
-use crate::learn::nets::{devices, matrix, values, Actor, Mlp, TwinCritic};
+use crate::learn::nets::{devices, matrix, seeded_init, values, Actor, Mlp, TwinCritic};
 use crate::learn::replay::{Batch, Replay, ReturnSpec};
 
 /// TD3+BC hyperparameters (SPEC §5: the paper's appendix table).
@@ -142,18 +142,18 @@ impl Networks {
     /// Fresh networks of `config`'s shape, with burn's (PyTorch-like Kaiming-uniform)
     /// initialisation seeded by `seed`: the same weights for either learner.
     pub fn init(config: &Td3BcConfig, seed: u64) -> Self {
-        let (_, ad) = devices();
-        ad.seed(seed);
         let sizes = |inputs: usize| {
             let mut s = vec![inputs];
             s.extend(&config.hidden);
             s.push(1);
             s
         };
-        let actor = Mlp::new(&sizes(N_FEATURES), &ad);
-        let q1 = Mlp::new(&sizes(N_FEATURES + 1), &ad);
-        let q2 = Mlp::new(&sizes(N_FEATURES + 1), &ad);
-        Self { actor: actor.to_dense(), q1: q1.to_dense(), q2: q2.to_dense() }
+        seeded_init(seed, |ad| {
+            let actor = Mlp::new(&sizes(N_FEATURES), ad);
+            let q1 = Mlp::new(&sizes(N_FEATURES + 1), ad);
+            let q2 = Mlp::new(&sizes(N_FEATURES + 1), ad);
+            Self { actor: actor.to_dense(), q1: q1.to_dense(), q2: q2.to_dense() }
+        })
     }
 }
 
