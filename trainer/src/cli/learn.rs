@@ -163,9 +163,7 @@ pub fn bench_td3(updates: u64, warmup: u64, threads: usize, engine: Engine, tune
 }
 
 pub fn bench_ensemble(members: usize, updates: u64, threads: usize) -> Result<()> {
-    // the bench replay's 20,000 rows give 79 updates per epoch
-    let epochs = (updates as usize).div_ceil(79).max(1);
-    let r = trainer::learn::bench::bench_ensemble(members, epochs, threads)?;
+    let r = trainer::learn::bench::bench_ensemble(members, updates, threads)?;
     eprintln!(
         "{members} λ, {} updates each, {threads} thread(s): separate runs {:.1} s, one ensemble {:.1} s -> {:.2}x; members equal their separate runs: {}",
         r.updates_per_member, r.separate_s, r.ensemble_s, r.speedup, r.same_weights

@@ -159,12 +159,15 @@ pub struct EnsembleBench {
 }
 
 /// Tuning-mode learners for λ = 0.5, 1, 2.5, 5, 0.5, … (`members` of them) on the bench
-/// replay: `epochs` passes each, first one after the other (a separate run per λ, each on
-/// the same seeded batch stream), then as one ensemble, on `threads` threads.
-pub fn bench_ensemble(members: usize, epochs: usize, threads: usize) -> anyhow::Result<EnsembleBench> {
-    use crate::learn::td3bc::train;
+/// replay: at least `updates` each, in whole epochs, first one after the other (a separate
+/// run per λ, each on the same seeded batch stream), then as one ensemble, on `threads`
+/// threads.
+pub fn bench_ensemble(members: usize, updates: u64, threads: usize) -> anyhow::Result<EnsembleBench> {
+    use crate::learn::td3bc::{train, updates_per_epoch};
     let config = Td3BcConfig::default();
     let replay = bench_replay(&config)?;
+    let per_epoch = updates_per_epoch(&replay, &config);
+    let epochs = usize::try_from(updates)?.div_ceil(per_epoch).max(1);
     let nets = Networks::init(&config, 0);
     let lambdas: Vec<f64> = [0.5, 1.0, 2.5, 5.0].into_iter().cycle().take(members).collect();
     let agents = || -> Vec<FastAgent> {
@@ -190,7 +193,7 @@ pub fn bench_ensemble(members: usize, epochs: usize, threads: usize) -> anyhow::
         Ok(EnsembleBench {
             members,
             threads,
-            updates_per_member: (crate::learn::td3bc::updates_per_epoch(&replay, &config) * epochs) as u64,
+            updates_per_member: (per_epoch * epochs) as u64,
             separate_s,
             ensemble_s,
             speedup: separate_s / ensemble_s,

@@ -27,6 +27,11 @@ impl Activations {
     pub fn output(&self) -> &[f32] {
         self.h.last().map_or(&[], Vec::as_slice)
     }
+
+    /// tanh of the output: the actor's normalised actions.
+    pub fn tanh_output(&self) -> Vec<f32> {
+        self.output().iter().map(|z| z.tanh()).collect()
+    }
 }
 
 /// Scratch for the backward pass: two buffers the layer gradients alternate between.

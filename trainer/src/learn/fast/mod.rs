@@ -134,7 +134,7 @@ impl FastAgent {
         let n = b.n;
         // Critic target: y = R⁽ⁿ⁾ + γ^m(1 − done)·min_j Q′_j(s_{t+m}, clip(π′(s_{t+m}) + ε)).
         self.actor.target.forward(&b.bootstrap_states, n, &mut self.actor.target_acts);
-        let mut a_boot: Vec<f32> = self.actor.target_acts.output().iter().map(|z| z.tanh()).collect();
+        let mut a_boot = self.actor.target_acts.tanh_output();
         if c.policy_noise > 0.0 {
             assert_eq!(b.noise.len(), n, "the batch carries one target-noise draw per row");
             for (a, e) in a_boot.iter_mut().zip(&b.noise) {
@@ -181,9 +181,9 @@ impl FastAgent {
                 }
             },
         );
-        let pi: Vec<f32> = actor.acts.output().iter().map(|z| z.tanh()).collect();
+        let pi = actor.acts.tanh_output();
         let anchor: Vec<f32> = match prior {
-            Some((_, acts)) => acts.output().iter().map(|z| z.tanh()).collect(),
+            Some((_, acts)) => acts.tanh_output(),
             None => b.actions.clone(),
         };
         state_action(&b.states, &pi, &mut self.x);
@@ -221,6 +221,6 @@ impl FastAgent {
     pub fn act_normalized(&self, states: &[f32]) -> Vec<f32> {
         let mut acts = Activations::default();
         self.actor.net.forward(states, states.len() / N_FEATURES, &mut acts);
-        acts.output().iter().map(|z| z.tanh()).collect()
+        acts.tanh_output()
     }
 }
