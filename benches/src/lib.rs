@@ -10,3 +10,7 @@
 //! - `benches/scripts/make_golden.py`: writes the extra golden trajectories of the
 //!   fidelity tests with simglucose.
 //! - `benches/scripts/metrics_fixture.py`: the iglu-python fixture of the metrics test.
+//! - `src/fuzz.rs`: the fuzz targets of every parser of outside input (`cargo test -p
+//!   benches --test fuzz` in CI, `benches/fuzz.sh` for a long campaign).
+
+pub mod fuzz;

@@ -211,6 +211,11 @@ pub struct CheckpointMeta {
     pub created_by: String,
     /// The resolved training configuration and a summary of the training.
     pub training: serde_json::Value,
+    /// Length and digest of each weights file (`actor.bin`, `critic.bin`): this file is the
+    /// folder's commit point (`sim_server::commit`), so weights are never read beside
+    /// another save's statistics. Empty in folders written before digests were recorded.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub files: std::collections::BTreeMap<String, sim_server::commit::FileDigest>,
 }
 
 /// A loaded checkpoint.
@@ -250,20 +255,22 @@ impl Checkpoint {
         Ok(())
     }
 
-    /// Writes `dir/checkpoint.json` and `dir/actor.bin` (each atomically).
+    /// Writes `dir/checkpoint.json` and `dir/actor.bin` as one commit (`sim_server::commit`).
     pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io {
-            what: "creating checkpoint folder",
-            path: dir.to_path_buf(),
-            source,
-        })?;
-        write_layers(&dir.join(ACTOR_FILE), &self.actor.layers)?;
+        self.save_with(dir, &[])
+    }
+
+    /// [`Checkpoint::save`] with more weights files (`critic.bin`) in the same commit.
+    pub fn save_with(&self, dir: &Path, extra: &[(&str, &[u8])]) -> Result<()> {
+        let actor = layer_bytes(&self.actor.layers);
+        let mut files: Vec<(&str, &[u8])> = vec![(ACTOR_FILE, &actor)];
+        files.extend_from_slice(extra);
         let mut meta = self.meta.clone();
         meta.actor_layers = self.actor.shapes();
-        let path = dir.join(META_FILE);
-        let json =
-            serde_json::to_vec_pretty(&meta).map_err(|e| invalid(&path, format!("cannot write the metadata: {e}")))?;
-        sim_server::dataset::write_atomically(&path, &json)?;
+        sim_server::commit::save_folder(dir, &files, META_FILE, |digests| {
+            meta.files = digests;
+            serde_json::to_vec_pretty(&meta).map_err(|e| format!("cannot write the metadata: {e}"))
+        })?;
         Ok(())
     }
 
@@ -315,30 +322,49 @@ impl Checkpoint {
                 format!("actor layers {shapes:?} do not map {N_FEATURES} features to one action"),
             ));
         }
-        let layers = read_layers(&dir.join(ACTOR_FILE), shapes)?;
+        let layers = read_layers_verified(&dir.join(ACTOR_FILE), shapes, meta.files.get(ACTOR_FILE))?;
         Ok(Self { meta, actor: ActorNet { layers } })
     }
 }
 
-/// Writes layers as little-endian f32 (each layer's weights, then its biases), atomically.
-pub fn write_layers(path: &Path, layers: &[Dense]) -> Result<()> {
+/// Layers as little-endian f32 bytes (each layer's weights, then its biases).
+pub fn layer_bytes(layers: &[Dense]) -> Vec<u8> {
     let mut bytes = Vec::new();
     for l in layers {
         for v in l.weight.iter().chain(&l.bias) {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
     }
-    Ok(sim_server::dataset::write_atomically(path, &bytes)?)
+    bytes
+}
+
+/// Writes layers as [`layer_bytes`], atomically (a file on its own; a folder's weights go
+/// through [`Checkpoint::save_with`] or `sim_server::commit`).
+pub fn write_layers(path: &Path, layers: &[Dense]) -> Result<()> {
+    Ok(sim_server::dataset::write_atomically(path, &layer_bytes(layers))?)
 }
 
 /// Reads layers of these `[inputs, outputs]` shapes written by [`write_layers`]; a file of
 /// the wrong size or with non-finite values is an error naming it.
 pub fn read_layers(path: &Path, shapes: &[[usize; 2]]) -> Result<Vec<Dense>> {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-        what: "reading",
-        path: path.to_path_buf(),
-        source,
-    })?;
+    read_layers_verified(path, shapes, None)
+}
+
+/// [`read_layers`] of the file its folder's metadata committed (`digest`): see
+/// `sim_server::commit::read_verified`.
+pub fn read_layers_verified(
+    path: &Path,
+    shapes: &[[usize; 2]],
+    digest: Option<&sim_server::commit::FileDigest>,
+) -> Result<Vec<Dense>> {
+    let bytes = match digest {
+        None => std::fs::read(path).map_err(|source| CheckpointError::Io {
+            what: "reading",
+            path: path.to_path_buf(),
+            source,
+        })?,
+        Some(_) => sim_server::commit::read_verified(path, digest).map_err(|problem| invalid(path, problem))?,
+    };
     let expected: usize = shapes.iter().map(|[i, o]| (i + 1) * o * 4).sum();
     if bytes.len() != expected {
         return Err(invalid(
@@ -388,6 +414,7 @@ pub(crate) mod tests {
                 critic_layers: vec![],
                 created_by: "test".into(),
                 training: serde_json::json!({}),
+                files: Default::default(),
             },
             actor: ActorNet { layers: vec![layer(N_FEATURES, 4, 0.01), layer(4, 1, 0.1)] },
         }

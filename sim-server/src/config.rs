@@ -245,7 +245,10 @@ impl SimConfig {
     pub fn from_toml(path: &std::path::Path, text: &str) -> Result<Self> {
         let config: Self =
             toml::from_str(text).map_err(|e| SimError::InvalidConfig(format!("{}: {e}", path.display())))?;
-        config.validate()?;
+        config.validate().map_err(|e| match e {
+            SimError::InvalidConfig(m) => SimError::InvalidConfig(format!("{}: {m}", path.display())),
+            e => e,
+        })?;
         Ok(config)
     }
 

@@ -61,6 +61,11 @@ pub struct PatientFile {
     pub action_max_u_per_min: f64,
     /// Mean of the action column, U/min.
     pub mean_action_u_per_min: f64,
+    /// Length and digest of the file, when it was written whole (`sim-server generate`):
+    /// the sidecar then commits the folder (`crate::commit`), so rows are never read under
+    /// another run's sidecar. Absent for a recorder's files, which grow as it runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<crate::commit::FileDigest>,
 }
 
 /// The sidecar: everything needed to interpret and reproduce the dataset.
@@ -150,9 +155,30 @@ impl Sidecar {
 
 /// Writes `bytes` to `path` via a temporary file and a rename.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_rename(path, bytes, false)
+}
+
+/// [`write_atomically`] for a person's records (labels, imported history): readable and
+/// writable by the owner only (mode 0600 on Unix), whatever the umask and the old file's mode.
+pub fn write_private_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_rename(path, bytes, true)
+}
+
+fn write_via_rename(path: &Path, bytes: &[u8], private: bool) -> Result<()> {
     let tmp = partial_path(path);
     let err = |source| SimError::Write { path: path.to_path_buf(), source };
-    let mut file = std::fs::File::create(&tmp).map_err(err)?;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    if private {
+        // a stale temporary file keeps its mode when reopened: start from a new one
+        match std::fs::remove_file(&tmp) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(err(e)),
+            _ => {}
+        }
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    }
+    let mut file = options.open(&tmp).map_err(err)?;
     std::io::Write::write_all(&mut file, bytes).map_err(err)?;
     file.sync_all().map_err(err)?; // the bytes are on disk before the name points at them
     drop(file);
@@ -227,6 +253,8 @@ pub struct CsvTransitionWriter {
     pub terminated_episodes: u32,
     /// Sum of the action column, U/min.
     pub action_sum: f64,
+    /// Digest of the bytes written, for a staged file.
+    hasher: Option<crate::commit::Hasher>,
 }
 
 impl CsvTransitionWriter {
@@ -262,6 +290,7 @@ impl CsvTransitionWriter {
             episodes: 0,
             terminated_episodes: 0,
             action_sum: 0.0,
+            hasher: staged.then(crate::commit::Hasher::default),
         };
         let header: Vec<String> = columns().into_iter().map(|c| c.name).collect();
         w.write_line(&(header.join(",") + "\n"))?;
@@ -277,6 +306,9 @@ impl CsvTransitionWriter {
     }
 
     fn write_line(&mut self, text: &str) -> Result<()> {
+        if let Some(h) = &mut self.hasher {
+            h.update(text.as_bytes());
+        }
         self.out.write_all(text.as_bytes()).map_err(|source| SimError::Write { path: self.target(), source })
     }
 
@@ -285,14 +317,17 @@ impl CsvTransitionWriter {
         self.out.flush().map_err(|source| SimError::Write { path: self.target(), source })
     }
 
-    /// Flushes and gives the file its final name.
-    pub fn finish(mut self) -> Result<()> {
+    /// Flushes; a file written under its final name is done, a staged one is renamed to
+    /// its commit stage (`NAME.next`, `crate::commit`) and its digest returned: the caller
+    /// records it in the sidecar, writes the sidecar, then calls `crate::commit::finish`.
+    pub fn finish(mut self) -> Result<Option<crate::commit::FileDigest>> {
         self.flush()?;
+        let err = |source| SimError::Write { path: self.path.clone(), source };
         if self.staged {
-            std::fs::rename(self.target(), &self.path)
-                .map_err(|source| SimError::Write { path: self.path.clone(), source })?;
+            self.out.get_ref().sync_all().map_err(err)?;
+            std::fs::rename(self.target(), crate::commit::staged_path(&self.path)).map_err(err)?;
         }
-        Ok(())
+        Ok(self.hasher.map(|h| h.digest()))
     }
 
     /// The sidecar entry of this file.
@@ -313,6 +348,7 @@ impl CsvTransitionWriter {
             basal_u_per_min: patient.basal_u_per_min(),
             action_max_u_per_min,
             mean_action_u_per_min: if self.rows == 0 { 0.0 } else { self.action_sum / self.rows as f64 },
+            digest: None,
         }
     }
 }

@@ -55,10 +55,15 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
         })
         .collect::<Result<Vec<_>>>()?;
     cohort.run(request.samples, &mut controllers, &mut writers, progress)?;
+    // the CSVs are staged, the sidecar (with their digests) commits them, then they are
+    // renamed into place: a kill at any moment leaves the old dataset or the new one
     let mut files = Vec::new();
+    let mut staged = Vec::new();
     for (slot, writer) in cohort.slots().iter().zip(writers) {
-        files.push(writer.patient_file(slot.params(), slot.copy(), slot.action_max_u_per_min()));
-        writer.finish()?;
+        let mut file = writer.patient_file(slot.params(), slot.copy(), slot.action_max_u_per_min());
+        file.digest = writer.finish()?;
+        staged.push(request.out_dir.join(&file.file));
+        files.push(file);
     }
     let sidecar = Sidecar::for_run(
         format!("sim-server {} generate", env!("CARGO_PKG_VERSION")),
@@ -70,6 +75,7 @@ pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn
         &request.config,
     );
     sidecar.write(&request.out_dir)?;
+    crate::commit::finish(&staged)?;
     Ok(sidecar)
 }
 

@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod bolus;
 pub mod cohort;
+pub mod commit;
 pub mod compression;
 pub mod config;
 pub mod controller;

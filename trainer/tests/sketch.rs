@@ -10,7 +10,7 @@
 //! `PAINT_BROWSER_TESTS=require` (set by `.ci/run`), where it fails.
 
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -27,7 +27,11 @@ fn trainer() -> Command {
 /// A running `trainer sketch`, killed on drop.
 struct Sketch {
     child: Child,
+    /// The address it printed, with its token.
     url: String,
+    /// `http://127.0.0.1:PORT/`.
+    base: String,
+    token: String,
 }
 
 impl Sketch {
@@ -46,23 +50,50 @@ impl Sketch {
             .find(|w| w.starts_with("http://"))
             .unwrap_or_else(|| panic!("no address in {line:?}"))
             .to_owned();
-        Sketch { child, url }
+        let (base, token) = url.split_once("?token=").unwrap_or_else(|| panic!("no token in {url}"));
+        let (base, token) = (base.to_owned(), token.to_owned());
+        Sketch { child, url, base, token }
     }
 
     fn get(&self, path: &str) -> Value {
-        let text = ureq::get(&format!("{}{path}", self.url)).call().expect("get").into_string().expect("body");
+        let text = ureq::get(&format!("{}{path}", self.base))
+            .set("X-Paint-Token", &self.token)
+            .call()
+            .expect("get")
+            .into_string()
+            .expect("body");
         serde_json::from_str(&text).expect("json")
     }
 
     /// POSTs a label change; returns the status and the body.
     fn post(&self, body: &str) -> (u16, Value) {
-        let r = ureq::post(&format!("{}api/labels", self.url)).send_string(body);
+        let r = ureq::post(&format!("{}api/labels", self.base))
+            .set("X-Paint-Token", &self.token)
+            .set("Content-Type", "application/json")
+            .send_string(body);
         let response = match r {
             Ok(r) => r,
             Err(ureq::Error::Status(_, r)) => r,
             Err(e) => panic!("post: {e}"),
         };
         (response.status(), serde_json::from_str(&response.into_string().expect("body")).expect("json"))
+    }
+
+    /// Sends `head` (request line and headers, without the blank line) and `body` as they
+    /// are, with a Content-Length; returns the status and the body.
+    fn raw(&self, head: &str, body: &str) -> (u16, String) {
+        let addr = self.base.trim_start_matches("http://").trim_end_matches('/');
+        let mut stream = std::net::TcpStream::connect(addr).expect("connect");
+        let request = format!("{head}\r\nContent-Length: {}\r\n\r\n{body}", body.len());
+        stream.write_all(request.as_bytes()).expect("send");
+        let mut answer = String::new();
+        stream.read_to_string(&mut answer).expect("answer");
+        let status = answer.split(' ').nth(1).and_then(|s| s.parse().ok()).unwrap_or_else(|| panic!("{answer}"));
+        (status, answer.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default())
+    }
+
+    fn host(&self) -> String {
+        self.base.trim_start_matches("http://").trim_end_matches('/').to_owned()
     }
 }
 
@@ -101,6 +132,7 @@ fn label_api_checks_every_change_and_saves_at_once() {
     let labels = dir.path().join("labels.csv");
     let s = Sketch::start(&["--data", data.to_str().expect("utf-8"), "--labels", labels.to_str().expect("utf-8")]);
     assert!(s.url.starts_with("http://127.0.0.1:"), "loopback by default: {}", s.url);
+    assert_eq!(s.token.len(), 64, "256 bits: {}", s.url);
     let page = ureq::get(&s.url).call().expect("page").into_string().expect("html");
     assert!(page.contains("reward sketch") && page.contains("/sketch.js"));
     let series = s.get("api/series");
@@ -132,6 +164,110 @@ fn label_api_checks_every_change_and_saves_at_once() {
     // the labels come back on restart
     let s = Sketch::start(&["--data", data.to_str().expect("utf-8"), "--labels", labels.to_str().expect("utf-8")]);
     assert_eq!(s.get("api/labels")["values"], json!([[10, 0.5], [13, 1.0]]));
+}
+
+/// The refusals of issue 15, over real HTTP: each is answered 403/415 and leaves the labels
+/// file as it was.
+#[test]
+fn cross_site_rebinding_and_tokenless_requests_change_nothing() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let data = small_dataset(dir.path(), 300);
+    let labels = dir.path().join("labels.csv");
+    let s = Sketch::start(&["--data", data.to_str().expect("utf-8"), "--labels", labels.to_str().expect("utf-8")]);
+    assert_eq!(s.post(r#"{"start": 0, "values": [0.5]}"#).0, 200);
+    let before = std::fs::read(&labels).expect("labels");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&labels).expect("meta").permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "labels are the owner's only");
+    }
+    let (host, token) = (s.host(), s.token.clone());
+    let change = r#"{"start": 0, "values": [-1, -1, -1]}"#;
+    let post = |headers: &str| format!("POST /api/labels HTTP/1.1\r\n{headers}");
+    let ok = format!("Host: {host}\r\nX-Paint-Token: {token}\r\nContent-Type: application/json");
+    for (what, head, status) in [
+        (
+            "cross-site, text/plain (the issue's attack)",
+            post(&format!(
+                "Host: {host}\r\nOrigin: http://evil.example\r\nContent-Type: text/plain\r\nX-Paint-Token: {token}"
+            )),
+            403,
+        ),
+        ("cross-site with the token", post(&format!("{ok}\r\nOrigin: http://evil.example")), 403),
+        (
+            "DNS rebinding: another Host",
+            post(&format!(
+                "Host: evil.example:{}\r\nX-Paint-Token: {token}\r\nContent-Type: application/json",
+                host.rsplit(':').next().expect("port")
+            )),
+            403,
+        ),
+        ("no token", post(&format!("Host: {host}\r\nContent-Type: application/json")), 403),
+        (
+            "a wrong token",
+            post(&format!("Host: {host}\r\nX-Paint-Token: {}\r\nContent-Type: application/json", "0".repeat(64))),
+            403,
+        ),
+        (
+            "the token in the query only",
+            format!("POST /api/labels?token={token} HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json"),
+            403,
+        ),
+        ("text/plain", post(&format!("Host: {host}\r\nX-Paint-Token: {token}\r\nContent-Type: text/plain")), 415),
+        ("no content type", post(&format!("Host: {host}\r\nX-Paint-Token: {token}")), 415),
+    ] {
+        let (got, body) = s.raw(&head, change);
+        assert_eq!(got, status, "{what}: {body}");
+        assert!(body.contains("error"), "{what}: {body}");
+        assert_eq!(std::fs::read(&labels).expect("labels"), before, "{what} changed the labels file");
+    }
+    // reading: the history needs the token and the right Host; the page does not hold data
+    assert_eq!(s.raw(&format!("GET /api/series HTTP/1.1\r\nHost: {host}"), "").0, 403);
+    assert_eq!(s.raw(&format!("GET /api/labels HTTP/1.1\r\nHost: evil.example\r\nX-Paint-Token: {token}"), "").0, 403);
+    assert_eq!(s.raw("GET / HTTP/1.1\r\nHost: evil.example:1", "").0, 403);
+    assert_eq!(s.raw(&format!("GET / HTTP/1.1\r\nHost: {host}"), "").0, 200);
+    assert_eq!(
+        s.raw(
+            &format!(
+                "GET /api/labels HTTP/1.1\r\nHost: localhost:{}\r\nX-Paint-Token: {token}",
+                host.rsplit(':').next().expect("port")
+            ),
+            ""
+        )
+        .0,
+        200
+    );
+    // the same change, sent as the page sends it, is accepted
+    assert_eq!(s.raw(&post(&ok), change).0, 200);
+    assert_ne!(std::fs::read(&labels).expect("labels"), before);
+}
+
+/// A client that opens a connection and stalls holds only that connection: the page's
+/// requests are answered meanwhile.
+#[test]
+fn a_stalled_client_does_not_block_the_page() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let data = small_dataset(dir.path(), 300);
+    let labels = dir.path().join("labels.csv");
+    let s = Sketch::start(&["--data", data.to_str().expect("utf-8"), "--labels", labels.to_str().expect("utf-8")]);
+    let addr = s.host();
+    let mut stalled: Vec<std::net::TcpStream> = (0..4)
+        .map(|i| {
+            let mut c = std::net::TcpStream::connect(&addr).expect("connect");
+            // half a head, or a head announcing a body that never comes
+            let part = if i % 2 == 0 {
+                "POST /api/labels HTTP/1.1\r\nHo".to_owned()
+            } else {
+                format!("POST /api/labels HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 100\r\n\r\n{{\"start\"")
+            };
+            c.write_all(part.as_bytes()).expect("send");
+            c
+        })
+        .collect();
+    assert_eq!(s.post(r#"{"start": 3, "values": [0.25]}"#).0, 200);
+    assert_eq!(s.get("api/labels")["labelled"], 1);
+    stalled.clear();
 }
 
 #[test]

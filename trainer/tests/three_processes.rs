@@ -136,6 +136,11 @@ fn recorded_dataset_equals_the_in_process_one_byte_for_byte() {
         let mut v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).expect("sidecar")).expect("json");
         v.as_object_mut().expect("object").remove("generator");
+        // generate commits its whole-written files with digests; a recorder's files grow
+        // as it runs and carry none (sim_server::commit)
+        for p in v["patients"].as_array_mut().expect("patients") {
+            p.as_object_mut().expect("entry").remove("digest");
+        }
         v
     };
     assert_eq!(sidecar(&out), sidecar(&reference));

@@ -8,7 +8,7 @@ use crate::cli::args::SketchArgs;
 
 pub fn sketch(a: SketchArgs) -> Result<()> {
     use std::io::Write;
-    use trainer::sketch::{bind, serve, write_demo, LabelStore, Series};
+    use trainer::sketch::{bind, serve, write_demo, Access, LabelStore, Series};
     let (series, default_labels) = match (&a.data, &a.nightscout) {
         (Some(dir), _) => (Series::from_dataset(dir, a.patient.as_deref())?, PathBuf::from("sketch-labels.csv")),
         (None, Some(entries)) => {
@@ -38,9 +38,10 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
     let labels_path = a.labels.unwrap_or(default_labels);
     let mut store = LabelStore::open(&labels_path, &series)?;
     let listener = bind(a.bind, a.port)?;
-    let addr = listener.local_addr()?;
+    let access = Access::new(listener.local_addr()?)?;
     println!(
-        "sketch: open http://{addr}/ to label {}; {} labels so far, saved to {} as you draw (Ctrl+C stops)",
+        "sketch: open {} to label {}; {} labels so far, saved to {} as you draw (Ctrl+C stops)",
+        access.url(),
         series.source,
         store.count(),
         labels_path.display()
@@ -51,9 +52,9 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
     std::io::stdout().flush()?;
     if !a.bind.is_loopback() {
         eprintln!(
-            "sketch: warning: listening on {} — anyone who can reach this machine can read and change these records",
+            "sketch: warning: listening on {} over plain HTTP: the token in the address and every record travel in clear text, so anyone on the network path can read them and, with the token, change the labels; keep --bind on loopback and reach it through an SSH tunnel instead",
             a.bind
         );
     }
-    serve(listener, &series, &mut store)
+    serve(listener, &access, &series, &mut store)
 }

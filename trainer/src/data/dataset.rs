@@ -32,10 +32,12 @@ pub enum DatasetError {
         version: u32,
     },
     /// The sidecar's columns are another state layout.
-    #[error("{path}: the columns differ from this build's state layout; regenerate the dataset")]
+    #[error("{path}: {problem}; the columns differ from this build's state layout; regenerate the dataset")]
     Columns {
         /// The sidecar.
         path: PathBuf,
+        /// Which column is missing, repeated or unknown.
+        problem: String,
     },
     /// The patient is not in the dataset.
     #[error("{dir} holds no data for patient '{patient}'; it has: {available}")]
@@ -57,11 +59,21 @@ pub enum DatasetError {
         /// The CSV error.
         source: csv::Error,
     },
+    /// The file is not the one its sidecar describes (or cannot be read).
+    #[error("{path}: {problem}")]
+    Committed {
+        /// The file.
+        path: PathBuf,
+        /// What does not match.
+        problem: String,
+    },
     /// The header is not the sidecar's columns.
-    #[error("{path}: the header does not match the sidecar's columns")]
+    #[error("{path}, line 1: {problem}; the header must name each of the sidecar's columns once (in any order)")]
     Header {
         /// The file.
         path: PathBuf,
+        /// Which column is missing, repeated or unknown.
+        problem: String,
     },
     /// A cell that is not a finite number.
     #[error("{path}, line {line}: {problem}")]
@@ -180,12 +192,31 @@ pub fn load_sidecar(dir: &Path) -> Result<Sidecar> {
     if sidecar.format != "paint-rs transitions" || sidecar.format_version != FORMAT_VERSION {
         return Err(DatasetError::Format { path, format: sidecar.format, version: sidecar.format_version });
     }
-    let expected: Vec<String> = columns().into_iter().map(|c| c.name).collect();
-    let found: Vec<String> = sidecar.columns.iter().map(|c| c.name.clone()).collect();
-    if expected != found {
-        return Err(DatasetError::Columns { path });
+    let found: Vec<&str> = sidecar.columns.iter().map(|c| c.name.as_str()).collect();
+    if let Err(problem) = column_positions(&found) {
+        return Err(DatasetError::Columns { path, problem });
     }
     Ok(sidecar)
+}
+
+/// Where each of this build's columns ([`columns`]) sits in `names` (a header or the
+/// sidecar's list), in any order; a missing, repeated or unknown column is named.
+fn column_positions(names: &[&str]) -> std::result::Result<Vec<usize>, String> {
+    let expected = columns();
+    let mut at = vec![usize::MAX; expected.len()];
+    for (i, name) in names.iter().enumerate() {
+        let k = expected.iter().position(|c| c.name == *name).ok_or_else(|| {
+            format!("column '{}' is not one this build reads", name.chars().take(60).collect::<String>())
+        })?;
+        if at[k] != usize::MAX {
+            return Err(format!("column '{name}' appears twice"));
+        }
+        at[k] = i;
+    }
+    match at.iter().position(|&i| i == usize::MAX) {
+        Some(k) => Err(format!("column '{}' is missing", expected[k].name)),
+        None => Ok(at),
+    }
 }
 
 /// Loads `patient`'s transitions from dataset folder `dir`.
@@ -207,55 +238,131 @@ fn read_patient<'s>(
     })?;
     let file = dir.join(&entry.file);
     let csv_error = |what, source| DatasetError::Csv { what, path: file.clone(), source };
-    let mut rdr = csv::Reader::from_path(&file).map_err(|e| csv_error("opening", e))?;
+    // a whole-written file is the one its sidecar committed (or its staged next version)
+    let bytes = sim_server::commit::read_verified(&file, entry.digest.as_ref()).map_err(|problem| {
+        let problem = if file.is_file() {
+            problem
+        } else {
+            format!("listed for {} in {}, {problem}", entry.patient, dir.join(SIDECAR).display())
+        };
+        DatasetError::Committed { path: file.clone(), problem }
+    })?;
+    let mut rdr = csv::Reader::from_reader(bytes.as_slice());
     let headers = rdr.headers().map_err(|e| csv_error("reading the header of", e))?.clone();
-    let expected = columns();
-    if headers.len() != expected.len() || headers.iter().zip(&expected).any(|(h, c)| h != c.name) {
-        return Err(DatasetError::Header { path: file });
-    }
+    let names: Vec<&str> = headers.iter().collect();
+    let at = column_positions(&names).map_err(|problem| DatasetError::Header { path: file.clone(), problem })?;
+    let col = |name: &str| at[columns().iter().position(|c| c.name == name).expect("a column of this build")];
+    let features = sim_server::features::feature_names();
+    let state_at: Vec<usize> = features.iter().map(|f| col(&format!("s_{f}"))).collect();
+    let next_at: Vec<usize> = features.iter().map(|f| col(&format!("next_{f}"))).collect();
+    let [patient_at, episode_at, step_at, action_at, reward_at, terminated_at, truncated_at, cgm_at, carbs_at, bolus_at] =
+        [
+            "patient",
+            "episode",
+            "step",
+            "action_u_per_min",
+            "reward",
+            "terminated",
+            "truncated",
+            "cgm_mg_dl",
+            "carbs_g",
+            "bolus_u",
+        ]
+        .map(col);
     let mut t = Transitions { patient: wanted, file: file.clone(), ..Default::default() };
-    let state_at = 3;
-    let action_at = state_at + N_FEATURES;
-    let next_at = action_at + 2;
-    let flags_at = next_at + N_FEATURES;
+    let mut ended = true; // whether the previous row ended its episode
+    let mut terminated_episodes = 0u32;
     for (row, record) in rdr.records().take(entry.rows as usize).enumerate() {
         let record = record.map_err(|e| csv_error("reading", e))?;
         let line = record.position().map_or(row as u64 + 2, |p| p.line());
+        let cell = |problem: String| DatasetError::Cell { path: file.clone(), line, problem };
+        let name_of = |i: usize| names[i];
         let num = |i: usize| -> Result<f64> {
             let text = &record[i];
-            let cell = |problem: String| DatasetError::Cell { path: file.clone(), line, problem };
-            let v: f64 = text
-                .parse()
-                .map_err(|e| cell(format!("'{text}' in column {} is not a number: {e}", expected[i].name)))?;
+            let v: f64 =
+                text.parse().map_err(|e| cell(format!("'{text}' in column {} is not a number: {e}", name_of(i))))?;
             if !v.is_finite() {
                 return Err(cell(format!(
                     "column {} is {text}; the dataset must hold finite numbers (regenerate it)",
-                    expected[i].name
+                    name_of(i)
                 )));
             }
             Ok(v)
         };
-        let features = |start: usize| -> Result<[f32; N_FEATURES]> {
+        let count = |i: usize| -> Result<u32> {
+            let text = &record[i];
+            text.parse().map_err(|_| cell(format!("'{text}' in column {} is not a whole number ≥ 0", name_of(i))))
+        };
+        let flag = |i: usize| -> Result<bool> {
+            match &record[i] {
+                "0" => Ok(false),
+                "1" => Ok(true),
+                text => Err(cell(format!("'{text}' in column {} is not 0 or 1", name_of(i)))),
+            }
+        };
+        let features = |at: &[usize]| -> Result<[f32; N_FEATURES]> {
             let mut f = [0.0f32; N_FEATURES];
-            for (k, v) in f.iter_mut().enumerate() {
-                *v = num(start + k)? as f32;
+            for (v, &i) in f.iter_mut().zip(at) {
+                *v = num(i)? as f32;
             }
             Ok(f)
         };
-        t.episode.push(num(1)? as u32);
-        t.step.push(num(2)? as u32);
-        t.state.push(features(state_at)?);
-        t.action.push(num(action_at)? as f32);
-        t.reward.push(num(action_at + 1)? as f32);
-        t.next_state.push(features(next_at)?);
-        t.terminated.push(num(flags_at)? != 0.0);
-        t.truncated.push(num(flags_at + 1)? != 0.0);
-        t.cgm_mg_dl.push(num(flags_at + 3)? as f32);
-        t.carbs_g.push(num(flags_at + 4)? as f32);
-        t.bolus_u.push(num(flags_at + 6)? as f32);
+        if record[patient_at] != t.patient {
+            return Err(cell(format!(
+                "the row is patient '{}', but the sidecar lists this file as {}'s",
+                &record[patient_at], t.patient
+            )));
+        }
+        let (episode, step) = (count(episode_at)?, count(step_at)?);
+        let expected = match (t.episode.last(), t.step.last()) {
+            (None, _) | (_, None) => (0, 0),
+            (Some(&e), Some(_)) if ended => (e + 1, 0),
+            (Some(&e), Some(&s)) => (e, s + 1),
+        };
+        if (episode, step) != expected {
+            let why = if ended && !t.is_empty() { "the previous row ended its episode" } else { "rows are in order" };
+            return Err(cell(format!(
+                "episode {episode} step {step}, but episode {} step {} comes next ({why}); rows missing, repeated or out of order",
+                expected.0, expected.1
+            )));
+        }
+        let action = num(action_at)?;
+        if !(0.0..=entry.action_max_u_per_min * (1.0 + 1e-6)).contains(&action) {
+            return Err(cell(format!(
+                "action_u_per_min {action} is outside the dataset's action range [0, {}] (its sidecar)",
+                entry.action_max_u_per_min
+            )));
+        }
+        let (terminated, truncated) = (flag(terminated_at)?, flag(truncated_at)?);
+        ended = terminated || truncated;
+        terminated_episodes += u32::from(terminated);
+        t.episode.push(episode);
+        t.step.push(step);
+        t.state.push(features(&state_at)?);
+        t.action.push(action as f32);
+        t.reward.push(num(reward_at)? as f32);
+        t.next_state.push(features(&next_at)?);
+        t.terminated.push(terminated);
+        t.truncated.push(truncated);
+        t.cgm_mg_dl.push(num(cgm_at)? as f32);
+        t.carbs_g.push(num(carbs_at)? as f32);
+        t.bolus_u.push(num(bolus_at)? as f32);
     }
     if (t.len() as u64) < entry.rows {
         return Err(DatasetError::Truncated { path: file, promised: entry.rows, found: t.len() });
+    }
+    let episodes = t.episode.last().map_or(0, |e| e + 1);
+    if !t.is_empty() && (episodes, terminated_episodes) != (entry.episodes, entry.terminated_episodes) {
+        return Err(DatasetError::Cell {
+            path: file,
+            line: t.len() as u64 + 1,
+            problem: format!(
+                "the file's {} rows hold {episodes} episodes, {terminated_episodes} of them terminated, but the sidecar says {} and {}; the file or its sidecar was changed",
+                t.len(),
+                entry.episodes,
+                entry.terminated_episodes
+            ),
+        });
     }
     Ok((entry, t))
 }

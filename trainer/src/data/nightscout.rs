@@ -114,7 +114,9 @@ pub fn import(entries: &Path, treatments: Option<&Path>, units: Units) -> anyhow
     };
     let (readings, mut report) = parse_entries(&text, &entries.display().to_string(), units)?;
     report.duplicate_treatments = duplicates;
-    resample(&readings, &tr, &mut report).map(|(start_ms, grid)| Import { start_ms, report, ..grid })
+    resample(&readings, &tr, &mut report)
+        .map(|(start_ms, grid)| Import { start_ms, report, ..grid })
+        .with_context(|| format!("importing {}", entries.display()))
 }
 
 fn records<'a>(root: &'a Value, source: &str) -> anyhow::Result<&'a Vec<Value>> {

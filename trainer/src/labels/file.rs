@@ -7,7 +7,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use sim_server::dataset::write_atomically;
+use sim_server::dataset::write_private_atomically;
 
 use crate::data::Transitions;
 
@@ -109,7 +109,8 @@ pub fn write_labels(path: &Path, with_time: bool, rows: &[LabelRow]) -> Result<(
         let time = l.time.as_ref().filter(|_| with_time).map(|t| format!("{t},")).unwrap_or_default();
         text.push_str(&format!("{},{},{},{time}{}\n", l.patient, l.episode, l.step, l.reward));
     }
-    write_atomically(path, text.as_bytes()).map_err(|source| LabelsError::Write { path: path.to_path_buf(), source })
+    write_private_atomically(path, text.as_bytes())
+        .map_err(|source| LabelsError::Write { path: path.to_path_buf(), source })
 }
 
 /// Reads a labels file (with or without its `time` column); `allow_outside_unit` accepts

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::bail;
 use controller::checkpoint::{
-    read_layers, write_layers, ActionRange, ActorNet, Checkpoint, CheckpointMeta, Dense, CRITIC_FILE, FORMAT,
+    layer_bytes, read_layers_verified, ActionRange, ActorNet, Checkpoint, CheckpointMeta, Dense, CRITIC_FILE, FORMAT,
     FORMAT_VERSION, STATE_LAYOUT,
 };
 use sim_server::controller::N_FEATURES;
@@ -47,12 +47,13 @@ pub fn save_policy(out: &Path, agent: &dyn Learner, record: PolicyRecord<'_>) ->
         action: record.action,
         actor_layers: Vec::new(),
         critic_layers: nets.q1.iter().map(|d| [d.inputs, d.outputs]).collect(),
+        files: Default::default(),
         created_by: format!("trainer {}", env!("CARGO_PKG_VERSION")),
         training: record.training,
     };
     let critics: Vec<Dense> = nets.q1.iter().chain(&nets.q2).cloned().collect();
-    Checkpoint { meta, actor: ActorNet { layers: nets.actor } }.save(out)?;
-    Ok(write_layers(&out.join(CRITIC_FILE), &critics)?)
+    let critics = layer_bytes(&critics);
+    Ok(Checkpoint { meta, actor: ActorNet { layers: nets.actor } }.save_with(out, &[(CRITIC_FILE, &critics)])?)
 }
 
 /// Loads a checkpoint with its critics (to resume training).
@@ -63,7 +64,7 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
         bail!("{}: the checkpoint holds no critics (critic_layers is empty); it cannot be tuned", dir.display());
     }
     let both: Vec<[usize; 2]> = shapes.iter().chain(shapes).copied().collect();
-    let mut dense = read_layers(&dir.join(CRITIC_FILE), &both)?;
+    let mut dense = read_layers_verified(&dir.join(CRITIC_FILE), &both, checkpoint.meta.files.get(CRITIC_FILE))?;
     let q2 = dense.split_off(shapes.len());
     let nets = Networks { actor: checkpoint.actor.layers.clone(), q1: dense, q2 };
     Ok((checkpoint, nets))

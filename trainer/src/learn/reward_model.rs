@@ -15,7 +15,7 @@ use anyhow::{bail, Context};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
-use controller::checkpoint::{read_layers, write_layers, ActionRange, StateNormalization};
+use controller::checkpoint::{layer_bytes, read_layers_verified, ActionRange, StateNormalization};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -115,6 +115,10 @@ pub struct RewardModelMeta {
     pub training: RewardTraining,
     /// Where the labels came from.
     pub labels: String,
+    /// Length and digest of the weights file: this file commits the folder
+    /// (`sim_server::commit`). Empty in folders written before digests were recorded.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub files: std::collections::BTreeMap<String, sim_server::commit::FileDigest>,
 }
 
 /// A trained reward model.
@@ -257,6 +261,7 @@ impl RewardModel {
                 wall_s: start.elapsed().as_secs_f64(),
             },
             labels: labels_source.to_string(),
+            files: Default::default(),
         };
         Ok(Self { meta, net, dev })
     }
@@ -282,9 +287,12 @@ impl RewardModel {
 
     /// Writes the folder.
     pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        write_layers(&dir.join(WEIGHTS_FILE), &self.net.to_dense())?;
-        sim_server::dataset::write_atomically(&dir.join(META_FILE), &serde_json::to_vec_pretty(&self.meta)?)?;
+        let weights = layer_bytes(&self.net.to_dense());
+        let mut meta = self.meta.clone();
+        sim_server::commit::save_folder(dir, &[(WEIGHTS_FILE, &weights)], META_FILE, |digests| {
+            meta.files = digests;
+            serde_json::to_vec_pretty(&meta).map_err(|e| e.to_string())
+        })?;
         Ok(())
     }
 
@@ -306,7 +314,7 @@ impl RewardModel {
                 path.display()
             );
         }
-        let dense = read_layers(&dir.join(WEIGHTS_FILE), &meta.layers)?;
+        let dense = read_layers_verified(&dir.join(WEIGHTS_FILE), &meta.layers, meta.files.get(WEIGHTS_FILE))?;
         let (dev, _) = devices();
         let net = Mlp::from_dense(&dense, &dev);
         Ok(Self { meta, net, dev })

@@ -6,6 +6,7 @@
 //! after each one (`store`), so a closed tab or a killed server loses at most the stroke in
 //! flight. The labels file is the one `trainer label` writes and `train-reward` reads.
 
+pub mod http;
 pub mod series;
 pub mod server;
 pub mod store;
@@ -15,7 +16,7 @@ use std::path::Path;
 use crate::data::demonstrator::generate_demonstrator_data;
 
 pub use series::Series;
-pub use server::{bind, serve};
+pub use server::{bind, serve, Access};
 pub use store::LabelStore;
 
 /// The demo: three weeks of the PID demonstrator on this patient.

@@ -17,6 +17,18 @@ const S = {
 };
 
 const $ = (id) => document.getElementById(id);
+
+// The server answers /api/* only with the token it printed in the page's address.
+const TOKEN = new URLSearchParams(location.search).get("token") || "";
+function api(path, init = {}) {
+  return fetch(path, { ...init, headers: { ...(init.headers || {}), "X-Paint-Token": TOKEN } });
+}
+async function getJson(path) {
+  const r = await api(path);
+  const body = await r.json().catch(() => ({}));
+  if (!r.ok) throw new Error(body.error || ("HTTP " + r.status));
+  return body;
+}
 const canvases = ["cgm", "insulin", "reward", "overview"].map($);
 
 // ---------- geometry ----------
@@ -311,12 +323,16 @@ async function pump() {
   if (S.sending || S.queue.length === 0) { status(); return; }
   S.sending = true; status();
   try {
-    const r = await fetch("/api/labels", { method: "POST", headers: { "Content-Type": "application/json" }, body: S.queue[0] });
+    const r = await api("/api/labels", { method: "POST", headers: { "Content-Type": "application/json" }, body: S.queue[0] });
     const body = await r.json().catch(() => ({}));
     if (r.ok) {
       S.queue.shift(); S.failed = null; S.saved += 1;
     } else if (r.status === 400) {
       S.queue.shift(); S.failed = "refused: " + (body.error || r.status);
+    } else if (r.status === 403) {
+      // a restarted server has a new token: retrying cannot succeed; the changes stay queued
+      S.failed = "not saved (" + S.queue.length + " changes kept in this tab): " + (body.error || "HTTP 403");
+      S.sending = false; status(); return;
     } else {
       S.failed = "not saved: " + (body.error || ("HTTP " + r.status)) + " (retrying)";
     }
@@ -443,7 +459,9 @@ function events() {
   // a stroke in progress when the tab closes is finished and sent
   window.addEventListener("pagehide", () => {
     finishStroke();
-    for (const body of S.queue) navigator.sendBeacon("/api/labels", new Blob([body], { type: "application/json" }));
+    for (const body of S.queue) {
+      api("/api/labels", { method: "POST", keepalive: true, headers: { "Content-Type": "application/json" }, body }).catch(() => {});
+    }
     S.queue = [];
   });
 }
@@ -451,7 +469,8 @@ function events() {
 async function main() {
   const started = performance.now();
   try {
-    const [d, l] = await Promise.all([fetch("/api/series").then((r) => r.json()), fetch("/api/labels").then((r) => r.json())]);
+    if (!TOKEN) throw new Error("this address has no token: open the one trainer sketch printed (it ends in ?token=…)");
+    const [d, l] = await Promise.all([getJson("/api/series"), getJson("/api/labels")]);
     S.data = d; S.n = d.minute.length;
     S.labels = new Float32Array(S.n).fill(NaN);
     for (const [i, v] of l.values) S.labels[i] = v;

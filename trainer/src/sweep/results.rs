@@ -28,21 +28,59 @@ pub struct ResultRow {
     pub wall_s: [f64; 3],
 }
 
-/// Appends one line to `path` with a single write under an exclusive lock.
+/// Appends one line to `path` with a single write under an exclusive lock. A torn last line
+/// left by a writer killed mid-append is cut off first (and said), so it never joins the
+/// new line; its row was never acknowledged, and its trial runs again.
 pub fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
+    use std::io::{Read as _, Seek as _, SeekFrom};
     let mut f = OpenOptions::new()
         .create(true)
+        .read(true)
         .append(true)
         .open(path)
         .with_context(|| format!("opening {}", path.display()))?;
     f.lock().with_context(|| format!("locking {}", path.display()))?;
+    let len = f.metadata().with_context(|| format!("reading {}", path.display()))?.len();
+    if len > 0 {
+        let torn = (|| -> std::io::Result<Option<u64>> {
+            let mut last = [0u8; 1];
+            f.seek(SeekFrom::Start(len - 1))?;
+            f.read_exact(&mut last)?;
+            if last[0] == b'\n' {
+                return Ok(None);
+            }
+            // the start of the torn line: after the last newline before it
+            let mut start = len;
+            let mut chunk = vec![0u8; 64 << 10];
+            while start > 0 {
+                let from = start.saturating_sub(chunk.len() as u64);
+                let n = (start - from) as usize;
+                f.seek(SeekFrom::Start(from))?;
+                f.read_exact(&mut chunk[..n])?;
+                if let Some(i) = chunk[..n].iter().rposition(|&b| b == b'\n') {
+                    return Ok(Some(from + i as u64 + 1));
+                }
+                start = from;
+            }
+            Ok(Some(0))
+        })()
+        .with_context(|| format!("reading the end of {}", path.display()))?;
+        if let Some(keep) = torn {
+            f.set_len(keep).with_context(|| format!("cutting the torn last line of {}", path.display()))?;
+            eprintln!(
+                "{}: removed a torn last line ({} bytes) left by a writer that was stopped mid-append",
+                path.display(),
+                len - keep
+            );
+        }
+    }
     f.write_all(format!("{line}\n").as_bytes()).with_context(|| format!("appending to {}", path.display()))?;
     f.sync_data().with_context(|| format!("syncing {}", path.display()))?;
     Ok(())
 }
 
-/// Reads every complete row of a results file (a torn last line from a killed writer is
-/// skipped).
+/// Reads every complete row of a results file; a torn last line from a killed writer is
+/// skipped with a message (the next append removes it).
 pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
@@ -54,8 +92,16 @@ pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
     for (i, line) in text.lines().enumerate() {
         match serde_json::from_str::<ResultRow>(line) {
             Ok(r) => rows.push(r),
-            Err(_) if i + 1 == n && !text.ends_with('\n') => {}
-            Err(e) => bail!("{}, line {}: not a result row ({e})", path.display(), i + 1),
+            Err(_) if i + 1 == n && !text.ends_with('\n') => eprintln!(
+                "{}, line {}: skipped a torn last line (a writer stopped mid-append); its trial runs again",
+                path.display(),
+                i + 1
+            ),
+            Err(e) => bail!(
+                "{}, line {}: not a result row ({e}); fix or delete that line (its trial then runs again)",
+                path.display(),
+                i + 1
+            ),
         }
     }
     Ok(rows)
@@ -64,4 +110,27 @@ pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
 /// The ids already in a sweep folder's results.
 pub fn finished_ids(dir: &Path) -> anyhow::Result<BTreeSet<String>> {
     Ok(read_results(&dir.join(RESULTS_FILE))?.into_iter().map(|r| r.trial.id).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_torn_last_line_is_cut_before_the_next_append() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("r.jsonl");
+        append_line(&path, "{\"a\":1}").expect("append");
+        std::fs::OpenOptions::new().append(true).open(&path).expect("open").write_all(b"{\"a\":").expect("torn");
+        append_line(&path, "{\"a\":2}").expect("append");
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), "{\"a\":1}\n{\"a\":2}\n");
+        // a file that is one torn line, and one longer than the read chunk
+        std::fs::write(&path, "x".repeat(200_000)).expect("write");
+        append_line(&path, "{}").expect("append");
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), "{}\n");
+        let long = format!("{}\n{}", "y".repeat(100_000), "z".repeat(100_000));
+        std::fs::write(&path, long).expect("write");
+        append_line(&path, "{}").expect("append");
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), format!("{}\n{{}}\n", "y".repeat(100_000)));
+    }
 }
