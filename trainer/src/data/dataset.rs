@@ -86,7 +86,7 @@ pub enum DatasetError {
         problem: String,
     },
     /// Fewer rows than the sidecar promises.
-    #[error("{path}: the sidecar promises {promised} rows but the file holds {found}; the file is truncated")]
+    #[error("{path}: its sidecar ({SIDECAR}) promises {promised} rows but the file holds {found}; the file is truncated, or the sidecar is not its own")]
     Truncated {
         /// The file.
         path: PathBuf,

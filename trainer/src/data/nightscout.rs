@@ -244,7 +244,13 @@ pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatme
             insulin_u: nonnegative("insulin")?,
             carbs_g: nonnegative("carbs")?,
             rate_u_per_h: rate,
-            duration_min: nonnegative("duration")?,
+            duration_min: match nonnegative("duration")? {
+                // a week is far past any pump's temp basal (Nightscout's are ≤ 24 h)
+                Some(v) if v > 7.0 * 1440.0 => {
+                    return Err(bad(format!("'duration' is {v} minutes, longer than a week")))
+                }
+                v => v,
+            },
         });
     }
     out.sort_by_key(|t| t.time_ms);
@@ -323,7 +329,7 @@ fn resample(
         if let (true, Some(rate)) = (temp, t.rate_u_per_h) {
             // a temp basal replaces the one running (treatments come in time order, so what
             // is set from its start on is the previous one's rest); duration 0 only cancels
-            let end = t.time_ms + (t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64;
+            let end = t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64);
             let k0 =
                 (t.time_ms - start_ms).div_euclid(STEP_MS) + i64::from((t.time_ms - start_ms).rem_euclid(STEP_MS) != 0);
             let k0 = k0.clamp(0, n as i64) as usize;
@@ -560,5 +566,13 @@ mod tests {
             parse_treatments(r#"[{"insulin":-1,"created_at":"2024-03-01T10:00:00Z"}]"#, "t.json").expect_err("neg")
         );
         assert!(e.contains("negative"), "{e}");
+    }
+
+    #[test]
+    fn a_temp_basal_lasting_forever_is_refused_not_an_overflow() {
+        // found by benches/src/fuzz.rs: "duration": 9e99 overflowed the end time
+        let t = r#"[{"eventType":"Temp Basal","absolute":0.6,"duration":9e99,"created_at":"2024-03-01T11:00:00Z"}]"#;
+        let e = format!("{:#}", parse_treatments(t, "treatments.json").expect_err("refused"));
+        assert!(e.contains("treatments.json") && e.contains("record 0") && e.contains("longer than a week"), "{e}");
     }
 }
