@@ -71,9 +71,7 @@ impl Hasher {
 
 /// The staging name of `path`: `NAME.next`.
 pub fn staged_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(".next");
-    path.with_file_name(name)
+    crate::dataset::with_suffix(path, ".next")
 }
 
 /// Stages `bytes` as `path`'s next version (`NAME.next`, written atomically) and returns

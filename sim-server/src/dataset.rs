@@ -186,8 +186,13 @@ fn write_via_rename(path: &Path, bytes: &[u8], private: bool) -> Result<()> {
 }
 
 fn partial_path(path: &Path) -> PathBuf {
+    with_suffix(path, ".partial")
+}
+
+/// `path` with `suffix` added to its file name (`a.csv` → `a.csv.partial`).
+pub(crate) fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(".partial");
+    name.push(suffix);
     path.with_file_name(name)
 }
 

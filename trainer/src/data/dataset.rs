@@ -251,7 +251,8 @@ fn read_patient<'s>(
     let headers = rdr.headers().map_err(|e| csv_error("reading the header of", e))?.clone();
     let names: Vec<&str> = headers.iter().collect();
     let at = column_positions(&names).map_err(|problem| DatasetError::Header { path: file.clone(), problem })?;
-    let col = |name: &str| at[columns().iter().position(|c| c.name == name).expect("a column of this build")];
+    let ours = columns();
+    let col = |name: &str| at[ours.iter().position(|c| c.name == name).expect("a column of this build")];
     let features = sim_server::features::feature_names();
     let state_at: Vec<usize> = features.iter().map(|f| col(&format!("s_{f}"))).collect();
     let next_at: Vec<usize> = features.iter().map(|f| col(&format!("next_{f}"))).collect();
