@@ -411,6 +411,124 @@ impl trainer::sketch::http::Timed for Bytes<'_> {
     }
 }
 
+/// Little-endian fields read from the front of a byte slice, zero past its end.
+struct Le<'a>(&'a [u8]);
+
+impl Le<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0u8; N];
+        let n = N.min(self.0.len());
+        out[..n].copy_from_slice(&self.0[..n]);
+        self.0 = &self.0[n..];
+        out
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take())
+    }
+    fn features(&mut self) -> [f64; ipc_types::N_FEATURES] {
+        std::array::from_fn(|_| self.f64())
+    }
+}
+
+/// Bytes of an IPC batch as the fuzz target reads them: the 24-byte header, a byte naming
+/// the record type (0 observation, 1 dose, 2 transition), a byte giving the receiver's
+/// cohort size, then the records in their `#[repr(C)]` field order.
+fn ipc_batch_bytes(header: &ipc_types::BatchHeader, record_type: u8, receiver: u8, slots: &[u32]) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend(header.version.to_le_bytes());
+    b.extend(header.kind.to_le_bytes());
+    b.extend(header.tick.to_le_bytes());
+    b.extend(header.cohort_size.to_le_bytes());
+    b.extend(header.reserved.to_le_bytes());
+    b.extend([record_type, receiver]);
+    let size = [
+        std::mem::size_of::<ipc_types::ObservationRecord>(),
+        std::mem::size_of::<ipc_types::DoseRecord>(),
+        std::mem::size_of::<ipc_types::TransitionRecord>(),
+    ][usize::from(record_type)];
+    for &slot in slots {
+        let start = b.len();
+        b.extend(slot.to_le_bytes());
+        b.resize(start + size, 0);
+        b[start + size - 8..].copy_from_slice(&0.01f64.to_le_bytes()); // a dose, a BG: any value
+    }
+    b
+}
+
+/// Runs the receivers' batch check on bytes laid out as [`ipc_batch_bytes`] writes them;
+/// a batch that passes must hold one record per slot of the receiver's cohort, in order.
+fn check_ipc_batch(input: &[u8]) -> Outcome {
+    use ipc_types::*;
+    let mut le = Le(input);
+    let header =
+        BatchHeader { version: le.u32(), kind: le.u32(), tick: le.u64(), cohort_size: le.u32(), reserved: le.u32() };
+    let [record_type, receiver] = le.take::<2>();
+    let n = usize::from(receiver % 16);
+    fn judged<R: Slotted>(header: &BatchHeader, rows: &[R], n: usize) -> Outcome {
+        match check_batch(header, rows, n) {
+            Ok(Batch::Data { tick }) => {
+                assert_eq!(tick, header.tick);
+                assert_eq!(rows.len(), n, "a passed data batch must hold the receiver's cohort");
+                assert!(rows.iter().enumerate().all(|(i, r)| r.slot() as usize == i), "slots out of order passed");
+                Outcome::Parsed
+            }
+            Ok(Batch::EndOfRun { .. }) => Outcome::Parsed,
+            Err(e) => Outcome::Refused(e.to_string()),
+        }
+    }
+    let mut rows = Vec::new();
+    match record_type % 3 {
+        0 => {
+            while !le.0.is_empty() {
+                rows.push(ObservationRecord {
+                    slot: le.u32(),
+                    flags: le.u32(),
+                    episode: le.u32(),
+                    step: le.u32(),
+                    minute: le.u64(),
+                    cgm_mg_dl: le.f64(),
+                    state: le.features(),
+                });
+            }
+            judged(&header, &rows, n)
+        }
+        1 => {
+            let mut doses = Vec::new();
+            while !le.0.is_empty() {
+                doses.push(DoseRecord { slot: le.u32(), reserved: le.u32(), basal_u_per_min: le.f64() });
+            }
+            judged(&header, &doses, n)
+        }
+        _ => {
+            let mut transitions = Vec::new();
+            while !le.0.is_empty() {
+                transitions.push(TransitionRecord {
+                    slot: le.u32(),
+                    episode: le.u32(),
+                    step: le.u32(),
+                    flags: le.u32(),
+                    state: le.features(),
+                    action_u_per_min: le.f64(),
+                    reward: le.f64(),
+                    next_state: le.features(),
+                    bg_mg_dl: le.f64(),
+                    cgm_mg_dl: le.f64(),
+                    carbs_g: le.f64(),
+                    insulin_u: le.f64(),
+                    bolus_u: le.f64(),
+                });
+            }
+            judged(&header, &transitions, n)
+        }
+    }
+}
+
 /// Every target.
 pub fn targets() -> Vec<Target> {
     let (sidecar, csv) = tiny_dataset();
@@ -433,6 +551,19 @@ pub fn targets() -> Vec<Target> {
     let http = vec![
         b"GET /api/labels HTTP/1.1\r\nHost: 127.0.0.1:8787\r\nX-Paint-Token: ab\r\n\r\n".to_vec(),
         b"POST /api/labels HTTP/1.1\r\nHost: localhost:1\r\nContent-Type: application/json\r\nContent-Length: 30\r\n\r\n{\"start\": 0, \"values\": [0.5]}\n".to_vec(),
+    ];
+    let batch = |kind: ipc_types::BatchKind, cohort: u32| ipc_types::BatchHeader {
+        version: ipc_types::MESSAGE_VERSION,
+        kind: kind as u32,
+        tick: 41,
+        cohort_size: cohort,
+        reserved: 0,
+    };
+    let ipc = vec![
+        ipc_batch_bytes(&batch(ipc_types::BatchKind::Data, 2), 0, 2, &[0, 1]),
+        ipc_batch_bytes(&batch(ipc_types::BatchKind::Data, 3), 1, 3, &[0, 1, 2]),
+        ipc_batch_bytes(&batch(ipc_types::BatchKind::Data, 1), 2, 1, &[0]),
+        ipc_batch_bytes(&batch(ipc_types::BatchKind::EndOfRun, 3), 1, 3, &[]),
     ];
     let (sidecar_for_csv, csv_for_sidecar) = (sidecar.clone(), csv.clone());
     let (actor_for_json, json_for_actor) = (actor.clone(), ckpt_json.clone());
@@ -555,5 +686,6 @@ pub fn targets() -> Vec<Target> {
                 outcome(r)
             }),
         },
+        Target { name: "ipc_batch", seeds: ipc, must_name: "", run: Box::new(|_, input| check_ipc_batch(input)) },
     ]
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use ipc_types::channel::{receive, wait_for, AdaptiveSpin, Channels, Role};
-use ipc_types::{BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
+use ipc_types::{Batch, BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
 use serde::{Deserialize, Serialize};
 use sim_server::ipc_convert::observation_from_record;
 use sim_server::run_config::ServeConfig;
@@ -82,19 +82,14 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
             );
         };
         let h: BatchHeader = *sample.user_header();
-        if h.version != MESSAGE_VERSION {
-            bail!("observation batch has message version {}, this controller speaks {MESSAGE_VERSION}: run matching paint-rs builds", h.version);
-        }
-        if h.kind == BatchKind::EndOfRun as u32 {
-            return Ok(summary);
-        }
-        if h.cohort_size as usize != n || sample.payload().len() != n {
-            bail!(
-                "the simulator's cohort has {} patients but this controller's config has {n} ({}, {} copies): start both with the same --config",
-                sample.payload().len(),
+        match ipc_types::check_batch(&h, sample.payload(), n) {
+            Ok(Batch::EndOfRun { .. }) => return Ok(summary),
+            Ok(Batch::Data { .. }) => {}
+            Err(e) => bail!(
+                "observation batch refused: {e} (this controller's config: {}, {} copies)",
                 config.run.patients,
                 config.run.copies
-            );
+            ),
         }
         observations.clear();
         observations.extend(sample.payload().iter().map(observation_from_record));

@@ -3,9 +3,12 @@
 //! with a versioned type name each, no heap, layout asserted at compile time. One message
 //! per tick carries the whole cohort as a slice; the batch header carries the tick.
 //! `channel` opens the run's services with the quality of service every process must
-//! agree on.
+//! agree on; `check` is the check every receiver makes of a batch before reading it.
 
 pub mod channel;
+pub mod check;
+
+pub use check::{check_batch, Batch, BatchError, Slotted};
 
 use iceoryx2::prelude::ZeroCopySend;
 

@@ -1,5 +1,38 @@
 //! Number formatting shared by every CSV this crate writes: shortest round-trip decimals
-//! (what Python's `repr` prints), so files are exact, compact and byte-stable.
+//! (what Python's `repr` prints), so files are exact, compact and byte-stable; and the
+//! column lookup every CSV reader of the project shares, which refuses a repeated column
+//! instead of silently reading its first copy.
+
+use std::path::Path;
+
+use crate::error::{Result, SimError};
+
+/// The position of column `name` in `headers` (names compared trimmed): `Ok(None)` when
+/// absent; an error message naming the column when the header holds it more than once.
+pub fn column_position(headers: &csv::StringRecord, name: &str) -> std::result::Result<Option<usize>, String> {
+    let mut found = headers.iter().enumerate().filter(|(_, h)| h.trim() == name).map(|(i, _)| i);
+    let first = found.next();
+    match found.next() {
+        Some(second) => Err(format!(
+            "column '{name}' appears twice in the header (fields {} and {}): keep one",
+            first.map_or(0, |f| f + 1),
+            second + 1
+        )),
+        None => Ok(first),
+    }
+}
+
+/// The position of column `name`, which a `kind` file needs: a missing or repeated column
+/// is an error at line 1 of `path` that lists what the header holds.
+pub fn required_column(path: &Path, headers: &csv::StringRecord, name: &str, kind: &str) -> Result<usize> {
+    let bad = |message: String| SimError::Csv { path: path.to_path_buf(), line: 1, message };
+    column_position(headers, name).map_err(bad)?.ok_or_else(|| {
+        bad(format!(
+            "missing column '{name}'; {kind} (the header has: {})",
+            headers.iter().collect::<Vec<_>>().join(",")
+        ))
+    })
+}
 
 /// Appends `value` as the shortest decimal that parses back to the same `f64`.
 pub fn push_f64(out: &mut String, value: f64) {
@@ -18,6 +51,20 @@ pub fn push_f64(out: &mut String, value: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn columns_are_found_by_name_once() {
+        let h = csv::StringRecord::from(vec!["minute", " carbs_g", "x"]);
+        assert_eq!(column_position(&h, "carbs_g"), Ok(Some(1)));
+        assert_eq!(column_position(&h, "y"), Ok(None));
+        let twice = csv::StringRecord::from(vec!["minute", "carbs_g", "minute"]);
+        let e = column_position(&twice, "minute").expect_err("twice");
+        assert!(e.contains("'minute' appears twice") && e.contains("fields 1 and 3"), "{e}");
+        let e = required_column(Path::new("m.csv"), &h, "grams", "a meal script needs minute,carbs_g")
+            .expect_err("missing")
+            .to_string();
+        assert!(e.contains("m.csv") && e.contains("missing column 'grams'") && e.contains("minute, carbs_g,x"), "{e}");
+    }
 
     #[test]
     fn round_trips() {

@@ -6,11 +6,18 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::csv_format::column_position;
 use crate::error::{Result, SimError};
 
 /// Column names tried, in order, when none is given.
 pub const DEFAULT_COLUMNS: [&str; 8] =
     ["cgm_mg_dl", "CGM", "Gsub_mg_dL", "bg_mg_dl", "glucose_mg_dl", "glucose", "sgv", "Glucose Value (mg/dL)"];
+
+/// A trace whose readings never exceed this is in mmol/L (33.3 mmol/L = 600 mg/dL, above
+/// every CGM's range), not mg/dL, whose readings of a day never all stay this low.
+const MMOL_HIGHEST: f64 = 35.0;
+/// Readings needed before the units are judged (three hours of 5-minute readings).
+const MMOL_MIN_READINGS: usize = 36;
 
 /// Readings taken from one column.
 #[derive(Debug, Clone, Serialize)]
@@ -31,13 +38,21 @@ pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTr
     let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
     let mut rdr = csv::ReaderBuilder::new().flexible(true).from_reader(file);
     let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
-    let find = |name: &str| headers.iter().position(|h| h.trim() == name);
+    let find = |name: &str| {
+        column_position(&headers, name).map_err(|message| SimError::Csv { path: path.to_path_buf(), line: 1, message })
+    };
     let (col, name) = match column {
-        Some(name) => (find(name), name.to_owned()),
-        None => DEFAULT_COLUMNS
-            .iter()
-            .find_map(|n| find(n).map(|c| (Some(c), (*n).to_owned())))
-            .unwrap_or((None, String::new())),
+        Some(name) => (find(name)?, name.to_owned()),
+        None => {
+            let mut found = (None, String::new());
+            for n in DEFAULT_COLUMNS {
+                if let Some(c) = find(n)? {
+                    found = (Some(c), n.to_owned());
+                    break;
+                }
+            }
+            found
+        }
     };
     let col = col.ok_or_else(|| SimError::Csv {
         path: path.to_path_buf(),
@@ -85,5 +100,54 @@ pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTr
             message: format!("column '{}' holds no readings", trace.column),
         });
     }
+    let highest = trace.values_mg_dl.iter().copied().fold(0.0, f64::max);
+    if trace.values_mg_dl.len() >= MMOL_MIN_READINGS && highest <= MMOL_HIGHEST {
+        return Err(SimError::Csv {
+            path: path.to_path_buf(),
+            line: 1,
+            message: format!(
+                "column '{}' reads at most {highest} over {} readings: that is mmol/L, not mg/dL (a CGM reads 40-400 mg/dL); multiply by 18.016 or export in mg/dL",
+                trace.column,
+                trace.values_mg_dl.len()
+            ),
+        });
+    }
     Ok(trace)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trace_of(text: &str, column: Option<&str>) -> Result<GlucoseTrace> {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("cgm.csv");
+        std::fs::write(&path, text).expect("write");
+        read_glucose_trace(&path, column)
+    }
+
+    #[test]
+    fn readings_come_from_the_first_known_column() {
+        let t = trace_of("time,sgv,CGM\n0,,110\n1,Low,120\n2,130,125\n", None).expect("trace");
+        assert_eq!(
+            (t.column.as_str(), t.values_mg_dl, t.blank_rows, t.out_of_range_text_rows),
+            ("CGM", vec![110.0, 120.0, 125.0], 0, 0)
+        );
+        let t = trace_of("time,sgv\n0,\n1,Low\n2,130\n", Some("sgv")).expect("trace");
+        assert_eq!((t.values_mg_dl, t.blank_rows, t.out_of_range_text_rows), (vec![40.0, 130.0], 1, 1));
+    }
+
+    #[test]
+    fn a_trace_in_mmol_or_with_a_repeated_column_is_refused() {
+        let mmol: String = std::iter::once("glucose\n".to_owned())
+            .chain((0..40).map(|i| format!("{}\n", 5.0 + 0.1 * f64::from(i))))
+            .collect();
+        let e = trace_of(&mmol, None).expect_err("mmol").to_string();
+        assert!(e.contains("cgm.csv") && e.contains("mmol/L") && e.contains("18.016"), "{e}");
+        assert!(trace_of(&mmol[..40], None).is_ok(), "too few readings to judge the units");
+        let e = trace_of("CGM,x,CGM\n100,1,100\n", None).expect_err("twice").to_string();
+        assert!(e.contains("'CGM' appears twice"), "{e}");
+        let e = trace_of("CGM\n-3\n", None).expect_err("negative").to_string();
+        assert!(e.contains("line 2") && e.contains("not a positive glucose value"), "{e}");
+    }
 }

@@ -147,14 +147,14 @@ pub struct Catalog {
 /// A parsed CSV table with its origin, for error messages.
 struct Table {
     path: PathBuf,
-    headers: Vec<String>,
+    headers: csv::StringRecord,
     rows: Vec<(u64, Vec<String>)>,
 }
 
 impl Table {
     fn parse(path: PathBuf, text: &str) -> Result<Self> {
         let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
-        let headers = reader.headers().map_err(|e| csv_error(&path, &e))?.iter().map(str::to_owned).collect();
+        let headers = reader.headers().map_err(|e| csv_error(&path, &e))?.clone();
         let mut rows = Vec::new();
         for record in reader.records() {
             let record = record.map_err(|e| csv_error(&path, &e))?;
@@ -165,11 +165,10 @@ impl Table {
     }
 
     fn column(&self, name: &str) -> Result<usize> {
-        self.headers.iter().position(|h| h == name).ok_or_else(|| SimError::Csv {
-            path: self.path.clone(),
-            line: 1,
-            message: format!("missing column '{name}'; is this the simglucose 0.2.11 table?"),
-        })
+        let bad = |message: String| SimError::Csv { path: self.path.clone(), line: 1, message };
+        crate::csv_format::column_position(&self.headers, name)
+            .map_err(bad)?
+            .ok_or_else(|| bad(format!("missing column '{name}'; is this the simglucose 0.2.11 table?")))
     }
 
     fn number(&self, row: &(u64, Vec<String>), col: usize) -> Result<f64> {
@@ -177,13 +176,13 @@ impl Table {
         let value: f64 = text.parse().map_err(|_| SimError::Csv {
             path: self.path.clone(),
             line: row.0,
-            message: format!("column '{}' holds '{text}', not a number", self.headers[col]),
+            message: format!("column '{}' holds '{text}', not a number", &self.headers[col]),
         })?;
         if !value.is_finite() {
             return Err(SimError::Csv {
                 path: self.path.clone(),
                 line: row.0,
-                message: format!("column '{}' is not finite ({text})", self.headers[col]),
+                message: format!("column '{}' is not finite ({text})", &self.headers[col]),
             });
         }
         Ok(value)

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::csv_format::push_f64;
+use crate::csv_format::{push_f64, required_column};
 use crate::error::{Result, SimError};
 use crate::params::{PatientParams, N_STATES};
 use crate::patient::{Integrator, PatientModel, STATE_NAMES};
@@ -45,14 +45,7 @@ pub fn parse_inputs<R: std::io::Read>(path: &Path, reader: R) -> Result<Vec<Minu
     let mut rdr = csv::ReaderBuilder::new().from_reader(reader);
     let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
     let col = |name: &str| {
-        headers.iter().position(|h| h.trim() == name).ok_or_else(|| SimError::Csv {
-            path: path.to_path_buf(),
-            line: 1,
-            message: format!(
-                "missing column '{name}'; the header must contain minute,CHO_input_g,insulin_U_per_min (found: {})",
-                headers.iter().collect::<Vec<_>>().join(",")
-            ),
-        })
+        required_column(path, &headers, name, "the header must contain minute,CHO_input_g,insulin_U_per_min")
     };
     let (c_min, c_cho, c_ins) = (col("minute")?, col("CHO_input_g")?, col("insulin_U_per_min")?);
     let mut inputs = Vec::new();

@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use crate::config::{ScenarioConfig, ScenarioKind};
+use crate::csv_format::required_column;
 use crate::error::{Result, SimError};
 
 /// One slot of a random daily scenario.
@@ -85,13 +86,7 @@ impl MealScript {
         let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
         let mut rdr = csv::ReaderBuilder::new().from_reader(file);
         let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
-        let col = |name: &str| {
-            headers.iter().position(|h| h.trim() == name).ok_or_else(|| SimError::Csv {
-                path: path.to_path_buf(),
-                line: 1,
-                message: format!("missing column '{name}'; a meal script needs minute,carbs_g"),
-            })
-        };
+        let col = |name: &str| required_column(path, &headers, name, "a meal script needs minute,carbs_g");
         let (c_min, c_g) = (col("minute")?, col("carbs_g")?);
         let mut meals = Vec::new();
         for record in rdr.records() {

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::listener::Listener;
 use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role, RECORDER_BATCH};
 use ipc_types::{
-    BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION, TRANSITION_DOSE_FALLBACK,
-    TRANSITION_TRUNCATED,
+    Batch, BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION,
+    TRANSITION_DOSE_FALLBACK, TRANSITION_TRUNCATED,
 };
 use serde::{Deserialize, Serialize};
 
@@ -88,28 +88,17 @@ enum DoseBatch {
 }
 
 fn check_doses(header: &BatchHeader, doses: &[DoseRecord], tick: u64, cohort_size: usize) -> DoseBatch {
-    if header.version != MESSAGE_VERSION {
-        return DoseBatch::Rejected(format!(
-            "dose batch has message version {}, this sim-server speaks {MESSAGE_VERSION}: run matching paint-rs builds",
-            header.version
-        ));
+    match ipc_types::check_batch(header, doses, cohort_size) {
+        Err(e) => DoseBatch::Rejected(format!("dose batch refused: {e}")),
+        Ok(Batch::EndOfRun { .. }) => {
+            DoseBatch::Rejected("a dose batch marked end of run: only the simulator ends a run".into())
+        }
+        Ok(Batch::Data { tick: t }) if t < tick => DoseBatch::Stale,
+        Ok(Batch::Data { tick: t }) if t > tick => {
+            DoseBatch::Rejected(format!("dose batch for tick {t} while at tick {tick}"))
+        }
+        Ok(Batch::Data { .. }) => DoseBatch::Valid(doses.iter().map(|d| d.basal_u_per_min).collect()),
     }
-    if header.tick < tick {
-        return DoseBatch::Stale;
-    }
-    if header.tick > tick {
-        return DoseBatch::Rejected(format!("dose batch for tick {} while at tick {tick}", header.tick));
-    }
-    if doses.len() != cohort_size || header.cohort_size as usize != cohort_size {
-        return DoseBatch::Rejected(format!(
-            "dose batch has {} doses for a cohort of {cohort_size}: is the controller running another config?",
-            doses.len()
-        ));
-    }
-    if doses.iter().enumerate().any(|(i, d)| d.slot as usize != i) {
-        return DoseBatch::Rejected("dose batch slots are out of order".into());
-    }
-    DoseBatch::Valid(doses.iter().map(|d| d.basal_u_per_min).collect())
 }
 
 fn header(kind: BatchKind, tick: u64, cohort_size: usize) -> BatchHeader {
@@ -388,7 +377,13 @@ mod tests {
         );
         let short = header(BatchKind::Data, 5, 2);
         assert!(
-            matches!(check_doses(&short, &doses(2), 5, 3), DoseBatch::Rejected(m) if m.contains("2 doses for a cohort of 3"))
+            matches!(check_doses(&short, &doses(2), 5, 3), DoseBatch::Rejected(m) if m.contains("cohort has 2 patients (2 records) but this receiver's config has 3"))
+        );
+        let end = header(BatchKind::EndOfRun, 5, 3);
+        assert!(matches!(check_doses(&end, &doses(3), 5, 3), DoseBatch::Rejected(m) if m.contains("end of run")));
+        let unknown = BatchHeader { kind: 7, ..ok };
+        assert!(
+            matches!(check_doses(&unknown, &doses(3), 5, 3), DoseBatch::Rejected(m) if m.contains("unknown batch kind 7"))
         );
         let mut shuffled = doses(3);
         shuffled.swap(0, 1);

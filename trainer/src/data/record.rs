@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use ipc_types::channel::{receive, wait_for_sliced, Channels, Role, RECORDER_BATCH};
-use ipc_types::{BatchHeader, BatchKind, TransitionRecord, MESSAGE_VERSION};
+use ipc_types::{Batch, BatchHeader, TransitionRecord};
 use rayon::prelude::*;
 use serde::Serialize;
 use sim_server::dataset::{slot_file_name, CsvTransitionWriter, Sidecar};
@@ -136,7 +136,7 @@ pub fn record(
                 }
                 Accepted::Duplicate => {}
                 Accepted::End(published_ticks, cohort) => {
-                    summary.transitions_published = Some(published_ticks * u64::from(cohort));
+                    summary.transitions_published = Some(published_ticks.saturating_mul(u64::from(cohort)));
                     summary.ticks_missed += published_ticks.saturating_sub(next_tick);
                     stop = Some(Ok(()));
                     break;
@@ -223,31 +223,13 @@ enum Accepted<'a> {
 
 /// Checks one batch against the recorder's cohort of `n` slots at `next_tick`.
 fn accept<'a>(h: &BatchHeader, rows: &'a [TransitionRecord], n: usize, next_tick: u64) -> Accepted<'a> {
-    if h.version != MESSAGE_VERSION {
-        return Accepted::Invalid(format!(
-            "transition batch has message version {}, this recorder speaks {MESSAGE_VERSION}",
-            h.version
-        ));
+    match ipc_types::check_batch(h, rows, n) {
+        Err(e) => Accepted::Invalid(format!("transition batch refused: {e}")),
+        Ok(Batch::EndOfRun { tick, cohort_size }) => Accepted::End(tick, cohort_size),
+        // a batch of an earlier tick cannot arrive twice; ignore defensively
+        Ok(Batch::Data { tick }) if tick < next_tick => Accepted::Duplicate,
+        Ok(Batch::Data { tick }) => Accepted::Data(tick, rows),
     }
-    if h.kind == BatchKind::EndOfRun as u32 {
-        return Accepted::End(h.tick, h.cohort_size);
-    }
-    if h.cohort_size as usize != n || rows.len() != n {
-        return Accepted::Invalid(format!(
-            "the simulator's cohort has {} patients but this recorder's config has {n}: start both with the same --config",
-            rows.len()
-        ));
-    }
-    if h.tick < next_tick {
-        return Accepted::Duplicate; // a batch of an earlier tick cannot arrive twice; ignore defensively
-    }
-    if let Some((i, r)) = rows.iter().enumerate().find(|(i, r)| r.slot as usize != *i) {
-        return Accepted::Invalid(format!(
-            "transition batch of tick {} holds slot {} at position {i}: the simulator's records are out of order",
-            h.tick, r.slot
-        ));
-    }
-    Accepted::Data(h.tick, rows)
 }
 
 /// Appends consecutive ticks' rows, `ticks[k][i]` to slot i's file: each file gets its
@@ -311,6 +293,7 @@ pub fn check_complete(summary: &RecordSummary) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_types::{BatchKind, MESSAGE_VERSION};
     use sim_server::ipc_convert::transition_record;
     use sim_server::{Cohort, SimConfig};
 

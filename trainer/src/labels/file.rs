@@ -42,6 +42,14 @@ pub enum LabelsError {
         /// What is wrong.
         problem: String,
     },
+    /// A column named twice in the header.
+    #[error("{path}: {problem}")]
+    Header {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
     /// Only a header.
     #[error("{path}: no labels after the header")]
     Empty {
@@ -106,7 +114,8 @@ pub fn write_labels(path: &Path, with_time: bool, rows: &[LabelRow]) -> Result<(
     let mut text =
         String::from(if with_time { "patient,episode,step,time,reward\n" } else { "patient,episode,step,reward\n" });
     for l in rows {
-        let time = l.time.as_ref().filter(|_| with_time).map(|t| format!("{t},")).unwrap_or_default();
+        // with the column, a row without a time keeps an empty cell (read back as no time)
+        let time = if with_time { format!("{},", l.time.as_deref().unwrap_or("")) } else { String::new() };
         text.push_str(&format!("{},{},{},{time}{}\n", l.patient, l.episode, l.step, l.reward));
     }
     write_private_atomically(path, text.as_bytes())
@@ -119,14 +128,18 @@ pub fn read_labels(path: &Path, allow_outside_unit: bool) -> Result<Vec<LabelRow
     let csv_error = |what: String| move |source| LabelsError::Csv { what, path: path.to_path_buf(), source };
     let mut rdr = csv::Reader::from_path(path).map_err(csv_error("opening".into()))?;
     let headers = rdr.headers().map_err(csv_error("reading the header of".into()))?.clone();
+    let find = |column: &str| {
+        sim_server::csv_format::column_position(&headers, column)
+            .map_err(|problem| LabelsError::Header { path: path.to_path_buf(), problem })
+    };
     let col = |column: &'static str| {
-        headers
-            .iter()
-            .position(|h| h == column)
-            .ok_or_else(|| LabelsError::MissingColumn { path: path.to_path_buf(), column })
+        find(column)?.ok_or_else(|| LabelsError::MissingColumn { path: path.to_path_buf(), column })
     };
     let (cp, ce, cs, cr) = (col("patient")?, col("episode")?, col("step")?, col("reward")?);
-    let ct = headers.iter().position(|h| h == "time");
+    let ct = find("time")?;
+    // the line of each (patient, episode, step) labelled so far: a second label for a step
+    // would leave which one the reward model learns from to the order of the rows
+    let mut seen: HashMap<(String, u32, u32), u64> = HashMap::new();
     let mut out = Vec::new();
     for (i, record) in rdr.records().enumerate() {
         let record = record.map_err(csv_error(format!("row {} of", i + 2)))?;
@@ -140,13 +153,23 @@ pub fn read_labels(path: &Path, allow_outside_unit: bool) -> Result<Vec<LabelRow
         if !reward.is_finite() || (!allow_outside_unit && !(-1.0..=1.0).contains(&reward)) {
             return Err(bad(format!("reward {reward} is outside [-1, 1]; labels must lie in [-1, 1]")));
         }
-        out.push(LabelRow {
+        let row = LabelRow {
             patient: field(cp).to_owned(),
             episode: int(ce, "episode")?,
             step: int(cs, "step")?,
-            time: ct.map(|c| field(c).to_owned()),
+            time: ct.map(|c| field(c).to_owned()).filter(|t| !t.is_empty()),
             reward,
-        });
+        };
+        if row.patient.is_empty() {
+            return Err(bad("the patient is empty; every label names its patient".into()));
+        }
+        if let Some(first) = seen.insert((row.patient.clone(), row.episode, row.step), line) {
+            return Err(bad(format!(
+                "a second label for {} episode {} step {} (the first is on line {first}); keep one",
+                row.patient, row.episode, row.step
+            )));
+        }
+        out.push(row);
     }
     if out.is_empty() {
         return Err(LabelsError::Empty { path: path.to_path_buf() });
@@ -205,6 +228,16 @@ mod tests {
         assert!(read_labels(&path, true).is_ok());
         std::fs::write(&path, "patient,episode,reward\nadult#003,0,1\n").expect("write");
         assert!(read_labels(&path, false).expect_err("column").to_string().contains("missing column 'step'"));
+        std::fs::write(&path, "patient,episode,step,reward,step\nadult#003,0,1,0,1\n").expect("write");
+        let e = read_labels(&path, false).expect_err("column twice").to_string();
+        assert!(e.contains("labels.csv") && e.contains("'step' appears twice"), "{e}");
+        std::fs::write(&path, "patient,episode,step,reward\nadult#003,0,1,0.5\nadult#003,1,1,0\nadult#003,0,1,-0.5\n")
+            .expect("write");
+        let e = read_labels(&path, false).expect_err("twice").to_string();
+        assert!(
+            e.contains("line 4") && e.contains("second label for adult#003 episode 0 step 1 (the first is on line 2)"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -216,6 +249,9 @@ mod tests {
         let text = std::fs::read_to_string(&path).expect("read");
         assert_eq!(text, "patient,episode,step,time,reward\nadult#003,0,7,2024-03-01T10:21:00Z,0.25\n");
         assert_eq!(read_labels(&path, false).expect("read"), rows);
+        let mixed = [rows[0].clone(), row(0, 8, None, 0.5)];
+        write_labels(&path, true, &mixed).expect("write a row without a time");
+        assert_eq!(read_labels(&path, false).expect("read"), mixed, "an empty time cell reads back as no time");
     }
 
     #[test]

@@ -10,7 +10,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use sim_server::{Catalog, SimConfig};
 
 use crate::data::demonstrator::generate_demonstrator_data;
@@ -159,6 +159,7 @@ pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
 }
 
 /// What the report reads of a `curve.csv` row.
+#[derive(Debug)]
 struct Measured {
     patient: String,
     seed: u64,
@@ -178,6 +179,15 @@ fn read_rows(path: &Path) -> anyhow::Result<Vec<Measured>> {
     }
     let mut rdr = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
     let header: Vec<&str> = HEADER.trim_end().split(',').collect();
+    let found = rdr.headers().with_context(|| format!("{}: reading the header", path.display()))?;
+    if !found.iter().eq(header.iter().copied()) {
+        bail!(
+            "{}, line 1: not a prior-curve table of this build (its header is '{}', expected '{}'); move the file away or pass another --out",
+            path.display(),
+            found.iter().collect::<Vec<_>>().join(","),
+            HEADER.trim_end()
+        );
+    }
     let mut rows = Vec::new();
     for (i, r) in rdr.records().enumerate() {
         let line = i + 2;
@@ -264,4 +274,29 @@ pub fn report(dir: &Path) -> anyhow::Result<()> {
     md.push_str(&figures);
     sim_server::dataset::write_atomically(&dir.join("curve.md"), md.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_curve_table_is_read_only_when_it_is_one() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("curve.csv");
+        assert!(read_rows(&path).expect("absent").is_empty());
+        let pid = "adult#003,0,,pid,5,0,-6500,-7000,-6000,96,0,130,0\n";
+        let prior = "adult#003,0,80,prior-80,5,1,-6811,-9000,-6100,95,0.5,131,310.5\n";
+        std::fs::write(&path, format!("{HEADER}{pid}{HEADER}{prior}")).expect("write");
+        let rows = read_rows(&path).expect("rows");
+        assert_eq!(rows.len(), 2, "the header a second process appended is skipped");
+        assert_eq!((rows[1].epochs, rows[1].reward, rows[1].failures), (Some(80), -6811.0, 1));
+        assert_eq!(finished(&path).expect("done"), vec![("adult#003".to_owned(), 0)]);
+        std::fs::write(&path, format!("patient,seed,epochs\n{pid}")).expect("write");
+        let e = format!("{:#}", read_rows(&path).expect_err("another table"));
+        assert!(e.contains("line 1: not a prior-curve table"), "{e}");
+        std::fs::write(&path, format!("{HEADER}{}", pid.replace("-6500", "lots"))).expect("write");
+        let e = format!("{:#}", read_rows(&path).expect_err("a word"));
+        assert!(e.contains("line 2: column reward_median is not a number"), "{e}");
+    }
 }
