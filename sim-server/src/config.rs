@@ -2,7 +2,7 @@
 //! its unit and source. `generate`, `bench` and `serve` (as the run config's `[sim]`) read it from TOML; every
 //! run writes the resolved config beside its outputs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -138,16 +138,57 @@ pub struct BolusConfig {
     pub enabled: bool,
     /// Correction target, mg/dL (SPEC §1: 144).
     pub target_mg_dl: f64,
+    /// The PID benchmark's target replaces `target_mg_dl` while a PID with a target is
+    /// evaluated (the authors' code had one target for both); off by default.
+    pub target_follows_pid: bool,
     /// Half-width of the uniform carb-estimate error, as a fraction (SPEC §1: 0.1 = ±10 %).
     pub carb_estimate_error: f64,
     /// The correction term applies only if no carbs were announced in this many minutes
     /// before the meal (SPEC §1: 3 h).
     pub correction_lockout_min: u32,
+    /// Where CR and CF come from (SPEC §1: `Quest.csv`).
+    pub ratios: BolusRatios,
+    /// Fraction of the carb part ĉ/CR delivered (SPEC §1: 1; the authors' code: 1/3).
+    pub carb_fraction: f64,
+    /// When the bolus is given (SPEC §1: in the meal's minute).
+    pub timing: BolusTiming,
+}
+
+/// Where the bolus calculator's carb ratio and correction factor come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BolusRatios {
+    /// `Quest.csv`'s CR and CF columns (SPEC §1).
+    Quest,
+    /// The 500 and 1800 rules on `Quest.csv`'s TDI: CR = 500/TDI g/U, CF = 1800/TDI
+    /// mg/dL/U (the authors' `utils/parameters.py`).
+    Tdi,
+}
+
+/// When the meal bolus is delivered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BolusTiming {
+    /// All of it in the minute the meal is announced (SPEC §1).
+    MealMinute,
+    /// Spread evenly over the control step after the meal's, computed from the CGM at
+    /// that step's start (the authors' code: the step's mean carbs read from the
+    /// simulator's info after the step).
+    NextStep,
 }
 
 impl Default for BolusConfig {
     fn default() -> Self {
-        Self { enabled: true, target_mg_dl: 144.0, carb_estimate_error: 0.1, correction_lockout_min: 180 }
+        Self {
+            enabled: true,
+            target_mg_dl: 144.0,
+            target_follows_pid: false,
+            carb_estimate_error: 0.1,
+            correction_lockout_min: 180,
+            ratios: BolusRatios::Quest,
+            carb_fraction: 1.0,
+            timing: BolusTiming::MealMinute,
+        }
     }
 }
 
@@ -189,6 +230,9 @@ impl Default for CompressionLowConfig {
     }
 }
 
+/// The names [`SimConfig::preset`] knows.
+pub const PRESETS: [&str; 2] = ["spec", "paper"];
+
 /// The PID demonstrator (SPEC §2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -201,18 +245,78 @@ pub struct DemonstratorConfig {
     pub ou_theta: f64,
     /// Ornstein–Uhlenbeck noise per step, in units of the basal rate (SPEC §2: 0.2).
     pub ou_sigma: f64,
+    /// How the OU process is stepped (SPEC §2: `spec`).
+    pub ou_form: OuForm,
+    /// The OU time step of the `authors` form (their `ou_dt`, 0.9).
+    pub ou_dt: f64,
+    /// The signs of the PID's terms (SPEC §2: the authors' code).
+    pub pid_form: PidForm,
+    /// Multipliers of the authors' per-patient gains (SPEC §2: 1, 1, 1).
+    pub gain_scale: GainScale,
+}
+
+/// How the demonstrator's Ornstein–Uhlenbeck action noise is stepped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OuForm {
+    /// SPEC §2: n ← n − θ·n + σ·z, added as n × the basal rate.
+    Spec,
+    /// The authors' `utils/data_collection.py`: n ← (n + θ·(0 − n)·dt + σ·√dt·z) × b, added
+    /// as n, where b is the basal in units per 3-minute step — the scaled value is fed back,
+    /// so with b ≪ 1 the noise is nearly white, of SD ≈ 3·σ·√dt × the basal rate.
+    Authors,
+}
+
+/// Multipliers of the PID gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GainScale {
+    /// Of k_p.
+    pub kp: f64,
+    /// Of k_i.
+    pub ki: f64,
+    /// Of k_d.
+    pub kd: f64,
+}
+
+impl Default for GainScale {
+    fn default() -> Self {
+        Self { kp: 1.0, ki: 1.0, kd: 1.0 }
+    }
+}
+
+/// The signs of the PID's integral and derivative terms, with e = target − CGM.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PidForm {
+    /// The authors' code (SPEC §2): u = basal + (k_p·e + k_i·Σe + k_d·Δe)/3.
+    Code,
+    /// The paper's appendix equation as printed: k_p·(g_targ − g) + k_i·Σ(g − g_targ) +
+    /// k_d·(g_t − g_{t−1}), i.e. u = basal + (k_p·e − k_i·Σe − k_d·Δe)/3 — with the
+    /// authors' negative gains the integral and derivative terms act the other way.
+    PaperEquation,
 }
 
 impl Default for DemonstratorConfig {
     fn default() -> Self {
-        Self { target_mg_dl: 144.0, gain_noise_sd: 0.1, ou_theta: 0.15, ou_sigma: 0.2 }
+        Self {
+            target_mg_dl: 144.0,
+            gain_noise_sd: 0.1,
+            ou_theta: 0.15,
+            ou_sigma: 0.2,
+            ou_form: OuForm::Spec,
+            ou_dt: 0.9,
+            pid_form: PidForm::Code,
+            gain_scale: GainScale::default(),
+        }
     }
 }
 
 impl DemonstratorConfig {
-    /// The noise-free PID benchmark with target `target_mg_dl` (SPEC §7).
-    pub fn benchmark(target_mg_dl: f64) -> Self {
-        Self { target_mg_dl, gain_noise_sd: 0.0, ou_theta: 0.15, ou_sigma: 0.0 }
+    /// The noise-free PID benchmark of this demonstrator with target `target_mg_dl`
+    /// (SPEC §7): the same form, without gain or action noise.
+    pub fn benchmark(&self, target_mg_dl: f64) -> Self {
+        Self { target_mg_dl, gain_noise_sd: 0.0, ou_sigma: 0.0, ..self.clone() }
     }
 }
 
@@ -258,6 +362,24 @@ impl SimConfig {
         Self::from_toml(path, &text)
     }
 
+    /// A named preset: `spec` (SPEC §1–2, the default) or `paper` (the demonstrator the
+    /// paper's numbers came from, `sim-server/presets/paper.toml`).
+    pub fn preset(name: &str) -> Result<Self> {
+        Self::from_toml(Path::new(&format!("simulation preset '{name}'")), Self::preset_toml(name)?)
+    }
+
+    /// The TOML of preset `name` (the changes from the defaults; empty for `spec`).
+    pub fn preset_toml(name: &str) -> Result<&'static str> {
+        match name {
+            "spec" => Ok(""),
+            "paper" => Ok(include_str!("../presets/paper.toml")),
+            _ => Err(SimError::InvalidConfig(format!(
+                "unknown simulation preset '{name}'; the presets are {}",
+                PRESETS.join(", ")
+            ))),
+        }
+    }
+
     /// The config as TOML (what runs write beside their outputs).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("the config serialises")
@@ -282,6 +404,9 @@ impl SimConfig {
         if !(b.target_mg_dl > 0.0 && (0.0..1.0).contains(&b.carb_estimate_error)) {
             return bad("bolus.target_mg_dl must be > 0 and bolus.carb_estimate_error in [0, 1)".into());
         }
+        if !(b.carb_fraction > 0.0 && b.carb_fraction <= 1.0) {
+            return bad(format!("bolus.carb_fraction must be in (0, 1], got {}", b.carb_fraction));
+        }
         let c = &self.compression_lows;
         if !((0.0..=1.0).contains(&c.probability_per_step)
             && c.day_probability_factor >= 0.0
@@ -302,8 +427,13 @@ impl SimConfig {
             return bad("compression_lows.night_start_hour and night_end_hour must be in [0, 24]".into());
         }
         let d = &self.demonstrator;
-        if !(d.target_mg_dl > 0.0 && d.gain_noise_sd >= 0.0 && d.ou_theta >= 0.0 && d.ou_sigma >= 0.0) {
-            return bad("demonstrator: target_mg_dl must be > 0 and the noise parameters >= 0".into());
+        if !(d.target_mg_dl > 0.0 && d.gain_noise_sd >= 0.0 && d.ou_theta >= 0.0 && d.ou_sigma >= 0.0 && d.ou_dt > 0.0)
+        {
+            return bad("demonstrator: target_mg_dl and ou_dt must be > 0 and the noise parameters >= 0".into());
+        }
+        let g = d.gain_scale;
+        if ![g.kp, g.ki, g.kd].iter().all(|k| k.is_finite() && *k >= 0.0) {
+            return bad("demonstrator.gain_scale: kp, ki and kd must be finite and >= 0".into());
         }
         let f = &self.features;
         if f.action_max_basal_multiple.is_nan() || f.action_max_basal_multiple <= 0.0 {
@@ -332,7 +462,26 @@ mod tests {
     }
 
     #[test]
+    fn the_paper_preset_is_the_authors_calculator_with_its_fitted_integral() {
+        assert_eq!(SimConfig::preset("spec").expect("spec"), SimConfig::default());
+        let p = SimConfig::preset("paper").expect("paper");
+        assert_eq!((p.bolus.ratios, p.bolus.timing), (BolusRatios::Tdi, BolusTiming::NextStep));
+        assert!((p.bolus.carb_fraction - 1.0 / 3.0).abs() < 1e-15 && !p.bolus.target_follows_pid);
+        assert_eq!(
+            (p.demonstrator.ou_form, p.demonstrator.ou_theta, p.demonstrator.ou_dt),
+            (OuForm::Authors, 0.0015, 0.9)
+        );
+        assert_eq!(p.demonstrator.gain_scale, GainScale { kp: 1.0, ki: 5.0, kd: 1.0 });
+        assert_eq!(
+            (p.episode.clone(), p.scenario.clone(), p.sensor.clone()),
+            (SimConfig::default().episode, SimConfig::default().scenario, SimConfig::default().sensor)
+        );
+    }
+
+    #[test]
     fn bad_configs_are_named() {
+        let e = SimConfig::preset("papers").unwrap_err().to_string();
+        assert!(e.contains("unknown simulation preset 'papers'") && e.contains("spec, paper"), "{e}");
         let e = SimConfig::from_toml(Path::new("x.toml"), "[episode]\nday = 3\n").unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("day"), "{e}");
         let e = SimConfig::from_toml(Path::new("x.toml"), "[scenario]\nkind = \"scripted\"\n").unwrap_err().to_string();

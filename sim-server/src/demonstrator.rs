@@ -7,7 +7,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::config::DemonstratorConfig;
+use crate::config::{DemonstratorConfig, OuForm, PidForm};
 use crate::controller::{BasalController, Observation};
 use crate::params::PatientParams;
 use crate::rng::{SlotSeed, Stream};
@@ -70,7 +70,9 @@ impl PidDemonstrator {
         seed: SlotSeed,
         action_max_u_per_min: f64,
     ) -> Self {
-        let nominal = pid_gains(&patient.name);
+        let authors = pid_gains(&patient.name);
+        let scale = config.gain_scale;
+        let nominal = PidGains { kp: authors.kp * scale.kp, ki: authors.ki * scale.ki, kd: authors.kd * scale.kd };
         Self {
             config: config.clone(),
             nominal,
@@ -118,12 +120,29 @@ impl PidDemonstrator {
         let derivative = error - self.previous_error.unwrap_or(error);
         self.previous_error = Some(error);
         let g = self.gains;
-        let pid = self.basal_u_per_min + (g.kp * error + g.ki * self.integral + g.kd * derivative) / 3.0;
-        if let Some(rng) = self.rng.as_mut() {
-            let z: f64 = rng.sample(StandardNormal);
-            self.ou += -self.config.ou_theta * self.ou + self.config.ou_sigma * z;
-        }
-        (pid + self.ou * self.basal_u_per_min).clamp(0.0, self.action_max_u_per_min)
+        let sign = match self.config.pid_form {
+            PidForm::Code => 1.0,
+            PidForm::PaperEquation => -1.0,
+        };
+        let pid = self.basal_u_per_min + (g.kp * error + sign * (g.ki * self.integral + g.kd * derivative)) / 3.0;
+        let c = &self.config;
+        let noise_u_per_min = match (self.rng.as_mut(), c.ou_form) {
+            (None, _) => 0.0,
+            (Some(rng), OuForm::Spec) => {
+                let z: f64 = rng.sample(StandardNormal);
+                self.ou += -c.ou_theta * self.ou + c.ou_sigma * z;
+                self.ou * self.basal_u_per_min
+            }
+            (Some(rng), OuForm::Authors) => {
+                // here `ou` holds the authors' scaled value itself, U/min
+                let z: f64 = rng.sample(StandardNormal);
+                let basal_per_step_u = 3.0 * self.basal_u_per_min;
+                self.ou =
+                    (self.ou - c.ou_theta * self.ou * c.ou_dt + c.ou_sigma * c.ou_dt.sqrt() * z) * basal_per_step_u;
+                self.ou
+            }
+        };
+        (pid + noise_u_per_min).clamp(0.0, self.action_max_u_per_min)
     }
 }
 
@@ -156,7 +175,7 @@ mod tests {
 
     #[test]
     fn noise_free_pid_matches_the_formula() {
-        let mut d = pid(DemonstratorConfig::benchmark(144.0));
+        let mut d = pid(DemonstratorConfig::default().benchmark(144.0));
         let basal = d.basal_u_per_min;
         assert!((d.dose(144.0) - basal).abs() < 1e-15);
         // e = -56, I = -56, Δe = -56: u = basal + (kp·e + ki·I + kd·Δe)/3
@@ -165,6 +184,34 @@ mod tests {
         assert!((got - want).abs() < 1e-15, "{got} vs {want}");
         assert_eq!(d.dose(1000.0), d.action_max_u_per_min);
         assert_eq!(d.dose(39.0), 0.0);
+        let paper = DemonstratorConfig { pid_form: PidForm::PaperEquation, ..DemonstratorConfig::default() };
+        let mut d = pid(paper.benchmark(144.0));
+        d.dose(144.0);
+        // e = -6, I = -6, Δe = -6: the integral and derivative terms change sign
+        let got = d.dose(150.0);
+        let want = basal + (-1e-4 * -6.0 - (-1e-7 * -6.0 + -1e-2 * -6.0)) / 3.0;
+        assert!(want > 0.0);
+        assert!((got - want).abs() < 1e-15, "the paper's signs: {got} vs {want}");
+    }
+
+    #[test]
+    fn the_authors_ou_noise_feeds_back_its_scaled_value() {
+        let authors =
+            DemonstratorConfig { gain_noise_sd: 0.0, ou_form: OuForm::Authors, ou_theta: 0.0015, ..Default::default() };
+        let mut d = pid(authors);
+        let b3 = 3.0 * d.basal_u_per_min;
+        // replay the draws: the demonstrator stream after the three gain draws
+        let mut rng = d.seed.rng(0, Stream::Demonstrator);
+        for _ in 0..3 {
+            let _: f64 = rng.sample(StandardNormal);
+        }
+        let mut n = 0.0;
+        for _ in 0..50 {
+            let draw: f64 = rng.sample(StandardNormal);
+            n = (n - 0.0015 * n * 0.9 + 0.2 * 0.9f64.sqrt() * draw) * b3;
+            let want = (d.basal_u_per_min + n).clamp(0.0, d.action_max_u_per_min);
+            assert!((d.dose(144.0) - want).abs() < 1e-15);
+        }
     }
 
     #[test]

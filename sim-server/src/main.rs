@@ -58,6 +58,10 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "data/demonstrator")]
         out: PathBuf,
+        /// Simulation preset: spec (SPEC §1–3, the default) or paper (the demonstrator the
+        /// paper's numbers came from); --config replaces it.
+        #[arg(long, conflicts_with = "config")]
+        sim_preset: Option<String>,
         /// Simulation config (TOML); default: the built-in defaults of SPEC §1–3.
         #[arg(long)]
         config: Option<PathBuf>,
@@ -155,10 +159,11 @@ fn run(cli: Cli) -> Result<()> {
                 None => write_records(&mut std::io::stdout().lock(), &records).context("writing to standard output")?,
             }
         }
-        Command::Generate { patients, samples, copies, seed, out, config, threads, force, params_dir } => {
-            let mut config = match &config {
-                Some(path) => SimConfig::load(path)?,
-                None => SimConfig::default(),
+        Command::Generate { patients, samples, copies, seed, out, sim_preset, config, threads, force, params_dir } => {
+            let mut config = match (&config, &sim_preset) {
+                (Some(path), _) => SimConfig::load(path)?,
+                (None, Some(name)) => SimConfig::preset(name)?,
+                (None, None) => SimConfig::default(),
             };
             if params_dir.is_some() {
                 config.model.params_dir.clone_from(&params_dir);

@@ -228,15 +228,19 @@ impl VirtualPatient {
         let (action, dose_fallback) = self.safe_dose(dose_u_per_min);
         let basal_delivered = self.world.pump.basal_u_per_min(action);
         let (mut carbs_g, mut bolus_u) = (0.0, 0.0);
+        // a bolus held back from the step before (timing `next-step`), spread over this step
+        let delayed_units = self.bolus.delayed_bolus_u(self.cgm_mg_dl);
+        let delayed_rate = self.world.pump.bolus_u_per_min(delayed_units / f64::from(STEP_MINUTES));
         for _ in 0..STEP_MINUTES {
             let minute = self.model.minute();
             let announced_g = self.scenario.announced_carbs_g(minute); // scenario
-            let bolus_rate = if announced_g > 0.0 {
-                let units = self.bolus.meal_bolus_u(minute, announced_g, self.cgm_mg_dl); // bolus
-                self.world.pump.bolus_u_per_min(units) // delivered within the meal's minute
-            } else {
-                0.0
-            };
+            let bolus_rate = delayed_rate
+                + if announced_g > 0.0 {
+                    let units = self.bolus.meal_bolus_u(minute, announced_g, self.cgm_mg_dl); // bolus
+                    self.world.pump.bolus_u_per_min(units) // delivered within the meal's minute
+                } else {
+                    0.0
+                };
             self.model.step_minute(announced_g, basal_delivered + bolus_rate)?; // pump + ODE
             carbs_g += announced_g;
             bolus_u += bolus_rate;

@@ -29,6 +29,9 @@ pub struct PipelineRequest {
     pub in_process: bool,
     /// Patient.
     pub patient: String,
+    /// Simulation config of the data generated when `data` is `None` (a given dataset
+    /// brings its own, which the evaluation then uses).
+    pub sim: sim_server::SimConfig,
     /// Training configuration (epochs from the profile).
     pub config: TrainConfig,
     /// Simulated labelling (its seed is replaced by `seed`).
@@ -151,13 +154,12 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
                     req.patient,
                     dir.display()
                 );
-                let sim = sim_server::SimConfig::default();
                 crate::data::demonstrator::generate_demonstrator_data(
                     catalog,
                     patient,
                     req.generate_samples,
                     req.seed,
-                    sim,
+                    req.sim.clone(),
                     &dir,
                 )?;
             } else {
@@ -167,7 +169,7 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
                     req.patient,
                     dir.display()
                 );
-                let mut config = ServeConfig::default();
+                let mut config = ServeConfig { sim: req.sim.clone(), ..ServeConfig::default() };
                 config.run.name = format!("pipeline-{}", std::process::id());
                 config.run.patients = patient.clone();
                 config.run.ticks = req.generate_samples;

@@ -137,6 +137,31 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The PID benchmark across targets for simulation settings (no learning): pid-table.csv
+    /// and pid-table.md beside the paper's PID column.
+    PidTable {
+        /// Simulation settings: a preset (spec, paper) or NAME=FILE.toml; repeatable.
+        #[arg(long = "sim", default_value = "spec")]
+        settings: Vec<String>,
+        /// Patients (comma-separated; default the paper's three median patients).
+        #[arg(long, value_delimiter = ',', default_value = "adolescent#006,adult#003,child#004")]
+        patients: Vec<String>,
+        /// Seeds (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// PID targets, mg/dL (comma-separated; default the paper's rows).
+        #[arg(long, value_delimiter = ',', default_value = "100,120,140,144,160,180,200")]
+        targets: Vec<f64>,
+        /// Episodes per patient and seed.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The whole chain for one patient: (data) → π_priori → labels → reward model → tuning → evaluation.
     Pipeline(PipelineArgs),
     /// Run a sweep file's grid of trials on a local process pool (resumable), or emit it for Slurm.
@@ -284,6 +309,10 @@ pub struct PipelineArgs {
     /// Patient.
     #[arg(long, default_value = "adult#003")]
     pub patient: String,
+    /// Simulation preset of the generated data without --data: spec (SPEC §1–2's bolus
+    /// calculator) or paper (the demonstrator the paper's numbers came from).
+    #[arg(long, default_value = "spec")]
+    pub sim_preset: String,
     /// Epoch budget.
     #[arg(long, value_enum, default_value = "quick")]
     pub profile: Profile,

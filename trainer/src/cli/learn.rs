@@ -119,11 +119,18 @@ pub fn evaluate(
 }
 
 pub fn pipeline(a: PipelineArgs) -> Result<()> {
+    if a.data.is_some() && a.sim_preset != "spec" {
+        anyhow::bail!(
+            "--sim-preset {} applies to generated data; the dataset given with --data brings its own simulation config (its dataset.json)",
+            a.sim_preset
+        );
+    }
     let request = &PipelineRequest {
         data: a.data,
         generate_samples: a.samples,
         in_process: a.in_process,
         patient: a.patient,
+        sim: sim_server::SimConfig::preset(&a.sim_preset)?,
         config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
         labels: LabelConfig {
             label_count: a.labels,

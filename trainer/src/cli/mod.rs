@@ -54,6 +54,23 @@ fn run(cli: Cli) -> Result<()> {
         Command::Evaluate { data, patient, policies, episodes, days, seed, out } => {
             learn::evaluate(&data, &patient, &policies, episodes, days, seed, &out)
         }
+        Command::PidTable { settings, patients, seeds, targets, episodes, days, out } => {
+            let request = trainer::evaluate::pid_table::PidTableRequest {
+                settings: settings
+                    .iter()
+                    .map(|s| trainer::evaluate::pid_table::setting(s))
+                    .collect::<Result<Vec<_>>>()?,
+                patients,
+                seeds,
+                targets,
+                episodes,
+                days,
+                out,
+            };
+            trainer::evaluate::pid_table::run(&sim_server::Catalog::embedded(), &request)?;
+            print!("{}", std::fs::read_to_string(request.out.join("pid-table.md"))?);
+            Ok(())
+        }
         Command::Pipeline(args) => learn::pipeline(args),
         Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
             sweep::sweep(&file, profile, workers, out, patients, seeds, emit)

@@ -13,7 +13,7 @@ use anyhow::bail;
 use controller::checkpoint::Checkpoint;
 use controller::PolicySpec;
 use rayon::prelude::*;
-use sim_server::config::{DemonstratorConfig, SimConfig};
+use sim_server::config::SimConfig;
 use sim_server::controller::{BasalController, Observation};
 use sim_server::demonstrator::PidDemonstrator;
 use sim_server::rng::SlotSeed;
@@ -129,7 +129,7 @@ fn episode(
     vp.start_episode(e);
     let mut controller: Box<dyn BasalController> = match policy {
         EvalPolicy::Pid { target_mg_dl } => Box::new(PidDemonstrator::new(
-            &DemonstratorConfig::benchmark(*target_mg_dl),
+            &world.config.demonstrator.benchmark(*target_mg_dl),
             patient,
             seed,
             vp.action_max_u_per_min(),
@@ -185,7 +185,19 @@ pub fn evaluate(
     let p = catalog.patient(patient)?;
     let mut config = sim.clone();
     config.episode.days = days;
-    let world = Arc::new(World::new(catalog, config)?);
+    let world = Arc::new(World::new(catalog, config.clone())?);
+    // a PID whose target the bolus calculator follows gets a world of its own
+    let worlds = policies
+        .iter()
+        .map(|policy| match policy {
+            EvalPolicy::Pid { target_mg_dl } if config.bolus.target_follows_pid => {
+                let mut own = config.clone();
+                own.bolus.target_mg_dl = *target_mg_dl;
+                Ok(Arc::new(World::new(catalog, own)?))
+            }
+            _ => Ok(Arc::clone(&world)),
+        })
+        .collect::<sim_server::Result<Vec<_>>>()?;
     let action_max = world.config.features.action_max_u_per_min(p.basal_u_per_min(), world.pump.max_basal_u_per_min());
     for policy in policies {
         if let EvalPolicy::Checkpoint { checkpoint, dir, .. } = policy {
@@ -196,7 +208,7 @@ pub fn evaluate(
     let jobs: Vec<(usize, u32)> = (0..policies.len()).flat_map(|k| (0..episodes).map(move |e| (k, e))).collect();
     Ok(jobs
         .par_iter()
-        .map(|&(k, e)| episode(&world, &p, seed, e, &policies[k]))
+        .map(|&(k, e)| episode(&worlds[k], &p, seed, e, &policies[k]))
         .collect::<sim_server::Result<Vec<_>>>()?)
 }
 

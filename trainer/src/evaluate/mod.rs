@@ -4,6 +4,7 @@
 
 pub mod case;
 pub mod closed_loop;
+pub mod pid_table;
 pub mod report;
 pub mod summary;
 

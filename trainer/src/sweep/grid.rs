@@ -125,10 +125,49 @@ pub struct SweepFile {
     /// Training config overriding the profile's (optional).
     #[serde(default)]
     pub train: Option<TrainConfig>,
-    /// Simulation config of the data and the evaluation (default: SPEC's); the
-    /// compression-lows case study sets `[sim.compression_lows]`.
+    /// The simulation preset the `[sim]` table starts from (`spec`, the default, or
+    /// `paper`: the demonstrator the paper's numbers came from).
+    #[serde(default)]
+    pub sim_preset: Option<String>,
+    /// Simulation config of the data and the evaluation (the preset's, with this table's
+    /// keys over it); the compression-lows case study sets `[sim.compression_lows]`.
     #[serde(default)]
     pub sim: SimConfig,
+}
+
+/// The sweep file's TOML with its `[sim]` table laid over its `sim_preset`'s (key by key,
+/// tables merged), so a file can take the paper's demonstrator and still set, say, its
+/// compression lows.
+fn with_sim_preset(mut value: toml::Value) -> Result<toml::Value, String> {
+    let Some(name) = value.get("sim_preset") else {
+        return Ok(value);
+    };
+    let name = name.as_str().ok_or("sim_preset must be a string: \"spec\" or \"paper\"")?.to_owned();
+    let preset = SimConfig::preset_toml(&name).map_err(|e| format!("sim_preset: {e}"))?;
+    let mut sim: toml::Value = toml::from_str(preset).map_err(|e| format!("sim_preset '{name}': {e}"))?;
+    if let Some(over) = value.get("sim") {
+        merge(&mut sim, over);
+    }
+    if let Some(table) = value.as_table_mut() {
+        table.insert("sim".into(), sim);
+    }
+    Ok(value)
+}
+
+fn merge(base: &mut toml::Value, over: &toml::Value) {
+    match (base.as_table_mut(), over.as_table()) {
+        (Some(b), Some(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot) if slot.is_table() && v.is_table() => merge(slot, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        _ => *base = over.clone(),
+    }
 }
 
 fn default_samples() -> u64 {
@@ -152,8 +191,8 @@ impl SweepFile {
             Some(v) if v == i64::from(SWEEP_FORMAT_VERSION) => {}
             found => return Err(SweepFileError::Version { path: path_buf(), found }),
         }
-        let sweep: SweepFile =
-            toml::from_str(&text).map_err(|source| SweepFileError::Toml { path: path_buf(), source })?;
+        let value = with_sim_preset(value).map_err(|problem| SweepFileError::Invalid { path: path_buf(), problem })?;
+        let sweep: SweepFile = value.try_into().map_err(|source| SweepFileError::Toml { path: path_buf(), source })?;
         sweep.validate().map_err(|problem| SweepFileError::Invalid { path: path_buf(), problem })?;
         Ok(sweep)
     }

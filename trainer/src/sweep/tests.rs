@@ -37,6 +37,29 @@ fn the_repository_sweep_files_load() {
     let lows = SweepFile::load(&dir.join("case-compression.toml")).expect("load");
     let t = &lows.expand(Path::new("."), Profile::Quick)[0];
     assert_eq!(t.sim.compression_lows.probability_per_step, 0.02, "the data and evaluation see compression lows");
+    let mut paper = SimConfig::preset("paper").expect("preset");
+    paper.compression_lows = t.sim.compression_lows.clone();
+    assert_eq!(t.sim, paper, "the file's [sim] table lies over the paper preset");
+    let targets = SweepFile::load(&dir.join("bg-targets.toml")).expect("load");
+    assert_eq!(
+        targets.grid.patients,
+        ["adolescent#006", "adult#003", "child#004"],
+        "the paper's three median patients"
+    );
+    assert_eq!(targets.sim, SimConfig::preset("paper").expect("preset"));
+}
+
+#[test]
+fn a_sim_preset_is_named_and_checked() {
+    let e = sweep(&GRID.replace("[grid]", "sim_preset = \"papers\"\n[grid]")).expect_err("unknown").to_string();
+    assert!(
+        e.contains("s.toml") && e.contains("sim_preset: invalid configuration: unknown simulation preset 'papers'"),
+        "{e}"
+    );
+    let spec = sweep(&GRID.replace("[grid]", "sim_preset = \"spec\"\n[grid]")).expect("spec");
+    assert_eq!(spec.sim, SimConfig::default());
+    let over = sweep(&format!("sim_preset = \"paper\"\n{GRID}[sim.bolus]\ncarb_fraction = 1.0\n")).expect("over");
+    assert_eq!((over.sim.bolus.carb_fraction, over.sim.demonstrator.gain_scale.ki), (1.0, 5.0), "key by key");
 }
 
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
