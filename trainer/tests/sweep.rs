@@ -158,3 +158,41 @@ fn a_results_file_of_an_earlier_build_resumes() {
     assert!(table[0].contains("mean_cgm_mg_dl"), "{}", table[0]);
     assert!(md.contains("## Preference target120") && md.contains("## PID benchmark"), "{md}");
 }
+
+/// One long trial (π_priori trained for many epochs) and two short ones (PID benchmarks) on
+/// two workers: the second short trial must start when the first ends, not after the long
+/// one — read from the rows' recorded start and end times, not from a wall-clock threshold.
+#[test]
+fn the_pool_starts_the_next_job_when_any_job_ends() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("pool.toml");
+    let sweep = SWEEP
+        .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
+        .replace("lambdas = [0, 1]", "lambdas = [0]")
+        .replace("prior_epochs = 2", "prior_epochs = 400");
+    std::fs::write(&file, sweep).expect("sweep file");
+    let dir = tmp.path().join("s");
+    let o = run_sweep(&file, 2, &dir);
+    assert!(o.contains("ran 3 trials"), "{o}");
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
+    let rows: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("row")).collect();
+    let time = |kind: &str, target: Option<f64>, key: &str| {
+        rows.iter()
+            .find(|r| r["trial"]["kind"] == kind && target.is_none_or(|t| r["trial"]["pid_target"] == t))
+            .unwrap_or_else(|| panic!("no {kind} row: {text}"))[key]
+            .as_f64()
+            .expect("a time")
+    };
+    let (long_end, first_end) = (time("paint", None, "finished_unix_s"), time("pid", Some(120.0), "finished_unix_s"));
+    let second_start = time("pid", Some(140.0), "started_unix_s");
+    assert!(time("paint", None, "started_unix_s") > 1.0e9, "times are Unix seconds");
+    assert!(first_end < long_end, "the long trial must outlast the first short one for this test to mean anything");
+    assert!(
+        second_start >= first_end - 0.5 && second_start < long_end,
+        "the second short trial started at {second_start}, the first ended at {first_end}, the long one at {long_end}"
+    );
+    for r in &rows {
+        let id = r["trial"]["id"].as_str().expect("id");
+        assert!(dir.join("logs").join(format!("{id}.log")).is_file(), "a log for trial {id}");
+    }
+}

@@ -54,9 +54,13 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
 
 /// Runs every unfinished trial on `workers` local `trainer trial` processes, one job (the
 /// unfinished trials of one [`group_jobs`] group) per process with
-/// [`THREADS_PER_JOB`] threads; prints progress with an ETA.
+/// [`THREADS_PER_JOB`] threads, starting the next job as soon as any running one ends; each
+/// job's stderr goes, as it is written, to `dir/logs/<trial id>.log` (one file, hard-linked
+/// under each of the job's trial ids); prints progress with an ETA.
 pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Path) -> anyhow::Result<usize> {
     let paths = write_trials(dir, trials)?;
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let done = finished_ids(dir)?;
     let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
     let jobs: Vec<Vec<usize>> = group_jobs(todo.iter().map(|&i| &trials[i]))
@@ -64,46 +68,71 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         .map(|job| job.into_iter().map(|k| todo[k]).collect())
         .collect();
     let total = trials.len();
+    let workers = workers.max(1);
     let mut finished = total - todo.len();
     eprintln!(
-        "sweep: {} trials, {finished} already done, {} to run as {} jobs on {workers} workers",
+        "sweep: {} trials, {finished} already done, {} to run as {} jobs on {workers} workers (logs in {})",
         total,
         todo.len(),
-        jobs.len()
+        jobs.len(),
+        logs.display()
     );
     let start = Instant::now();
-    let mut queue = jobs.into_iter();
-    let mut running: Vec<(Vec<usize>, std::process::Child)> = Vec::new();
+    let (ended_tx, ended) = std::sync::mpsc::channel::<(usize, std::io::Result<std::process::ExitStatus>)>();
+    let (mut next, mut running, mut ran) = (0usize, 0usize, 0usize);
     let mut failed = Vec::new();
-    let mut ran = 0usize;
+    let log_of = |job: &[usize]| logs.join(format!("{}.log", trials[job[0]].id));
     loop {
-        while running.len() < workers.max(1) {
-            let Some(job) = queue.next() else { break };
-            let child = std::process::Command::new(trainer_exe)
+        while running < workers && next < jobs.len() {
+            let job = &jobs[next];
+            let log_path = log_of(job);
+            let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
+            for &i in &job[1..] {
+                let link = logs.join(format!("{}.log", trials[i].id));
+                let _ = std::fs::remove_file(&link);
+                std::fs::hard_link(&log_path, &link)
+                    .with_context(|| format!("linking {} to {}", link.display(), log_path.display()))?;
+            }
+            let mut child = std::process::Command::new(trainer_exe)
                 .arg("trial")
                 .args(job.iter().map(|&i| &paths[i]))
                 .env("RAYON_NUM_THREADS", THREADS_PER_JOB.to_string())
                 .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::from(log))
                 .spawn()
                 .with_context(|| format!("starting {}", trainer_exe.display()))?;
-            running.push((job, child));
+            let tx = ended_tx.clone();
+            let k = next;
+            // one waiting thread per child: whichever ends first is the one received
+            std::thread::spawn(move || {
+                let _ = tx.send((k, child.wait()));
+            });
+            running += 1;
+            next += 1;
         }
-        if running.is_empty() {
+        if running == 0 {
             break;
         }
-        let (job, child) = running.remove(0);
-        let out = child.wait_with_output().context("waiting for a job")?;
+        let (k, status) = ended.recv().context("waiting for a job")?;
+        running -= 1;
+        let job = &jobs[k];
         finished += job.len();
         ran += job.len();
-        if !out.status.success() {
-            let tail: String =
-                String::from_utf8_lossy(&out.stderr).lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+        let success = status.as_ref().is_ok_and(std::process::ExitStatus::success);
+        if !success {
+            let log_path = log_of(job);
+            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let tail: String = text.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
             let names: Vec<String> = job.iter().map(ToString::to_string).collect();
-            failed.push(format!("trials {}: {tail}", names.join(", ")));
+            let how = match &status {
+                Ok(s) => s.to_string(),
+                Err(e) => format!("not waited for: {e}"),
+            };
+            failed.push(format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display()));
         }
+        // wall seconds per trial at this pool's parallelism (not divided by the workers again)
         let per = start.elapsed().as_secs_f64() / ran as f64;
-        let eta = per * (total - finished) as f64 / workers.max(1) as f64;
+        let eta = per * (total - finished) as f64;
         eprintln!("sweep: {finished}/{total} trials done, ETA {eta:.0} s");
     }
     if !failed.is_empty() {

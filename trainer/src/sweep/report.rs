@@ -50,7 +50,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
         "median_reward",
         "failures",
     ];
-    let tail = ["compression_lows_p", "reward_model_s", "tune_s", "evaluate_s"];
+    let tail = ["compression_lows_p", "reward_model_s", "tune_s", "evaluate_s", "started_unix_s", "finished_unix_s"];
     w.write_record(head.into_iter().chain(EpisodeMetrics::CSV_COLUMNS).chain(CaseMetrics::CSV_COLUMNS).chain(tail))?;
     let opt = |v: Option<String>| v.unwrap_or_default();
     for r in &rows {
@@ -80,6 +80,8 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
             r.wall_s[0].to_string(),
             r.wall_s[1].to_string(),
             r.wall_s[2].to_string(),
+            r.started_unix_s.to_string(),
+            r.finished_unix_s.to_string(),
         ];
         let cells = head.into_iter().chain(r.summary.metrics.csv_cells()).chain(r.summary.case.csv_cells());
         w.write_record(cells.chain(tail))?;

@@ -26,6 +26,17 @@ pub struct ResultRow {
     pub summary: PolicySummary,
     /// Seconds: reward model (0 when cached), tuning, evaluation.
     pub wall_s: [f64; 3],
+    /// When the trial's job started, seconds since the Unix epoch (0 in rows of older builds).
+    #[serde(default)]
+    pub started_unix_s: f64,
+    /// When the trial's row was written, seconds since the Unix epoch (0 in older rows).
+    #[serde(default)]
+    pub finished_unix_s: f64,
+}
+
+/// Seconds since the Unix epoch, now.
+pub fn unix_now_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Appends one line to `path` with a single write under an exclusive lock. A torn last line

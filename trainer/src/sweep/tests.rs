@@ -101,7 +101,8 @@ fn report_tables_and_figures_from_rows() {
                 ..Default::default()
             },
         };
-        let row = ResultRow { trial: t.clone(), summary, wall_s: [1.0, 2.0, 3.0] };
+        let row =
+            ResultRow { trial: t.clone(), summary, wall_s: [1.0, 2.0, 3.0], started_unix_s: 0.0, finished_unix_s: 0.0 };
         text.push_str(&serde_json::to_string(&row).expect("json"));
         text.push('\n');
     }
