@@ -196,3 +196,65 @@ fn the_pool_starts_the_next_job_when_any_job_ends() {
         assert!(dir.join("logs").join(format!("{id}.log")).is_file(), "a log for trial {id}");
     }
 }
+
+/// The emitted `sweep.sbatch` submitted with real `sbatch` to a running Slurm (`.ci/run`
+/// starts a one-node cluster with `.ci/slurm-up.sh`): `sweep-report` of the array's results
+/// equals the local pool's (wall-time columns aside). SKIPPED where no Slurm answers, unless
+/// `PAINT_SLURM_TESTS=require`.
+#[test]
+fn a_real_slurm_array_gives_the_local_pools_table() {
+    let up = Command::new("sinfo").args(["-h", "-o", "%T"]).output();
+    let idle = up.as_ref().is_ok_and(|o| {
+        o.status.success()
+            && String::from_utf8_lossy(&o.stdout).lines().any(|l| l.starts_with("idle") || l.starts_with("mix"))
+    });
+    if !idle {
+        let msg = "the real-Slurm test needs a running Slurm with an idle node (Debian's slurm-wlm and munge; .ci/slurm-up.sh starts one)";
+        if std::env::var("PAINT_SLURM_TESTS").as_deref() == Ok("require") {
+            panic!("{msg}: sinfo said {up:?}");
+        }
+        eprintln!("SKIPPED: {msg}");
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("tiny.toml");
+    std::fs::write(&file, SWEEP).expect("sweep file");
+    let local = tmp.path().join("local");
+    run_sweep(&file, 2, &local);
+    let (table_local, md_local) = report(&local, &tmp.path().join("r-local"));
+    let slurm = tmp.path().join("slurm");
+    ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&slurm).output().expect("emit"));
+    let script = std::fs::read_to_string(slurm.join("sweep.sbatch")).expect("script");
+    assert!(script.contains("#SBATCH --cpus-per-task=1"), "never more CPUs per task than a node has: {script}");
+    let mut submit = Command::new("sbatch")
+        .args(["--wait", "--parsable"])
+        .arg(slurm.join("sweep.sbatch"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("sbatch");
+    let until = Instant::now() + Duration::from_secs(300);
+    let status = loop {
+        if let Some(s) = submit.try_wait().expect("sbatch status") {
+            break s;
+        }
+        if Instant::now() > until {
+            let _ = submit.kill();
+            let _ = Command::new("scancel").args(["--name", "paint-tiny"]).status();
+            panic!("the Slurm array did not finish in 300 s");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let out = submit.wait_with_output().expect("sbatch output");
+    let logs: String = std::fs::read_dir(&slurm)
+        .expect("slurm folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("slurm-")))
+        .map(|p| std::fs::read_to_string(&p).unwrap_or_default())
+        .collect();
+    assert!(status.success(), "sbatch: {}\n{}\ntask logs:\n{logs}", String::from_utf8_lossy(&out.stderr), status);
+    assert_eq!(rows(&slurm), 6, "every trial's row; task logs:\n{logs}");
+    let (table_slurm, md_slurm) = report(&slurm, &tmp.path().join("r-slurm"));
+    assert_eq!(table_slurm, table_local);
+    assert_eq!(md_slurm, md_local);
+}

@@ -228,6 +228,9 @@ pub enum Command {
         /// Training config (TOML); its prior_epochs is replaced by the largest snapshot.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Simulation preset of the data and the evaluation: spec or paper.
+        #[arg(long, default_value = "spec")]
+        sim_preset: String,
         /// Output folder (resumed when it holds a curve.csv).
         #[arg(long, default_value = "runs/prior-curve")]
         out: PathBuf,

@@ -84,7 +84,7 @@ fn run(cli: Cli) -> Result<()> {
             learn::bench_ensemble(members, updates, threads)
         }
         Command::Sketch(args) => sketch::sketch(args),
-        Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, out } => {
+        Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, sim_preset, out } => {
             let request = trainer::sweep::curve::CurveRequest {
                 patients,
                 seeds,
@@ -93,6 +93,7 @@ fn run(cli: Cli) -> Result<()> {
                 episodes,
                 days,
                 config: trainer::learn::TrainConfig::resolve(trainer::learn::Profile::Paper, config.as_deref())?,
+                sim_preset,
                 out,
             };
             let ran = trainer::sweep::curve::run(&sim_server::Catalog::embedded(), &request)?;

@@ -39,9 +39,15 @@ pub struct CurveRequest {
     pub days: u32,
     /// Training config (its `prior_epochs` is replaced by the largest snapshot).
     pub config: TrainConfig,
+    /// Simulation preset of the data and the evaluation (`spec` or `paper`).
+    pub sim_preset: String,
     /// Output folder.
     pub out: PathBuf,
 }
+
+/// The file in the output folder naming its simulation preset: a folder's runs never mix
+/// presets.
+const PRESET_FILE: &str = "sim-preset.txt";
 
 const HEADER: &str =
     "patient,seed,epochs,policy,episodes,failures,reward_median,reward_min,reward_max,tir_pct,tbr_pct,mean_cgm_mg_dl,train_s\n";
@@ -96,7 +102,7 @@ fn finished(path: &Path) -> anyhow::Result<Vec<(String, u64)>> {
 fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> anyhow::Result<Vec<CurveRow>> {
     let name = format!("{}-seed-{seed}", patient.replace('#', "_"));
     let data_dir = req.out.join("data").join(&name);
-    generate_demonstrator_data(catalog, patient, req.samples, seed, SimConfig::default(), &data_dir)?;
+    generate_demonstrator_data(catalog, patient, req.samples, seed, SimConfig::preset(&req.sim_preset)?, &data_dir)?;
     let data = load_data(&data_dir, patient)?;
     let eval_seed = evaluation_seed(seed, data.data_seed)?;
     let mut config = req.config.clone();
@@ -132,7 +138,20 @@ fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> a
 /// the same `--out`.
 pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    SimConfig::preset(&req.sim_preset)?;
+    let preset_file = req.out.join(PRESET_FILE);
+    // a folder from before presets holds SPEC's runs
+    let found = std::fs::read_to_string(&preset_file).map(|t| t.trim().to_owned()).ok();
     let csv = req.out.join("curve.csv");
+    let existing = found.clone().or_else(|| csv.is_file().then(|| "spec".to_owned()));
+    match existing {
+        Some(p) if p != req.sim_preset => bail!(
+            "{} holds runs of simulation preset '{p}', not '{}'; pass another --out",
+            req.out.display(),
+            req.sim_preset
+        ),
+        _ => sim_server::dataset::write_atomically(&preset_file, format!("{}\n", req.sim_preset).as_bytes())?,
+    }
     let done = finished(&csv)?;
     if !csv.is_file() {
         append_line(&csv, HEADER.trim_end())?;
