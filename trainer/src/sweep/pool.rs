@@ -1,6 +1,7 @@
 //! Running a sweep's trials: on a local pool of `trainer trial` processes (resumable: the
 //! finished trials are skipped), or emitted as trial files and a Slurm job-array script.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -26,6 +27,26 @@ pub fn write_trials(dir: &Path, trials: &[Trial]) -> anyhow::Result<Vec<PathBuf>
             Ok(path)
         })
         .collect()
+}
+
+/// Seconds until the jobs `left` (each its kind and the seconds it has run, 0 if queued)
+/// are done: each at its kind's mean measured wall time (the mean over every finished job
+/// where its kind has none yet), less what it has run, spread over `workers`. `None`
+/// before any job has finished.
+pub fn eta_s(left: &[(&str, f64)], measured: &BTreeMap<&str, (f64, usize)>, workers: usize) -> Option<f64> {
+    let (sum, n) = measured.values().fold((0.0, 0), |(s, n), &(a, b)| (s + a, n + b));
+    if n == 0 {
+        return None;
+    }
+    let overall = sum / n as f64;
+    let work: f64 = left
+        .iter()
+        .map(|(kind, ran)| {
+            let mean = measured.get(kind).filter(|m| m.1 > 0).map_or(overall, |m| m.0 / m.1 as f64);
+            (mean - ran).max(0.0)
+        })
+        .sum();
+    Some(work / workers.max(1) as f64)
 }
 
 /// `--emit slurm DIR`: the trial configs, one list of trial files per job
@@ -81,6 +102,9 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let (ended_tx, ended) = std::sync::mpsc::channel::<(usize, std::io::Result<std::process::ExitStatus>)>();
     let (mut next, mut running, mut ran) = (0usize, 0usize, 0usize);
     let mut failed = Vec::new();
+    let kind = |job: &[usize]| trials[job[0]].kind_name();
+    let mut started: Vec<Option<Instant>> = vec![None; jobs.len()];
+    let mut measured: BTreeMap<&'static str, (f64, usize)> = BTreeMap::new();
     let log_of = |job: &[usize]| logs.join(format!("{}.log", trials[job[0]].id));
     loop {
         while running < workers && next < jobs.len() {
@@ -107,6 +131,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             std::thread::spawn(move || {
                 let _ = tx.send((k, child.wait()));
             });
+            started[next] = Some(Instant::now());
             running += 1;
             next += 1;
         }
@@ -116,6 +141,9 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         let (k, status) = ended.recv().context("waiting for a job")?;
         running -= 1;
         let job = &jobs[k];
+        let wall = started[k].take().map_or(0.0, |t| t.elapsed().as_secs_f64());
+        let m = measured.entry(kind(job)).or_insert((0.0, 0));
+        *m = (m.0 + wall, m.1 + 1);
         finished += job.len();
         ran += job.len();
         let success = status.as_ref().is_ok_and(std::process::ExitStatus::success);
@@ -130,13 +158,37 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             };
             failed.push(format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display()));
         }
-        // wall seconds per trial at this pool's parallelism (not divided by the workers again)
-        let per = start.elapsed().as_secs_f64() / ran as f64;
-        let eta = per * (total - finished) as f64;
-        eprintln!("sweep: {finished}/{total} trials done, ETA {eta:.0} s");
+        let left: Vec<(&'static str, f64)> = (0..jobs.len())
+            .filter(|&j| j >= next || started[j].is_some())
+            .map(|j| (kind(&jobs[j]), started[j].map_or(0.0, |t| t.elapsed().as_secs_f64())))
+            .collect();
+        let eta = eta_s(&left, &measured, workers).map_or("unknown".into(), |s| format!("{s:.0} s"));
+        eprintln!(
+            "sweep: {finished}/{total} trials done in {:.0} s, ETA {eta} (from the measured job times by kind)",
+            start.elapsed().as_secs_f64()
+        );
     }
     if !failed.is_empty() {
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_eta_weighs_each_job_by_its_kinds_measured_time() {
+        let mut measured = BTreeMap::new();
+        assert_eq!(eta_s(&[("pid", 0.0)], &measured, 2), None, "nothing measured yet");
+        measured.insert("paint", (600.0, 2)); // 300 s a PAINT job
+        measured.insert("pid", (4.0, 2)); // 2 s a PID job
+                                          // a PAINT job 100 s in, one queued, three PIDs queued, two workers
+        let left = [("paint", 100.0), ("paint", 0.0), ("pid", 0.0), ("pid", 0.0), ("pid", 0.0)];
+        assert_eq!(eta_s(&left, &measured, 2), Some((200.0 + 300.0 + 6.0) / 2.0));
+        // a kind not measured yet takes the mean over all jobs; a job past its mean adds nothing
+        let only_pid = BTreeMap::from([("pid", (4.0, 2))]);
+        assert_eq!(eta_s(&[("paint", 0.0), ("pid", 9.0)], &only_pid, 1), Some(2.0));
+    }
 }
