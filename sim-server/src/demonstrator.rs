@@ -124,7 +124,9 @@ impl PidDemonstrator {
             PidForm::Code => 1.0,
             PidForm::PaperEquation => -1.0,
         };
-        let pid = self.basal_u_per_min + (g.kp * error + sign * (g.ki * self.integral + g.kd * derivative)) / 3.0;
+        // summed in the order of SPEC's formula, so the `code` form's doses are bit for bit
+        // those of before the form existed (sign · k is exact for sign = ±1)
+        let pid = self.basal_u_per_min + (g.kp * error + sign * g.ki * self.integral + sign * g.kd * derivative) / 3.0;
         let c = &self.config;
         let noise_u_per_min = match (self.rng.as_mut(), c.ou_form) {
             (None, _) => 0.0,

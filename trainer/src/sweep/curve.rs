@@ -99,10 +99,16 @@ fn finished(path: &Path) -> anyhow::Result<Vec<(String, u64)>> {
 }
 
 /// One patient and seed: data, π_priori with snapshots, evaluation of the PID and each snapshot.
-fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> anyhow::Result<Vec<CurveRow>> {
+fn run_one(
+    catalog: &Catalog,
+    req: &CurveRequest,
+    sim: &SimConfig,
+    patient: &str,
+    seed: u64,
+) -> anyhow::Result<Vec<CurveRow>> {
     let name = format!("{}-seed-{seed}", patient.replace('#', "_"));
     let data_dir = req.out.join("data").join(&name);
-    generate_demonstrator_data(catalog, patient, req.samples, seed, SimConfig::preset(&req.sim_preset)?, &data_dir)?;
+    generate_demonstrator_data(catalog, patient, req.samples, seed, sim.clone(), &data_dir)?;
     let data = load_data(&data_dir, patient)?;
     let eval_seed = evaluation_seed(seed, data.data_seed)?;
     let mut config = req.config.clone();
@@ -138,12 +144,14 @@ fn run_one(catalog: &Catalog, req: &CurveRequest, patient: &str, seed: u64) -> a
 /// the same `--out`.
 pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
-    SimConfig::preset(&req.sim_preset)?;
+    let sim = SimConfig::preset(&req.sim_preset)?;
     let preset_file = req.out.join(PRESET_FILE);
-    // a folder from before presets holds SPEC's runs
-    let found = std::fs::read_to_string(&preset_file).map(|t| t.trim().to_owned()).ok();
     let csv = req.out.join("curve.csv");
-    let existing = found.clone().or_else(|| csv.is_file().then(|| "spec".to_owned()));
+    // a folder from before presets holds SPEC's runs
+    let existing = std::fs::read_to_string(&preset_file)
+        .map(|t| t.trim().to_owned())
+        .ok()
+        .or_else(|| csv.is_file().then(|| "spec".to_owned()));
     match existing {
         Some(p) if p != req.sim_preset => bail!(
             "{} holds runs of simulation preset '{p}', not '{}'; pass another --out",
@@ -168,7 +176,7 @@ pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
         .collect();
     eprintln!("prior-curve: {} runs to do ({} already in {})", todo.len(), done.len(), csv.display());
     for (patient, seed) in &todo {
-        let rows = run_one(catalog, req, patient, seed.to_owned())?;
+        let rows = run_one(catalog, req, &sim, patient, seed.to_owned())?;
         let text: String = rows.iter().map(CurveRow::csv).collect();
         append_line(&csv, text.trim_end())?;
         eprintln!("prior-curve: {patient} seed {seed} done");
