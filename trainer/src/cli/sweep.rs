@@ -16,21 +16,23 @@ pub fn sweep(
     seeds: Option<Vec<u64>>,
     emit: Option<Vec<String>>,
 ) -> Result<()> {
-    let mut sweep = SweepFile::load(file)?;
-    if let Some(p) = patients {
-        sweep.grid.patients = p;
-    }
-    if let Some(s) = seeds {
-        sweep.grid.seeds = s;
-    }
-    sweep.validate().map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let sweep = SweepFile::load(file)?;
+    let expand = |dir: &Path| {
+        let trials = sweep
+            .expand_restricted(dir, profile, patients.as_deref(), seeds.as_deref())
+            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+        if trials.is_empty() {
+            anyhow::bail!("{}: --patients / --seeds leave no trial of the grid", file.display());
+        }
+        Ok(trials)
+    };
     let exe = std::env::current_exe()?;
     if let Some(e) = emit {
         if e[0] != "slurm" {
             anyhow::bail!("--emit {}: the engine must be slurm", e[0]);
         }
         let dir = std::path::absolute(&e[1])?;
-        let trials = sweep.expand(&dir, profile);
+        let trials = expand(&dir)?;
         let script = emit_slurm(&dir, &trials, &exe)?;
         println!(
             "wrote {} trial configs and {}; submit with: sbatch {}",
@@ -41,7 +43,7 @@ pub fn sweep(
         return Ok(());
     }
     let dir = std::path::absolute(out.unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", sweep.name))))?;
-    let trials = sweep.expand(&dir, profile);
+    let trials = expand(&dir)?;
     let workers = workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let start = std::time::Instant::now();
     let ran = run_local(&dir, &trials, workers, &exe)?;

@@ -294,4 +294,47 @@ impl SweepFile {
         }
         out
     }
+
+    /// The trials of `--patients` and `--seeds`: where both name only what the file's grid
+    /// already holds (the patients as the catalog selects them), the file's own trials with
+    /// the others left out, so a trial keeps its index and id whatever the restriction and
+    /// a sweep run seed by seed (or patient by patient) resumes as the whole grid, one
+    /// folder shared by processes on disjoint restrictions; otherwise (patients or seeds
+    /// the file does not list, `--patients all`) the grid with those lists put in.
+    pub fn expand_restricted(
+        &self,
+        sweep_dir: &Path,
+        profile: Profile,
+        patients: Option<&[String]>,
+        seeds: Option<&[u64]>,
+    ) -> Result<Vec<Trial>, String> {
+        let catalog = Catalog::embedded();
+        let names = |list: &[String]| -> Result<Vec<String>, String> {
+            let mut out = Vec::new();
+            for p in list {
+                out.extend(catalog.select(p).map_err(|e| format!("--patients: {e}"))?.iter().map(|q| q.name.clone()));
+            }
+            Ok(out)
+        };
+        let in_file = names(&self.grid.patients)?;
+        let wanted = patients.map(names).transpose()?;
+        let subset = wanted.as_ref().is_none_or(|w| w.iter().all(|p| in_file.contains(p)))
+            && seeds.is_none_or(|s| s.iter().all(|x| self.grid.seeds.contains(x)));
+        if subset {
+            let mut trials = self.expand(sweep_dir, profile);
+            trials.retain(|t| {
+                wanted.as_ref().is_none_or(|w| w.contains(&t.patient)) && seeds.is_none_or(|s| s.contains(&t.seed))
+            });
+            return Ok(trials);
+        }
+        let mut other = self.clone();
+        if let Some(p) = patients {
+            other.grid.patients = p.to_vec();
+        }
+        if let Some(s) = seeds {
+            other.grid.seeds = s.to_vec();
+        }
+        other.validate()?;
+        Ok(other.expand(sweep_dir, profile))
+    }
 }

@@ -1,13 +1,14 @@
 //! Running a sweep's trials: on a local pool of `trainer trial` processes (resumable: the
 //! finished trials are skipped), or emitted as trial files and a Slurm job-array script.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 
-use crate::sweep::results::{finished_ids, RESULTS_FILE};
+use crate::sweep::cache::prior_key;
+use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
 use crate::sweep::trial::{group_jobs, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
@@ -15,14 +16,16 @@ use crate::sweep::trial::{group_jobs, Trial};
 /// TD3+BC (data, labels, the reward model, evaluation) runs on one thread anyway.
 pub const THREADS_PER_JOB: usize = 1;
 
-/// Writes each trial's config to `dir/trials/<index>.json`; returns their paths.
+/// Writes each trial's config to `dir/trials/<id>.json` (by id, so that processes sharing a
+/// sweep folder on different restrictions of its grid never overwrite each other's trial
+/// files); returns their paths.
 pub fn write_trials(dir: &Path, trials: &[Trial]) -> anyhow::Result<Vec<PathBuf>> {
     let trials_dir = dir.join("trials");
     std::fs::create_dir_all(&trials_dir).with_context(|| format!("creating {}", trials_dir.display()))?;
     trials
         .iter()
         .map(|t| {
-            let path = trials_dir.join(format!("{}.json", t.index));
+            let path = trials_dir.join(format!("{}.json", t.id));
             sim_server::dataset::write_atomically(&path, &serde_json::to_vec_pretty(t)?)?;
             Ok(path)
         })
@@ -73,6 +76,32 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
     Ok(script)
 }
 
+/// The order the local pool starts `jobs` (positions in `trials`) in: the jobs of each
+/// π_priori in turn — the first job of every prior, then the second of every prior, … —
+/// with the PID jobs (seconds each) taking turns as one more group, so that the workers
+/// train different priors side by side instead of one worker waiting on the cache lock of
+/// the prior another is training (the grid lists a patient's jobs together, and a
+/// paper-profile π_priori is a third of an hour on one thread). Within a group the grid's
+/// order is kept; the results do not depend on the order.
+pub fn schedule(trials: &[Trial], jobs: impl IntoIterator<Item = Vec<usize>>) -> Vec<Vec<usize>> {
+    let mut groups: Vec<(String, std::collections::VecDeque<Vec<usize>>)> = Vec::new();
+    for job in jobs {
+        let t = &trials[job[0]];
+        let key = if t.paint().is_some() { prior_key(t) } else { "pid".to_string() };
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, q)) => q.push_back(job),
+            None => groups.push((key, [job].into())),
+        }
+    }
+    let mut out = Vec::new();
+    while groups.iter().any(|(_, q)| !q.is_empty()) {
+        for (_, q) in &mut groups {
+            out.extend(q.pop_front());
+        }
+    }
+    out
+}
+
 /// Runs every unfinished trial on `workers` local `trainer trial` processes, one job (the
 /// unfinished trials of one [`group_jobs`] group) per process with
 /// [`THREADS_PER_JOB`] threads, starting the next job as soon as any running one ends; each
@@ -82,12 +111,26 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let paths = write_trials(dir, trials)?;
     let logs = dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let done = finished_ids(dir)?;
-    let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
-    let jobs: Vec<Vec<usize>> = group_jobs(todo.iter().map(|&i| &trials[i]))
-        .into_iter()
-        .map(|job| job.into_iter().map(|k| todo[k]).collect())
+    let finished_rows = read_results(&dir.join(RESULTS_FILE))?;
+    let others: BTreeSet<&str> = finished_rows
+        .iter()
+        .map(|r| r.trainer_revision.as_str())
+        .filter(|&r| r != REVISION)
+        .map(|r| if r.is_empty() { "(older builds)" } else { r })
         .collect();
+    if !others.is_empty() {
+        eprintln!(
+            "sweep: resuming rows written by other trainer builds ({}); this build is {REVISION}. Their trials are not rerun; delete {} to retrain them all",
+            others.into_iter().collect::<Vec<_>>().join(", "),
+            dir.join(RESULTS_FILE).display()
+        );
+    }
+    let done: BTreeSet<String> = finished_rows.into_iter().map(|r| r.trial.id).collect();
+    let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
+    let jobs: Vec<Vec<usize>> = schedule(
+        trials,
+        group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
+    );
     let total = trials.len();
     let workers = workers.max(1);
     let mut finished = total - todo.len();

@@ -28,7 +28,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
             }
         }
     }
-    rows.sort_by_key(|r| (r.trial.sweep.clone(), r.trial.index));
+    rows.sort_by_key(|r| (r.trial.sweep.clone(), r.trial.index, r.trial.id.clone()));
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
     let head = [
@@ -50,7 +50,15 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
         "median_reward",
         "failures",
     ];
-    let tail = ["compression_lows_p", "reward_model_s", "tune_s", "evaluate_s", "started_unix_s", "finished_unix_s"];
+    let tail = [
+        "compression_lows_p",
+        "reward_model_s",
+        "tune_s",
+        "evaluate_s",
+        "started_unix_s",
+        "finished_unix_s",
+        "trainer_revision",
+    ];
     w.write_record(head.into_iter().chain(EpisodeMetrics::CSV_COLUMNS).chain(CaseMetrics::CSV_COLUMNS).chain(tail))?;
     let opt = |v: Option<String>| v.unwrap_or_default();
     for r in &rows {
@@ -82,6 +90,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
             r.wall_s[2].to_string(),
             r.started_unix_s.to_string(),
             r.finished_unix_s.to_string(),
+            r.trainer_revision.clone(),
         ];
         let cells = head.into_iter().chain(r.summary.metrics.csv_cells()).chain(r.summary.case.csv_cells());
         w.write_record(cells.chain(tail))?;

@@ -2,7 +2,6 @@
 //! policy's evaluation summary — to `results.jsonl` (one `write` under a lock), so an
 //! interrupted sweep loses only the trials in flight and a rerun skips the finished ones.
 
-use std::collections::BTreeSet;
 use std::fs::OpenOptions;
 use std::io::Write as _;
 use std::path::Path;
@@ -32,7 +31,14 @@ pub struct ResultRow {
     /// When the trial's row was written, seconds since the Unix epoch (0 in older rows).
     #[serde(default)]
     pub finished_unix_s: f64,
+    /// The trainer build that wrote the row ([`REVISION`]; empty in rows of older builds).
+    #[serde(default)]
+    pub trainer_revision: String,
 }
+
+/// The revision this trainer was built from: the commit, `+dirty` when tracked files
+/// differed from it, `unknown` outside a git checkout (`trainer/build.rs`).
+pub const REVISION: &str = env!("PAINT_REVISION");
 
 /// Seconds since the Unix epoch, now.
 pub fn unix_now_s() -> f64 {
@@ -116,11 +122,6 @@ pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
         }
     }
     Ok(rows)
-}
-
-/// The ids already in a sweep folder's results.
-pub fn finished_ids(dir: &Path) -> anyhow::Result<BTreeSet<String>> {
-    Ok(read_results(&dir.join(RESULTS_FILE))?.into_iter().map(|r| r.trial.id).collect())
 }
 
 #[cfg(test)]

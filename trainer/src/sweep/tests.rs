@@ -101,8 +101,14 @@ fn report_tables_and_figures_from_rows() {
                 ..Default::default()
             },
         };
-        let row =
-            ResultRow { trial: t.clone(), summary, wall_s: [1.0, 2.0, 3.0], started_unix_s: 0.0, finished_unix_s: 0.0 };
+        let row = ResultRow {
+            trial: t.clone(),
+            summary,
+            wall_s: [1.0, 2.0, 3.0],
+            started_unix_s: 0.0,
+            finished_unix_s: 0.0,
+            trainer_revision: String::new(),
+        };
         text.push_str(&serde_json::to_string(&row).expect("json"));
         text.push('\n');
     }
@@ -139,6 +145,59 @@ fn grid_expansion_and_stable_ids() {
     // the id does not depend on where the sweep runs
     assert_eq!(s.expand(Path::new("/elsewhere"), Profile::Quick)[5].id, trials[5].id);
     assert_ne!(s.expand(Path::new("/x"), Profile::Paper)[5].id, trials[5].id);
+}
+
+/// `--patients` / `--seeds` inside the file's grid keep each trial's index and id, so a
+/// sweep run seed by seed resumes as the whole grid and processes on disjoint restrictions
+/// can share one folder; outside it the grid takes the given lists.
+#[test]
+fn a_restricted_sweep_keeps_the_grids_ids() {
+    let s = sweep(GRID).expect("sweep");
+    let all = s.expand(Path::new("/x"), Profile::Quick);
+    let seed1 = s.expand_restricted(Path::new("/x"), Profile::Quick, None, Some(&[1])).expect("restricted");
+    assert_eq!(seed1.len(), all.len() / 2);
+    for t in &seed1 {
+        assert_eq!(t.seed, 1);
+        assert_eq!(all[t.index].id, t.id, "trial {} keeps the full grid's id", t.index);
+    }
+    let every = ["all".to_string()];
+    let both = ["child#004".to_string()];
+    let a = s.expand_restricted(Path::new("/x"), Profile::Quick, Some(&both), Some(&[0])).expect("restricted");
+    assert!(a.iter().all(|t| t.patient == "child#004" && t.seed == 0 && all[t.index].id == t.id));
+    // patients the file does not list: the grid with them in it
+    let cohort = s.expand_restricted(Path::new("/x"), Profile::Quick, Some(&every), None).expect("all");
+    assert_eq!(cohort.len(), 30 * all.len() / 2);
+    assert_eq!(cohort[0].index, 0);
+    let e = s.expand_restricted(Path::new("/x"), Profile::Quick, Some(&["child#099".to_string()]), None).unwrap_err();
+    assert!(e.contains("child#099"), "{e}");
+}
+
+/// The local pool takes each π_priori's jobs in turn (PID jobs as one more group), so that
+/// two workers never start two jobs of one untrained prior while another prior waits.
+#[test]
+fn the_pool_interleaves_the_priors() {
+    let s = sweep(GRID).expect("sweep");
+    let trials = s.expand(Path::new("/x"), Profile::Quick);
+    let jobs = crate::sweep::pool::schedule(&trials, crate::sweep::group_jobs(&trials));
+    // 2 patients × 2 seeds = 4 priors, 4 jobs each (2 preferences × 2 label counts), 8 PIDs
+    assert_eq!(jobs.len(), 4 * 4 + 8);
+    let key = |job: &Vec<usize>| {
+        let t = &trials[job[0]];
+        if t.paint().is_some() {
+            prior_key(t)
+        } else {
+            "pid".into()
+        }
+    };
+    let first: Vec<String> = jobs[..5].iter().map(key).collect();
+    assert_eq!(
+        first.iter().collect::<BTreeSet<_>>().len(),
+        5,
+        "the first five jobs are four priors and a PID: {first:?}"
+    );
+    let mut all: Vec<usize> = jobs.iter().flatten().copied().collect();
+    all.sort_unstable();
+    assert_eq!(all, (0..trials.len()).collect::<Vec<_>>(), "every trial once");
 }
 
 #[test]

@@ -17,7 +17,7 @@ use crate::evaluate::{evaluate, evaluation_seed, summarize, EvalPolicy};
 use crate::labels::{label, LabelConfig, LabelFaults, Preference};
 use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, TrainConfig};
 use crate::sweep::cache::{cached, data_key, hash_of, prior_key, reward_key};
-use crate::sweep::results::{append_line, unix_now_s, ResultRow, RESULTS_FILE};
+use crate::sweep::results::{append_line, unix_now_s, ResultRow, RESULTS_FILE, REVISION};
 
 /// What a PAINT trial varies.
 #[derive(Debug, Clone, PartialEq)]
@@ -352,7 +352,14 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
         w[0] = if k == 0 { wall[0] } else { 0.0 };
         w[1] = if trial.lambda().is_some_and(|l| l != 0.0) { wall[1] } else { 0.0 };
         w[2] = clock.elapsed().as_secs_f64();
-        let row = ResultRow { trial: trial.clone(), summary, wall_s: w, started_unix_s, finished_unix_s: unix_now_s() };
+        let row = ResultRow {
+            trial: trial.clone(),
+            summary,
+            wall_s: w,
+            started_unix_s,
+            finished_unix_s: unix_now_s(),
+            trainer_revision: REVISION.to_string(),
+        };
         append_line(&trial.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
         rows.push(row);
     }
