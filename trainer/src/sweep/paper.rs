@@ -11,6 +11,13 @@ pub const BG_TARGETS: [(f64, f64, f64); 6] = [
     (200.0, -35_940.0, -34_190.0),
 ];
 
+/// The BG-target table's "none" row: (PID reward, PAINT reward) — π_priori against the PID
+/// at the demonstrator's own target.
+pub const NONE_ROW: (f64, f64) = (-20_730.0, -20_680.0);
+
+/// The PID target of the "none" row (SPEC §2: the demonstrator's 144 mg/dL).
+pub const NONE_PID_TARGET: f64 = 144.0;
+
 /// The common goals: (goal, PID reward, PAINT reward).
 pub const GOALS: [(&str, f64, f64); 3] =
     [("tir", -34_489.0, -24_180.0), ("tbr", -23_320.0, -23_420.0), ("cov", -25_220.0, -21_480.0)];

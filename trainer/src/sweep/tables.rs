@@ -130,13 +130,41 @@ fn pid_table(rows: &[ResultRow]) -> String {
     s
 }
 
-/// The paper's BG-target table, λ chosen as the paper does (empty without both sides).
+/// The paper's BG-target table, λ chosen as the paper does (empty without both sides): a
+/// row per target, PAINT tuned (λ > 0) on `target<T>` labels against the PID with its
+/// target at T, and the "none" row, π_priori (λ = 0, the same policy under every
+/// preference, one per patient and seed) against the PID at the demonstrator's own target
+/// (`paper::NONE_PID_TARGET`); then how many rows PAINT wins and how many targets it
+/// achieves, the counts the paper's text claims.
 fn bg_target_table(rows: &[ResultRow]) -> String {
     let mut table = String::new();
-    for (target, paper_pid, paper_paint) in paper::BG_TARGETS {
-        let pref = format!("target{target}");
-        let pid: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(target)).collect();
-        let paint: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.preference() == Some(pref.as_str())).collect();
+    let (mut wins, mut n_rows, mut achieved_n, mut n_targets) = (0, 0, 0, 0);
+    let is_target_pref = |r: &&ResultRow| r.trial.preference().is_some_and(|p| p.starts_with("target"));
+    let mut targets: Vec<(Option<f64>, f64, f64)> =
+        paper::BG_TARGETS.iter().map(|&(t, pid, paint)| (Some(t), pid, paint)).collect();
+    let none_at = targets.iter().position(|(t, _, _)| t.is_some_and(|t| t > paper::NONE_PID_TARGET)).unwrap_or(0);
+    targets.insert(none_at, (None, paper::NONE_ROW.0, paper::NONE_ROW.1));
+    for (target, paper_pid, paper_paint) in targets {
+        let pid_target = target.unwrap_or(paper::NONE_PID_TARGET);
+        let pid: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(pid_target)).collect();
+        let paint: Vec<&ResultRow> = match target {
+            Some(t) => {
+                let pref = format!("target{t}");
+                rows.iter()
+                    .filter(|r| {
+                        r.trial.preference() == Some(pref.as_str()) && r.trial.lambda().is_some_and(|l| l > 0.0)
+                    })
+                    .collect()
+            }
+            None => {
+                let mut seen = std::collections::BTreeSet::new();
+                rows.iter()
+                    .filter(is_target_pref)
+                    .filter(|r| r.trial.lambda() == Some(0.0))
+                    .filter(|r| seen.insert((r.trial.patient.clone(), r.trial.seed)))
+                    .collect()
+            }
+        };
         if pid.is_empty() || paint.is_empty() {
             continue;
         }
@@ -145,39 +173,65 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
         let mut lambdas: Vec<f64> = paint.iter().filter_map(|r| r.trial.lambda()).collect();
         lambdas.sort_by(f64::total_cmp);
         lambdas.dedup();
-        let per_lambda: Vec<(f64, f64, f64)> = lambdas
+        let per_lambda: Vec<(f64, f64, f64, Vec<&ResultRow>)> = lambdas
             .iter()
             .map(|&l| {
-                let sel: Vec<&&ResultRow> = paint.iter().filter(|r| r.trial.lambda() == Some(l)).collect();
+                let sel: Vec<&ResultRow> = paint.iter().copied().filter(|r| r.trial.lambda() == Some(l)).collect();
                 (
                     l,
                     median(sel.iter().map(|r| r.summary.reward_median).collect()),
                     median(sel.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect()),
+                    sel,
                 )
             })
             .collect();
         let achieved =
-            per_lambda.iter().filter(|(_, _, bg)| (bg - pid_bg).abs() <= 5.0).max_by(|a, b| a.1.total_cmp(&b.1));
-        let (cell, lambda) = match achieved {
-            Some(&(l, r, bg)) => (format!("{r:.0} (mean BG {bg:.1})"), format!("{l}")),
-            None => {
-                let closest = per_lambda.iter().min_by(|a, b| (a.2 - pid_bg).abs().total_cmp(&(b.2 - pid_bg).abs()));
-                match closest {
-                    Some(&(l, r, bg)) => (format!("not achieved; closest {r:.0} (mean BG {bg:.1})"), format!("{l}")),
-                    None => continue,
+            per_lambda.iter().filter(|(_, _, bg, _)| (bg - pid_bg).abs() <= 5.0).max_by(|a, b| a.1.total_cmp(&b.1));
+        let chosen = match (target, achieved) {
+            (None, _) => per_lambda.first(),
+            (Some(_), Some(a)) => Some(a),
+            (Some(_), None) => per_lambda.iter().min_by(|a, b| (a.2 - pid_bg).abs().total_cmp(&(b.2 - pid_bg).abs())),
+        };
+        let Some((l, r, bg, sel)) = chosen else { continue };
+        n_rows += 1;
+        if *r >= pid_reward {
+            wins += 1;
+        }
+        let verdict = match target {
+            None => String::new(),
+            Some(_) => {
+                n_targets += 1;
+                if achieved.is_some() {
+                    achieved_n += 1;
+                    String::new()
+                } else {
+                    "not achieved; closest ".into()
                 }
             }
         };
         let _ = writeln!(
             table,
-            "| {target} | {pid_reward:.0} (mean BG {pid_bg:.1}) | {cell} | {lambda} | {paper_pid:.0} | {paper_paint:.0} |"
+            "| {} | {} (mean BG {pid_bg:.1}) | {verdict}{} (mean BG {bg:.1}) | {l} | {} | {paper_pid:.0} | {paper_paint:.0} |",
+            target.map_or("none".to_string(), |t| format!("{t}")),
+            reward_cell(&pid),
+            reward_cell(sel),
+            sel.len(),
         );
     }
     if table.is_empty() {
         return table;
     }
-    let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ that achieve it, the one with the best median reward is shown (otherwise the λ whose mean BG is closest).\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|\n");
+    let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ > 0 that achieve it, the one with the best median reward is shown (otherwise the λ > 0 whose mean BG is closest). The \"none\" row is π_priori (λ = 0) against the PID at ");
+    let _ = write!(
+        s,
+        "{:.0} mg/dL. Rewards: median over patients and seeds (range).\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|\n",
+        paper::NONE_PID_TARGET
+    );
     s.push_str(&table);
+    let _ = writeln!(
+        s,
+        "\nPAINT's reward ≥ the PID's on {wins} of {n_rows} rows (the paper: 6 of 7); target achieved on {achieved_n} of {n_targets} (the paper: 6 of 6).\n"
+    );
     s
 }
 

@@ -62,10 +62,83 @@ fn a_sim_preset_is_named_and_checked() {
     assert_eq!((over.sim.bolus.carb_fraction, over.sim.demonstrator.gain_scale.ki), (1.0, 5.0), "key by key");
 }
 
+/// A result row for `t` with `reward` (every episode) and mean CGM `mean_cgm`.
+fn row_of(t: &Trial, reward: f64, mean_cgm: f64) -> ResultRow {
+    let summary = crate::evaluate::PolicySummary {
+        policy: "paint".into(),
+        episodes: 5,
+        failures: 0,
+        reward_median: reward,
+        reward_min: reward,
+        reward_max: reward,
+        metrics: EpisodeMetrics {
+            tir_pct: 90.0,
+            tbr_pct: 1.0,
+            tar_pct: 9.0,
+            cov_pct: 30.0,
+            mean_cgm_mg_dl: mean_cgm,
+            mean_basal_u_per_min: 0.02,
+        },
+        case: CaseMetrics::default(),
+    };
+    ResultRow {
+        trial: t.clone(),
+        summary,
+        wall_s: [1.0, 2.0, 3.0],
+        started_unix_s: 0.0,
+        finished_unix_s: 0.0,
+        trainer_revision: String::new(),
+    }
+}
+
+/// The BG-target table: λ > 0 per target, the "none" row from π_priori (one per patient
+/// and seed) against the PID at 144, and the counts of rows won and targets achieved.
+#[test]
+fn the_bg_target_table_counts_wins_and_targets() {
+    let file: SweepFile = toml::from_str(
+        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"target100\", \"target140\"]\nlambdas = [0, 1, 2.5]\npid_targets = [100, 140, 144]\n",
+    )
+    .expect("toml");
+    let rows: Vec<ResultRow> = file
+        .expand(Path::new("/x"), Profile::Quick)
+        .iter()
+        .map(|t| match (t.pid_target(), t.preference(), t.lambda()) {
+            (Some(target), _, _) => row_of(t, -20_000.0, target),
+            (None, _, Some(0.0)) => row_of(t, -20_500.0, 150.0),
+            // λ = 1 meets its target (within 5 mg/dL), λ = 2.5 misses it but scores better
+            (None, Some(p), Some(l)) => {
+                let target: f64 = p.trim_start_matches("target").parse().expect("target");
+                let reward = if target == 100.0 { -19_000.0 } else { -21_000.0 };
+                if l == 1.0 {
+                    row_of(t, reward, target + 3.0)
+                } else {
+                    row_of(t, reward + 5_000.0, target + 20.0)
+                }
+            }
+            _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
+        })
+        .collect();
+    let md = crate::sweep::tables::markdown_report(&rows);
+    assert!(
+        md.contains(
+            "| 100 | -20000 (-20000 … -20000) (mean BG 100.0) | -19000 (-19000 … -19000) (mean BG 103.0) | 1 | 2 |"
+        ),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "| none | -20000 (-20000 … -20000) (mean BG 144.0) | -20500 (-20500 … -20500) (mean BG 150.0) | 0 | 2 |"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("on 1 of 3 rows (the paper: 6 of 7); target achieved on 2 of 2"), "{md}");
+    // the none row sits where the paper puts it, between 140 and 160
+    assert!(md.find("| 140 |") < md.find("| none |"), "{md}");
+}
+
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
 #[test]
 fn report_tables_and_figures_from_rows() {
-    use crate::evaluate::PolicySummary;
     let file: SweepFile = toml::from_str(
         "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
     )
@@ -79,35 +152,12 @@ fn report_tables_and_figures_from_rows() {
         let lambda = t.lambda().unwrap_or(0.0);
         let label_count = t.paint().map_or(0, |a| a.label_count);
         let reward = -30_000.0 + 1_000.0 * lambda + label_count as f64 + 10.0 * t.seed as f64;
-        let summary = PolicySummary {
-            policy: "paint".into(),
-            episodes: 5,
-            failures: 0,
-            reward_median: reward,
-            reward_min: reward,
-            reward_max: reward,
-            metrics: EpisodeMetrics {
-                tir_pct: 90.0,
-                tbr_pct: 1.0,
-                tar_pct: 9.0,
-                cov_pct: 30.0,
-                mean_cgm_mg_dl: 140.0,
-                mean_basal_u_per_min: 0.02,
-            },
-            case: CaseMetrics {
-                meals: 2,
-                post_meal_tir_pct: Some(30.0 + 4.0 * lambda),
-                meal_profile: profile(lambda),
-                ..Default::default()
-            },
-        };
-        let row = ResultRow {
-            trial: t.clone(),
-            summary,
-            wall_s: [1.0, 2.0, 3.0],
-            started_unix_s: 0.0,
-            finished_unix_s: 0.0,
-            trainer_revision: String::new(),
+        let mut row = row_of(t, reward, 140.0);
+        row.summary.case = CaseMetrics {
+            meals: 2,
+            post_meal_tir_pct: Some(30.0 + 4.0 * lambda),
+            meal_profile: profile(lambda),
+            ..Default::default()
         };
         text.push_str(&serde_json::to_string(&row).expect("json"));
         text.push('\n');
