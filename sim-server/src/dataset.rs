@@ -98,6 +98,11 @@ pub struct Sidecar {
     pub complete: bool,
     /// The resolved simulation config.
     pub config: SimConfig,
+    /// Where every value came from, for a dataset built from a person's records (`trainer
+    /// dataset --nightscout`): the source files, the profile, the gaps; absent for
+    /// simulated data (`config` says it all).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<serde_json::Value>,
 }
 
 impl Sidecar {
@@ -149,6 +154,7 @@ impl Sidecar {
             columns: columns(),
             complete,
             config: config.clone(),
+            provenance: None,
         }
     }
 }

@@ -19,6 +19,7 @@ pub mod generate;
 pub mod glucose_trace;
 pub mod ipc_convert;
 pub mod metrics;
+pub mod nightscout_export;
 pub mod params;
 pub mod patient;
 pub mod pump;

@@ -84,6 +84,28 @@ enum Command {
         #[arg(long)]
         column: Option<String>,
     },
+    /// Write a simulated dataset's patient as a Nightscout export: entries.json,
+    /// treatments.json and profile.json (what `trainer dataset --nightscout` reads).
+    ExportNightscout {
+        /// Dataset folder (written by `sim-server generate`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient (default: the dataset's only one).
+        #[arg(long)]
+        patient: Option<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Minutes between CGM entries: 3 (the simulator's readings) or 5 (a real CGM's).
+        #[arg(long, default_value_t = 3)]
+        every: u32,
+        /// Round as a real upload is (whole mg/dL, 0.05 U, 0.05 U/h, whole grams).
+        #[arg(long)]
+        round: bool,
+        /// First episode's start, UTC epoch ms (a multiple of 3 minutes; default 2026-01-05).
+        #[arg(long)]
+        start_ms: Option<i64>,
+    },
     /// Run the simulator service: publish observations, wait for doses, step, publish
     /// transitions, tick after tick (see `controller serve` and `trainer record`).
     Serve {
@@ -219,6 +241,24 @@ fn run(cli: Cli) -> Result<()> {
             json["blank_rows"] = trace.blank_rows.into();
             json["out_of_range_text_rows"] = trace.out_of_range_text_rows.into();
             println!("{}", serde_json::to_string_pretty(&json)?);
+        }
+        Command::ExportNightscout { data, patient, out, every, round, start_ms } => {
+            let opts = sim_server::nightscout_export::ExportOptions {
+                every_minutes: every,
+                round,
+                start_ms: start_ms.unwrap_or(sim_server::nightscout_export::DEFAULT_START_MS),
+            };
+            let s = sim_server::nightscout_export::export(&data, patient.as_deref(), &out, &opts)?;
+            eprintln!(
+                "export-nightscout: {}: {} entries, {} treatments, {} episodes → {}; body weight {} kg (pass --weight-kg {} to trainer dataset)",
+                s.patient,
+                s.entries,
+                s.treatments,
+                s.episodes,
+                out.display(),
+                s.body_weight_kg,
+                s.body_weight_kg
+            );
         }
         Command::Serve { config } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;

@@ -30,7 +30,7 @@ fn mg_dl_export_with_gap_duplicates_and_treatments() {
     // treatments: one copy of the duplicated meal bolus, the correction at 12:30+01:00 = 11:30Z
     assert_eq!((g.bolus_u[10], g.carbs_g[10]), (5.0, 50.0));
     assert_eq!(g.bolus_u[30], 1.5);
-    assert_eq!(g.bolus_u.iter().sum::<f32>(), 6.5);
+    assert_eq!(g.bolus_u.iter().sum::<f64>(), 6.5);
     assert_eq!((r.treatments, r.duplicate_treatments, r.skipped_treatments), (3, 1, 1));
     assert_eq!(g.basal_u_per_h[19], None);
     assert!(g.basal_u_per_h[20..30].iter().all(|&b| b == Some(0.6)), "temp basal 11:00 for 30 min");

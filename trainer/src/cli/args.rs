@@ -260,6 +260,9 @@ pub enum Command {
     /// Draw reward labels over a glucose history in the browser (SPEC §6); the labels file
     /// feeds `train-reward --labels`.
     Sketch(SketchArgs),
+    /// Build the offline dataset from a patient's own Nightscout records (entries,
+    /// treatments, profile): the same format `sim-server generate` writes.
+    Dataset(DatasetArgs),
     /// Launch sim-server and controller, record their run, and summarise it.
     Collect {
         /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).
@@ -385,4 +388,37 @@ pub struct SketchArgs {
     /// Address to listen on; the default keeps the page on this machine.
     #[arg(long, default_value = "127.0.0.1")]
     pub bind: std::net::IpAddr,
+}
+
+/// `trainer dataset`'s arguments.
+#[derive(clap::Args)]
+pub struct DatasetArgs {
+    /// The Nightscout entries export (`/api/v1/entries.json`).
+    #[arg(long)]
+    pub nightscout: PathBuf,
+    /// The treatments export (`/api/v1/treatments.json`): temp basals, boluses, carbs,
+    /// suspends, profile switches.
+    #[arg(long)]
+    pub treatments: PathBuf,
+    /// The profile export (`/api/v1/profile.json`): basal schedule, time zone.
+    #[arg(long)]
+    pub profile: PathBuf,
+    /// Body weight, kg (a state feature; Nightscout holds none).
+    #[arg(long)]
+    pub weight_kg: f64,
+    /// The pump's maximum basal, U/h (default: Loop's loopSettings in the profile).
+    #[arg(long)]
+    pub max_basal: Option<f64>,
+    /// Units of the entries' `sgv`.
+    #[arg(long, value_enum, default_value_t = Units::Auto)]
+    pub units: Units,
+    /// The name the rows carry.
+    #[arg(long, default_value = "me")]
+    pub patient: String,
+    /// Shortest stretch between gaps kept as an episode, in 3-minute steps (default: 2 h).
+    #[arg(long, default_value_t = 40)]
+    pub min_episode_steps: usize,
+    /// Output folder (created owner-only).
+    #[arg(long)]
+    pub out: PathBuf,
 }

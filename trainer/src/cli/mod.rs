@@ -6,6 +6,7 @@
 
 mod args;
 mod collect;
+mod dataset;
 mod learn;
 mod sketch;
 mod sweep;
@@ -84,6 +85,7 @@ fn run(cli: Cli) -> Result<()> {
             learn::bench_ensemble(members, updates, threads)
         }
         Command::Sketch(args) => sketch::sketch(args),
+        Command::Dataset(args) => dataset::dataset(args),
         Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, sim_preset, out } => {
             let request = trainer::sweep::curve::CurveRequest {
                 patients,

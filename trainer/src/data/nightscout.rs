@@ -1,7 +1,10 @@
 //! Import of a patient's own records from the JSON a Nightscout site exports: entries
 //! (`sgv` in mg/dL or mmol/L, `date` in epoch ms) and treatments (`insulin`, `carbs`, temp
-//! basal `rate`/`absolute` with `duration`, `created_at` in UTC ISO 8601), resampled onto the
-//! project's 3-minute step grid. Gaps stay gaps: a grid time is interpolated only between two
+//! basals as `absolute`/`rate` U/h or `percent` of the scheduled basal with `duration`,
+//! pump suspends and resumes, profile switches; `created_at` in ISO 8601, a time without an
+//! offset read in the profile's time zone), resampled onto the project's 3-minute step
+//! grid. Boluses of every kind (meal, correction, automatic SMBs) are insulin delivered, in
+//! the bolus column, never the basal action. Gaps stay gaps: a grid time is interpolated only between two
 //! readings at most [`MAX_INTERPOLATION_GAP_MS`] apart. Duplicates and out-of-order records
 //! are handled (sorted, first copy kept, counted); a malformed record is an error naming the
 //! file, the record and the fix.
@@ -41,13 +44,19 @@ pub struct Import {
     /// Grid start (UTC epoch ms, a multiple of [`STEP_MS`]); grid time k is `start_ms + k·STEP_MS`.
     pub start_ms: i64,
     /// CGM at each grid time, mg/dL; `None` in a gap.
-    pub cgm_mg_dl: Vec<Option<f32>>,
-    /// Temp basal rate running at each grid time, U/h; `None` where no temp basal is known.
-    pub basal_u_per_h: Vec<Option<f32>>,
-    /// Bolus insulin given during each step, U.
-    pub bolus_u: Vec<f32>,
+    pub cgm_mg_dl: Vec<Option<f64>>,
+    /// Temp basal rate running at each grid time, U/h (0 while the pump is suspended);
+    /// `None` where no absolute temp basal runs (the scheduled basal, or `basal_percent`).
+    pub basal_u_per_h: Vec<Option<f64>>,
+    /// Where a percent temp basal runs, its multiple of the scheduled basal (AAPS's
+    /// `percent` −50 is 0.5).
+    pub basal_percent: Vec<Option<f64>>,
+    /// Bolus insulin given during each step (meal, correction, SMB), U.
+    pub bolus_u: Vec<f64>,
     /// Carbohydrate eaten during each step, g.
-    pub carbs_g: Vec<f32>,
+    pub carbs_g: Vec<f64>,
+    /// Profile switches (AAPS "Profile Switch" treatments), in time order.
+    pub switches: Vec<ProfileSwitch>,
     /// What the import did.
     pub report: ImportReport,
 }
@@ -87,6 +96,24 @@ impl Import {
     }
 }
 
+/// A profile switch: from `time_ms` the named profile (scaled and shifted) is the active
+/// one, for `duration_min` minutes (`None`: until the next switch).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProfileSwitch {
+    /// UTC epoch ms.
+    pub time_ms: i64,
+    /// Name of a profile in the store (or in `profile_json`).
+    pub profile: String,
+    /// Percent of the profile's basal (100: unchanged).
+    pub percentage: f64,
+    /// Hours the schedule is shifted by.
+    pub timeshift_h: f64,
+    /// Minutes it lasts; `None` for a permanent switch.
+    pub duration_min: Option<f64>,
+    /// The switched-to profile itself, when the treatment carries it (AAPS `profileJson`).
+    pub profile_json: Option<Value>,
+}
+
 /// A treatment record, as read.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Treatment {
@@ -102,17 +129,34 @@ pub struct Treatment {
     pub rate_u_per_h: Option<f64>,
     /// Temp basal duration, minutes.
     pub duration_min: Option<f64>,
+    /// Percent temp basal: the change from the scheduled basal, % (−50: half of it).
+    pub percent: Option<f64>,
+    /// A pump suspend ("Suspend Pump"): no basal until the next temp basal or resume.
+    pub suspend: bool,
+    /// A profile switch.
+    pub switch: Option<ProfileSwitch>,
 }
 
-/// Reads an entries export and, optionally, a treatments export, onto the grid.
+/// Reads an entries export and, optionally, a treatments export, onto the grid (times
+/// without an offset in UTC).
 pub fn import(entries: &Path, treatments: Option<&Path>, units: Units) -> anyhow::Result<Import> {
+    import_in(entries, treatments, units, &jiff::tz::TimeZone::UTC)
+}
+
+/// [`import`] with times without an offset read in `tz` (the profile's time zone).
+pub fn import_in(
+    entries: &Path,
+    treatments: Option<&Path>,
+    units: Units,
+    tz: &jiff::tz::TimeZone,
+) -> anyhow::Result<Import> {
     let read = |p: &Path| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()));
     let text = read(entries)?;
     let (tr, duplicates) = match treatments {
-        Some(p) => parse_treatments(&read(p)?, &p.display().to_string())?,
+        Some(p) => parse_treatments_in(&read(p)?, &p.display().to_string(), tz)?,
         None => (Vec::new(), 0),
     };
-    let (readings, mut report) = parse_entries(&text, &entries.display().to_string(), units)?;
+    let (readings, mut report) = parse_entries_in(&text, &entries.display().to_string(), units, tz)?;
     report.duplicate_treatments = duplicates;
     resample(&readings, &tr, &mut report)
         .map(|(start_ms, grid)| Import { start_ms, report, ..grid })
@@ -152,6 +196,16 @@ fn number(r: &Value, key: &str) -> Result<Option<f64>, String> {
 
 /// Parses the entries export: the readings (UTC ms, mg/dL), sorted and de-duplicated.
 pub fn parse_entries(text: &str, source: &str, units: Units) -> anyhow::Result<(Vec<(i64, f64)>, ImportReport)> {
+    parse_entries_in(text, source, units, &jiff::tz::TimeZone::UTC)
+}
+
+/// [`parse_entries`] with a `dateString` without an offset read in `tz`.
+pub fn parse_entries_in(
+    text: &str,
+    source: &str,
+    units: Units,
+    tz: &jiff::tz::TimeZone,
+) -> anyhow::Result<(Vec<(i64, f64)>, ImportReport)> {
     let root: Value = serde_json::from_str(text).with_context(|| format!("{source}: not valid JSON"))?;
     let mut report = ImportReport::default();
     let mut raw = Vec::new();
@@ -176,7 +230,7 @@ pub fn parse_entries(text: &str, source: &str, units: Units) -> anyhow::Result<(
             Some(ms) => ms.round() as i64,
             None => match r.get("dateString").and_then(Value::as_str) {
                 Some(s) => {
-                    parse_iso_utc_ms(s).ok_or_else(|| bad(format!("'dateString' \"{s}\" is not an ISO 8601 time")))?
+                    parse_time_ms(s, tz).ok_or_else(|| bad(format!("'dateString' \"{s}\" is not an ISO 8601 time")))?
                 }
                 None => return Err(bad("no 'date' (epoch ms) or 'dateString'".into())),
             },
@@ -211,6 +265,15 @@ pub fn parse_entries(text: &str, source: &str, units: Units) -> anyhow::Result<(
 
 /// Parses the treatments export, sorted by time, exact duplicates dropped (and counted).
 pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatment>, usize)> {
+    parse_treatments_in(text, source, &jiff::tz::TimeZone::UTC)
+}
+
+/// [`parse_treatments`] with times without an offset read in `tz`.
+pub fn parse_treatments_in(
+    text: &str,
+    source: &str,
+    tz: &jiff::tz::TimeZone,
+) -> anyhow::Result<(Vec<Treatment>, usize)> {
     let root: Value = serde_json::from_str(text).with_context(|| format!("{source}: not valid JSON"))?;
     let mut out = Vec::new();
     for (i, r) in records(&root, source)?.iter().enumerate() {
@@ -220,7 +283,7 @@ pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatme
         }
         let time_ms = match r.get("created_at").or_else(|| r.get("timestamp")) {
             Some(Value::String(s)) => {
-                parse_iso_utc_ms(s).ok_or_else(|| bad(format!("'created_at' \"{s}\" is not an ISO 8601 UTC time")))?
+                parse_time_ms(s, tz).ok_or_else(|| bad(format!("'created_at' \"{s}\" is not an ISO 8601 time")))?
             }
             Some(Value::Number(n)) => n.as_f64().map(|v| v.round() as i64).ok_or_else(|| bad("bad time".into()))?,
             _ => match number(r, "mills").map_err(bad)? {
@@ -238,19 +301,59 @@ pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatme
             Some(v) => Some(v),
             None => nonnegative("rate")?,
         };
+        let event = r.get("eventType").and_then(Value::as_str).unwrap_or("").to_owned();
+        let duration_min = match nonnegative("duration")? {
+            // a week is far past any pump's temp basal (Nightscout's are ≤ 24 h)
+            Some(v) if v > 7.0 * 1440.0 && !event.eq_ignore_ascii_case("Profile Switch") => {
+                return Err(bad(format!("'duration' is {v} minutes, longer than a week")))
+            }
+            v => v,
+        };
+        let percent = match number(r, "percent").map_err(bad)? {
+            Some(p) if p < -100.0 => return Err(bad(format!("'percent' is {p}; a temp basal is at least -100 %"))),
+            p => p,
+        };
+        let switch = if event.eq_ignore_ascii_case("Profile Switch") {
+            let profile = r.get("profile").and_then(Value::as_str).unwrap_or("").to_owned();
+            let profile_json = match r.get("profileJson") {
+                Some(Value::String(j)) => {
+                    Some(serde_json::from_str::<Value>(j).map_err(|e| bad(format!("'profileJson' is not JSON: {e}")))?)
+                }
+                Some(v @ Value::Object(_)) => Some(v.clone()),
+                _ => None,
+            };
+            if profile.is_empty() && profile_json.is_none() {
+                return Err(bad("a profile switch names no 'profile'".into()));
+            }
+            let percentage = nonnegative("percentage")?.unwrap_or(100.0);
+            let timeshift_h = number(r, "timeshift").map_err(bad)?.unwrap_or(0.0);
+            if !(-24.0..=24.0).contains(&timeshift_h) {
+                return Err(bad(format!("'timeshift' is {timeshift_h} hours; it is within ±24")));
+            }
+            Some(ProfileSwitch {
+                time_ms,
+                profile,
+                percentage,
+                timeshift_h,
+                duration_min: duration_min.filter(|&d| d > 0.0),
+                profile_json,
+            })
+        } else {
+            None
+        };
+        let suspend = event.eq_ignore_ascii_case("Suspend Pump");
+        let resume = event.eq_ignore_ascii_case("Resume Pump");
         out.push(Treatment {
             time_ms,
-            event: r.get("eventType").and_then(Value::as_str).unwrap_or("").to_owned(),
             insulin_u: nonnegative("insulin")?,
             carbs_g: nonnegative("carbs")?,
-            rate_u_per_h: rate,
-            duration_min: match nonnegative("duration")? {
-                // a week is far past any pump's temp basal (Nightscout's are ≤ 24 h)
-                Some(v) if v > 7.0 * 1440.0 => {
-                    return Err(bad(format!("'duration' is {v} minutes, longer than a week")))
-                }
-                v => v,
-            },
+            // a suspend runs at 0 until what comes next; a resume cancels what runs
+            rate_u_per_h: if suspend || resume { Some(0.0) } else { rate },
+            duration_min: if resume { Some(0.0) } else { duration_min },
+            percent: if rate.is_some() { None } else { percent },
+            suspend,
+            switch,
+            event,
         });
     }
     out.sort_by_key(|t| t.time_ms);
@@ -265,6 +368,8 @@ pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatme
             bits(t.carbs_g),
             bits(t.rate_u_per_h),
             bits(t.duration_min),
+            bits(t.percent),
+            t.switch.as_ref().map(|w| format!("{w:?}")),
         ))
     });
     let duplicates = before - out.len();
@@ -272,7 +377,10 @@ pub fn parse_treatments(text: &str, source: &str) -> anyhow::Result<(Vec<Treatme
 }
 
 fn is_temp_basal(t: &Treatment) -> bool {
-    t.event.eq_ignore_ascii_case("Temp Basal") || (t.rate_u_per_h.is_some() && t.duration_min.is_some())
+    t.suspend
+        || t.event.eq_ignore_ascii_case("Temp Basal")
+        || t.event.eq_ignore_ascii_case("Resume Pump")
+        || ((t.rate_u_per_h.is_some() || t.percent.is_some()) && t.duration_min.is_some())
 }
 
 /// Puts sorted, de-duplicated readings and treatments on the grid; returns the grid start
@@ -298,24 +406,36 @@ fn resample(
         }
         let (ta, va) = readings[j];
         if ta == t {
-            *slot = Some(va as f32);
+            *slot = Some(va);
         } else if ta < t && j + 1 < readings.len() {
             let (tb, vb) = readings[j + 1];
             if tb - ta <= MAX_INTERPOLATION_GAP_MS {
-                *slot = Some((va + (vb - va) * (t - ta) as f64 / (tb - ta) as f64) as f32);
+                *slot = Some(va + (vb - va) * (t - ta) as f64 / (tb - ta) as f64);
             }
         }
     }
     report.gap_steps = cgm.iter().filter(|c| c.is_none()).count();
-    let mut basal = vec![None; n];
-    let mut bolus = vec![0.0f32; n];
-    let mut carbs = vec![0.0f32; n];
+    // what runs at each grid time: an absolute rate (U/h) or a multiple of the schedule
+    let mut basal: Vec<Option<Temp>> = vec![None; n];
+    let mut bolus = vec![0.0; n];
+    let mut carbs = vec![0.0; n];
+    let mut switches = Vec::new();
     let end_ms = start_ms + n as i64 * STEP_MS;
     let cell = |t: i64| ((t - start_ms).div_euclid(STEP_MS)) as usize;
     for t in treatments {
+        if let Some(w) = &t.switch {
+            report.treatments += 1;
+            switches.push(w.clone());
+            continue;
+        }
         let temp = is_temp_basal(t);
         let has_dose = t.insulin_u.is_some_and(|v| v > 0.0) || t.carbs_g.is_some_and(|v| v > 0.0);
-        let usable = has_dose || (temp && t.rate_u_per_h.is_some());
+        let running = match (t.rate_u_per_h, t.percent) {
+            (Some(rate), _) => Some(Temp::Absolute(rate)),
+            (None, Some(p)) => Some(Temp::Percent(1.0 + p / 100.0)),
+            (None, None) => None,
+        };
+        let usable = has_dose || (temp && running.is_some());
         let inside = (start_ms..end_ms).contains(&t.time_ms);
         if !usable || (!inside && !temp) {
             report.skipped_treatments += 1;
@@ -323,13 +443,18 @@ fn resample(
         }
         report.treatments += 1;
         if inside {
-            bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0) as f32;
-            carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0) as f32;
+            bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0);
+            carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0);
         }
-        if let (true, Some(rate)) = (temp, t.rate_u_per_h) {
+        if let (true, Some(rate)) = (temp, running) {
             // a temp basal replaces the one running (treatments come in time order, so what
-            // is set from its start on is the previous one's rest); duration 0 only cancels
-            let end = t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64);
+            // is set from its start on is the previous one's rest); duration 0 only cancels;
+            // a suspend lasts until the next temp basal or resume
+            let end = if t.suspend && t.duration_min.is_none() {
+                i64::MAX
+            } else {
+                t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64)
+            };
             let k0 =
                 (t.time_ms - start_ms).div_euclid(STEP_MS) + i64::from((t.time_ms - start_ms).rem_euclid(STEP_MS) != 0);
             let k0 = k0.clamp(0, n as i64) as usize;
@@ -342,110 +467,70 @@ fn resample(
                 if start_ms + k as i64 * STEP_MS >= end {
                     break;
                 }
-                *b = Some(rate as f32);
+                *b = Some(rate);
             }
         }
     }
+    let absolute = |b: &Option<Temp>| match b {
+        Some(Temp::Absolute(r)) => Some(*r),
+        _ => None,
+    };
+    let percent = |b: &Option<Temp>| match b {
+        Some(Temp::Percent(f)) => Some(*f),
+        _ => None,
+    };
     Ok((
         start_ms,
         Import {
             start_ms,
             cgm_mg_dl: cgm,
-            basal_u_per_h: basal,
+            basal_u_per_h: basal.iter().map(absolute).collect(),
+            basal_percent: basal.iter().map(percent).collect(),
             bolus_u: bolus,
             carbs_g: carbs,
+            switches,
             report: ImportReport::default(),
         },
     ))
 }
 
-fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = if y >= 0 { y } else { y - 399 } / 400;
-    let yoe = y - era * 400;
-    let doy = (153 * ((m + 9) % 12) + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
+/// A temp basal running at a grid time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Temp {
+    /// U/h.
+    Absolute(f64),
+    /// A multiple of the scheduled basal.
+    Percent(f64),
 }
 
 /// Parses an ISO 8601 time (`2024-03-01T10:15:00.000Z`, `…+01:00`, `…+0100`, a space for
-/// `T`, seconds optional) into UTC epoch ms; a time without an offset is taken as UTC.
-pub fn parse_iso_utc_ms(s: &str) -> Option<i64> {
+/// `T`, seconds optional) into UTC epoch ms. A time with an offset is exact; one without is
+/// a local time in `tz` (OpenAPS uploads `timestamp` in local time, Loop in UTC), taken
+/// across a DST change as jiff's `compatible` rule does (the earlier of a repeated hour, a
+/// skipped hour moved forward). A date without a time is not a time.
+pub fn parse_time_ms(s: &str, tz: &jiff::tz::TimeZone) -> Option<i64> {
     let s = s.trim();
-    let b = s.as_bytes();
-    let digits = |from: usize, len: usize| -> Option<i64> {
-        let part = s.get(from..from + len)?;
-        part.bytes().all(|c| c.is_ascii_digit()).then(|| part.parse().ok())?
-    };
-    let (y, mo, d) = (digits(0, 4)?, digits(5, 2)?, digits(8, 2)?);
-    if b.get(4) != Some(&b'-') || b.get(7) != Some(&b'-') || !matches!(b.get(10), Some(b'T' | b't' | b' ')) {
+    if let Ok(t) = s.parse::<jiff::Timestamp>() {
+        return Some(t.as_millisecond());
+    }
+    if !s.contains(':') {
         return None;
     }
-    let (h, mi) = (digits(11, 2)?, digits(14, 2)?);
-    if b.get(13) != Some(&b':') {
-        return None;
-    }
-    let mut i = 16;
-    let mut sec = 0;
-    let mut ms = 0;
-    if b.get(i) == Some(&b':') {
-        sec = digits(i + 1, 2)?;
-        i += 3;
-        if b.get(i) == Some(&b'.') || b.get(i) == Some(&b',') {
-            i += 1;
-            let start = i;
-            while b.get(i).is_some_and(u8::is_ascii_digit) {
-                i += 1;
-            }
-            let frac = s.get(start..i)?;
-            if frac.is_empty() {
-                return None;
-            }
-            let padded = format!("{:0<3}", &frac[..frac.len().min(3)]);
-            ms = padded.parse().ok()?;
-        }
-    }
-    let offset_min = match b.get(i) {
-        None => 0,
-        Some(b'Z' | b'z') if i + 1 == b.len() => 0,
-        Some(&sign @ (b'+' | b'-')) => {
-            let oh = digits(i + 1, 2)?;
-            let rest = s.get(i + 3..)?;
-            let om = match rest.strip_prefix(':').unwrap_or(rest) {
-                "" => 0,
-                m if m.len() == 2 => m.parse::<i64>().ok()?,
-                _ => return None,
-            };
-            let v = oh * 60 + om;
-            if sign == b'+' {
-                v
-            } else {
-                -v
-            }
-        }
-        _ => return None,
-    };
-    if !(1..=12).contains(&mo) || !(1..=31).contains(&d) || h > 23 || mi > 59 || sec > 60 {
-        return None;
-    }
-    let days = days_from_civil(y, mo, d);
-    Some(((days * 24 + h) * 60 + mi - offset_min) * 60_000 + sec * 1000 + ms)
+    let dt: jiff::civil::DateTime = s.parse().ok()?;
+    dt.to_zoned(tz.clone()).ok().map(|z| z.timestamp().as_millisecond())
+}
+
+/// [`parse_time_ms`] with a time without an offset taken as UTC.
+pub fn parse_iso_utc_ms(s: &str) -> Option<i64> {
+    parse_time_ms(s, &jiff::tz::TimeZone::UTC)
 }
 
 /// Formats UTC epoch ms as `YYYY-MM-DDTHH:MM:SSZ` (whole seconds).
 pub fn format_iso_utc(ms: i64) -> String {
-    let secs = ms.div_euclid(1000);
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = if z >= 0 { z } else { z - 146_096 } / 146_097;
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+    match jiff::Timestamp::from_millisecond(ms.div_euclid(1000) * 1000) {
+        Ok(t) => t.strftime("%Y-%m-%dT%H:%M:%SZ").to_string(),
+        Err(_) => format!("{ms} ms since 1970 (outside the years -9999..9999)"),
+    }
 }
 
 #[cfg(test)]
@@ -507,7 +592,7 @@ mod tests {
         assert_eq!(g.report.units, "mmol/L");
         assert_eq!(g.report.duplicate_readings, 1);
         assert_eq!(g.report.out_of_order, 1);
-        let mg = |v: f64| Some((v * MG_DL_PER_MMOL_L) as f32);
+        let mg = |v: f64| Some(v * MG_DL_PER_MMOL_L);
         assert_eq!(g.cgm_mg_dl, vec![mg(5.0), mg(6.0), mg(7.0)]);
         assert_eq!(run(&e, "[]", Units::MmolL).expect("import").cgm_mg_dl, g.cgm_mg_dl);
         let err = format!("{:#}", run(&e, "[]", Units::MgDl).expect_err("mg/dL forced"));

@@ -1,0 +1,254 @@
+//! A patient's own records as the project's offline dataset (`trainer dataset
+//! --nightscout …`): the imported 3-minute grid ([`Import`]) and the therapy settings over
+//! time ([`Profiles`]) become transitions in the same format `sim-server generate` writes,
+//! the state built by sim-server's own feature code ([`FeatureHistory`], SPEC §3), so a
+//! policy learns from a person's history exactly as from the simulator's.
+//!
+//! - **The action** is the basal the pump delivered over the step: the temp basal running at
+//!   the step's start (absolute U/h, or a percent of the schedule, 0 while suspended), else
+//!   the scheduled basal of the profile in force (its time zone, switches, percentage and
+//!   time shift). Boluses of every kind, SMBs included, are insulin delivered (the insulin
+//!   features and IOB), never the action.
+//! - **Episodes** are the stretches of consecutive grid times with a CGM value; a gap the
+//!   importer could not bridge (readings more than 15 minutes apart) ends one, and each is
+//!   listed in the sidecar. A new episode's 4-hour history is padded as the simulator pads
+//!   one (its first reading, the scheduled basal), since what came before the gap is not
+//!   known.
+//! - **Reward** is the Magni reward of the CGM after the step; there is no true BG in real
+//!   records, so `bg_mg_dl` is `NaN` ("unknown") and no episode is `terminated`, each ends
+//!   `truncated` (the data ends there; bootstrap).
+//! - **The action range** is [0, max basal]: `--max-basal`, else Loop's
+//!   `loopSettings.maximumBasalRatePerHour` from the profile; a delivered basal above it is
+//!   an error naming the time.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use serde_json::json;
+use sim_server::dataset::{
+    columns, write_private_atomically, CsvTransitionWriter, PatientFile, Row, Sidecar, FORMAT_VERSION,
+};
+use sim_server::features::{feature_names, FeatureHistory};
+use sim_server::risk::magni_reward;
+
+use crate::data::nightscout::{format_iso_utc, Import, STEP_MS};
+use crate::data::profile::Profiles;
+
+/// What the builder needs besides the records.
+#[derive(Debug, Clone)]
+pub struct BuildOptions {
+    /// The name rows carry (a person, not a catalog patient).
+    pub patient: String,
+    /// Body weight, kg (a state feature; Nightscout holds none).
+    pub weight_kg: f64,
+    /// Maximum basal, U/h (default: the profile's Loop setting).
+    pub max_basal_u_per_h: Option<f64>,
+    /// Shortest episode kept, in transitions (shorter stretches between gaps are left out
+    /// and listed).
+    pub min_episode_steps: usize,
+    /// The source files, for the sidecar.
+    pub sources: Vec<PathBuf>,
+}
+
+/// A gap in the records: no CGM from `from_ms` (inclusive) to `to_ms` (exclusive).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gap {
+    /// First grid time without a reading, UTC ms.
+    pub from_ms: i64,
+    /// First grid time with a reading again, UTC ms.
+    pub to_ms: i64,
+}
+
+/// What the builder wrote.
+#[derive(Debug, Clone)]
+pub struct BuildSummary {
+    /// The dataset's CSV.
+    pub file: PathBuf,
+    /// Transitions.
+    pub rows: u64,
+    /// Episodes.
+    pub episodes: u32,
+    /// Gaps that split episodes.
+    pub gaps: Vec<Gap>,
+    /// Stretches shorter than `min_episode_steps`, left out: (start UTC ms, transitions).
+    pub short_stretches: Vec<(i64, usize)>,
+    /// Action range upper bound, U/min.
+    pub action_max_u_per_min: f64,
+}
+
+/// The basal delivered over grid step `k`, U/h.
+fn delivered_u_per_h(import: &Import, profiles: &Profiles, k: usize) -> anyhow::Result<f64> {
+    let t = import.start_ms + k as i64 * STEP_MS;
+    Ok(match (import.basal_u_per_h[k], import.basal_percent[k]) {
+        (Some(rate), _) => rate,
+        (None, Some(fraction)) => fraction * profiles.scheduled_basal_u_per_h(t)?,
+        (None, None) => profiles.scheduled_basal_u_per_h(t)?,
+    })
+}
+
+/// Builds the dataset into `out` (created owner-only: it holds a person's records).
+pub fn build_dataset(
+    import: &Import,
+    profiles: &Profiles,
+    opts: &BuildOptions,
+    out: &Path,
+) -> anyhow::Result<BuildSummary> {
+    if !(opts.weight_kg.is_finite() && (10.0..=300.0).contains(&opts.weight_kg)) {
+        bail!("--weight-kg {}: a body weight is 10–300 kg", opts.weight_kg);
+    }
+    let max_u_per_h = match opts.max_basal_u_per_h.or_else(|| profiles.max_basal_u_per_h()) {
+        Some(m) if m.is_finite() && m > 0.0 => m,
+        Some(m) => bail!("the maximum basal is {m} U/h; it must be a positive number"),
+        None => bail!(
+            "no maximum basal: the profile has no loopSettings.maximumBasalRatePerHour (Loop's); pass --max-basal U_PER_H (your pump's maximum basal rate)"
+        ),
+    };
+    let action_max = max_u_per_h / 60.0;
+    let n = import.len();
+    // the stretches of grid times with a reading
+    let mut stretches: Vec<(usize, usize)> = Vec::new(); // [a, b] inclusive
+    let mut k = 0;
+    while k < n {
+        if import.cgm_mg_dl[k].is_none() {
+            k += 1;
+            continue;
+        }
+        let a = k;
+        while k + 1 < n && import.cgm_mg_dl[k + 1].is_some() {
+            k += 1;
+        }
+        stretches.push((a, k));
+        k += 1;
+    }
+    let time = |k: usize| import.start_ms + k as i64 * STEP_MS;
+    let gaps: Vec<Gap> = stretches.windows(2).map(|w| Gap { from_ms: time(w[0].1 + 1), to_ms: time(w[1].0) }).collect();
+    let (kept, short): (Vec<_>, Vec<_>) = stretches.iter().partition(|&&(a, b)| b - a >= opts.min_episode_steps.max(1));
+    let short_stretches = short.iter().map(|&&(a, b)| (time(a), b - a)).collect();
+    if kept.is_empty() {
+        bail!(
+            "no stretch of at least {} transitions ({} min) without a gap in the records",
+            opts.min_episode_steps.max(1),
+            opts.min_episode_steps.max(1) * 3
+        );
+    }
+    create_private_dir(out)?;
+    let file_name = format!("{}.csv", opts.patient.replace(['#', '/', '\\', ' '], "_"));
+    let path = out.join(&file_name);
+    let mut writer = CsvTransitionWriter::create(&path, &opts.patient)?;
+    let first_t = time(kept[0].0);
+    let (therapy, _, _) = profiles.therapy_at(first_t);
+    let mean_basal = therapy.basal.daily_mean() / 60.0;
+    let mut delivered_sum = 0.0;
+    for (episode, &&(a, b)) in kept.iter().enumerate() {
+        let cgm = |k: usize| import.cgm_mg_dl[k].expect("a stretch has readings");
+        let scheduled = profiles.scheduled_basal_u_per_h(time(a))? / 60.0;
+        let mut h = FeatureHistory::new(cgm(a), scheduled, opts.weight_kg, mean_basal);
+        for k in a..b {
+            let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
+            if rate > action_max * (1.0 + 1e-9) {
+                bail!(
+                    "at {} the pump delivered {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
+                    format_iso_utc(time(k)),
+                    rate * 60.0
+                );
+            }
+            let state = h.features();
+            let insulin_u = rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k];
+            h.push(insulin_u, import.carbs_g[k], cgm(k + 1));
+            delivered_sum += rate;
+            writer.write_row(Row {
+                episode: episode as u32,
+                step: (k - a) as u32,
+                state: &state,
+                action_u_per_min: rate,
+                reward: magni_reward(cgm(k + 1)),
+                next_state: &h.features(),
+                terminated: false,
+                truncated: k + 1 == b,
+                raw: [f64::NAN, cgm(k + 1), import.carbs_g[k], insulin_u, import.bolus_u[k]],
+            })?;
+        }
+    }
+    let rows = writer.rows;
+    let episodes = writer.episodes;
+    let digest = writer.finish()?;
+    let staged = sim_server::commit::staged_path(&path);
+    set_private(&staged)?;
+    let file = PatientFile {
+        patient: opts.patient.clone(),
+        copy: 0,
+        file: file_name,
+        rows,
+        episodes,
+        terminated_episodes: 0,
+        body_weight_kg: opts.weight_kg,
+        basal_u_per_min: mean_basal,
+        action_max_u_per_min: action_max,
+        mean_action_u_per_min: delivered_sum / rows as f64,
+        digest,
+    };
+    let iso = |ms: i64| format_iso_utc(ms);
+    let provenance = json!({
+        "records": opts.sources.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "first_time_utc": iso(first_t),
+        "last_time_utc": iso(time(kept[kept.len() - 1].1)),
+        "grid": "3-minute steps from the first reading (UTC); CGM interpolated linearly between readings at most 15 min apart, else a gap",
+        "action": "the basal delivered over the step: the temp basal running at its start (absolute U/h, or a percent of the scheduled basal; 0 while suspended), else the scheduled basal of the profile in force (time zone, profile switches, percentage, time shift)",
+        "insulin_u": "delivered basal over the step plus every bolus in it (meal, correction, SMB)",
+        "bolus_u": "every bolus of the step (meal, correction, SMB)",
+        "carbs_g": "carbohydrate entered in treatments during the step",
+        "bg_mg_dl": "unknown in real records (NaN)",
+        "terminated": "never: no true BG; each episode ends truncated where the records have a gap or end",
+        "reward": "Magni reward of the CGM after the step",
+        "body_weight_kg": format!("{} (--weight-kg)", opts.weight_kg),
+        "mean_basal_u_per_min": format!("{mean_basal} (the daily mean of profile '{}' in force at the first reading)", therapy.name),
+        "insulin_curve": "SPEC §3 (Loop's exponential model, peak 55 min, duration 240 min) for IOB, not the profile's DIA",
+        "profile_dia_h": therapy.dia_h,
+        "profile_timezone": therapy.timezone,
+        "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
+        "gaps": gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
+        "short_stretches_left_out": short.iter().map(|&&(a, b)| json!({ "from_utc": iso(time(a)), "transitions": b - a })).collect::<Vec<_>>(),
+        "import": import.report,
+    });
+    let sidecar = Sidecar {
+        format: "paint-rs transitions".into(),
+        format_version: FORMAT_VERSION,
+        generator: format!("trainer {} dataset --nightscout", env!("CARGO_PKG_VERSION")),
+        controller: "the patient's own pump (delivered basal)".into(),
+        seed: 0,
+        seed_derivation: "none: real records".into(),
+        samples_per_patient: rows,
+        step_minutes: sim_server::config::STEP_MINUTES,
+        patients: vec![file],
+        state_features: feature_names().to_vec(),
+        columns: columns(),
+        complete: true,
+        config: sim_server::SimConfig::default(),
+        provenance: Some(provenance),
+    };
+    let text = serde_json::to_string_pretty(&sidecar)? + "\n";
+    write_private_atomically(&out.join(sim_server::dataset::SIDECAR), text.as_bytes())?;
+    sim_server::commit::finish(std::slice::from_ref(&path))?;
+    Ok(BuildSummary { file: path, rows, episodes, gaps, short_stretches, action_max_u_per_min: action_max })
+}
+
+fn create_private_dir(dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    set_private_mode(dir, 0o700)
+}
+
+fn set_private(path: &Path) -> anyhow::Result<()> {
+    set_private_mode(path, 0o600)
+}
+
+#[cfg(unix)]
+fn set_private_mode(path: &Path, mode: u32) -> anyhow::Result<()> {
+    use std::os::unix::fs::PermissionsExt as _;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
+        .with_context(|| format!("making {} owner-only", path.display()))
+}
+
+#[cfg(not(unix))]
+fn set_private_mode(_path: &Path, _mode: u32) -> anyhow::Result<()> {
+    Ok(())
+}
