@@ -141,3 +141,79 @@ fn the_export_refuses_what_it_cannot_write() {
     let e = export(tmp.path(), None, &tmp.path().join("o"), &ExportOptions::default()).expect_err("no dataset");
     assert!(e.to_string().contains("dataset.json"), "{e}");
 }
+
+/// Records written for the purpose (`fixtures/nightscout-profile/`): 5-minute entries
+/// exported newest first, a profile in Europe/Berlin whose basal changes at 06:00 local, a
+/// percent temp basal, a pump suspend and resume, an SMB, carbs stamped in local time
+/// without an offset (OpenAPS's `timestamp`), a profile switch. Built with the `trainer
+/// dataset` command, each step's action is the basal the pump delivered.
+#[test]
+fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/nightscout-profile");
+    let out = tmp.path().join("me");
+    let run = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
+            .args(["dataset", "--nightscout"])
+            .arg(fixtures.join("entries.json"))
+            .arg("--treatments")
+            .arg(fixtures.join("treatments.json"))
+            .arg("--profile")
+            .arg(fixtures.join("profile.json"))
+            .args(["--weight-kg", "70", "--max-basal", "2", "--min-episode-steps", "10", "--out"])
+            .arg(&out)
+            .output()
+            .expect("trainer dataset")
+    };
+    let o = run();
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("80 transitions in 1 episodes"), "{text}");
+    let t = trainer::data::load_patient(&out, "me").expect("load");
+    let u_per_h = |k: usize| f64::from(t.action[k]) * 60.0;
+    let close =
+        |k: usize, want: f64| assert!((u_per_h(k) - want).abs() < 1e-5, "step {k}: {} U/h, want {want}", u_per_h(k));
+    // grid step k is 04:00Z + 3k min; Berlin is UTC+1 in March
+    close(0, 0.6); // 05:00 local: the night rate
+    close(10, 0.3); // 04:30Z: a -50 % temp basal of 0.6
+    close(19, 0.3);
+    close(20, 1.0); // 05:00Z = 06:00 local: the day rate (the temp basal ended)
+    close(30, 0.0); // suspended from 05:30Z
+    close(39, 0.0);
+    close(40, 1.0); // resumed at 06:00Z
+    assert!((t.bolus_u[50] - 0.3).abs() < 1e-6, "the SMB is insulin delivered, in the bolus column");
+    close(50, 1.0);
+    assert_eq!(t.carbs_g[60], 20.0, "carbs stamped 08:00 local without an offset land at 07:00Z");
+    close(70, 0.2); // the switch to Sport at 07:30Z
+                    // insulin features see the SMB: the last 30-min mean rises by 0.3 U / 30 min
+    let before = f64::from(t.state[51][9]);
+    let expected_mean = (9.0 * 3.0 * (1.0 / 60.0) + (3.0 / 60.0 + 0.3)) / 30.0;
+    assert!((before - expected_mean).abs() < 1e-5, "{before} vs {expected_mean}");
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).expect("sidecar")).expect("json");
+    assert_eq!(sidecar["provenance"]["profile_timezone"], "Europe/Berlin");
+    assert_eq!(sidecar["patients"][0]["action_max_u_per_min"].as_f64(), Some(2.0 / 60.0));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        let mode = |p: &Path| std::fs::metadata(p).expect("meta").permissions().mode() & 0o777;
+        assert_eq!((mode(&out), mode(&out.join("me.csv")), mode(&out.join("dataset.json"))), (0o700, 0o600, 0o600));
+    }
+    // a second run does not overwrite the person's dataset
+    let o = run();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("already holds a dataset"));
+    // without a maximum basal the builder says where one comes from
+    let e = std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(["dataset", "--nightscout"])
+        .arg(fixtures.join("entries.json"))
+        .arg("--treatments")
+        .arg(fixtures.join("treatments.json"))
+        .arg("--profile")
+        .arg(fixtures.join("profile.json"))
+        .args(["--weight-kg", "70", "--out"])
+        .arg(tmp.path().join("no-max"))
+        .output()
+        .expect("trainer dataset");
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert!(!e.status.success() && err.contains("--max-basal"), "{err}");
+}
