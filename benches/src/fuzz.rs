@@ -548,6 +548,10 @@ pub fn targets() -> Vec<Target> {
     let entries = vec![fixture("entries-mgdl.json"), fixture("entries-mmol.json"), fixture("entries-malformed.json")];
     let treatments = vec![fixture("treatments.json")];
     let entries_ok = entries[0].clone();
+    let profile_json = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/tests/fixtures/nightscout-profile/profile.json"),
+    )
+    .expect("profile fixture");
     let http = vec![
         b"GET /api/labels HTTP/1.1\r\nHost: 127.0.0.1:8787\r\nX-Paint-Token: ab\r\n\r\n".to_vec(),
         b"POST /api/labels HTTP/1.1\r\nHost: localhost:1\r\nContent-Type: application/json\r\nContent-Length: 30\r\n\r\n{\"start\": 0, \"values\": [0.5]}\n".to_vec(),
@@ -617,6 +621,21 @@ pub fn targets() -> Vec<Target> {
                 let e = write(dir, "entries.json", &entries_ok);
                 let t = write(dir, "treatments.json", input);
                 anyhow_outcome(trainer::data::nightscout::import(&e, Some(&t), trainer::data::nightscout::Units::Auto))
+            }),
+        },
+        Target {
+            name: "nightscout_profile",
+            seeds: vec![profile_json],
+            must_name: "profile.json",
+            run: Box::new(move |_dir, input| {
+                let text = String::from_utf8_lossy(input);
+                // the parsed profile must answer for any time of the records
+                anyhow_outcome(trainer::data::profile::Profiles::parse(&text, "profile.json", &[]).and_then(|p| {
+                    for k in 0..48 {
+                        p.scheduled_basal_u_per_h(1_710_043_200_000 + k * 1_800_000)?;
+                    }
+                    Ok(p)
+                }))
             }),
         },
         Target {
