@@ -1,0 +1,22 @@
+#!/bin/bash
+# Runs (or resumes) the paper's BG-target table at the paper profile (300 π_priori epochs,
+# 150 tuning epochs, λ ∈ {0, 0.5, 1, 2.5, 5}) for seed 0 of the three median patients, on
+# the paper's demonstrator (sweeps/bg-targets.toml). The sweep folder is runs/bg-targets-paper;
+# this folder keeps what a later session needs to go on: the rows (results.jsonl) and the
+# trained priors (priors/, 0.9 MB each), which seed the sweep's cache. `sync.sh` copies
+# them back here with the report. Runs under nice, from a copy of the release binary (a
+# rebuild of target/ must not change a running sweep).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+here=results/bg-targets-paper
+sweep=runs/bg-targets-paper
+mkdir -p "$sweep/cache"
+[ -f "$sweep/results.jsonl" ] || cp "$here/results.jsonl" "$sweep/results.jsonl"
+for p in "$here"/priors/prior-*; do
+  [ -e "$p" ] && [ ! -e "$sweep/cache/$(basename "$p")" ] && cp -r "$p" "$sweep/cache/"
+done
+cargo build --release
+bin="${TMPDIR:-/tmp}/paint-rs-bin/trainer-$(git rev-parse --short=12 HEAD)"
+mkdir -p "$(dirname "$bin")"
+cp target/release/trainer "$bin"
+RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --out "$sweep"
