@@ -189,6 +189,24 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
     let before = f64::from(t.state[51][9]);
     let expected_mean = (9.0 * 3.0 * (1.0 / 60.0) + (3.0 / 60.0 + 0.3)) / 30.0;
     assert!((before - expected_mean).abs() < 1e-5, "{before} vs {expected_mean}");
+    // labels drawn on the imported records (the sketch page keeps their UTC time) join the
+    // built dataset's rows by time; one on the last reading (no transition's state) is unused
+    let label = |time: &str, reward: f32| trainer::labels::LabelRow {
+        patient: "me".into(),
+        episode: 0,
+        step: 999,
+        time: Some(time.into()),
+        reward,
+    };
+    let labels =
+        [label("2024-03-10T04:03:00Z", 0.5), label("2024-03-10T05:00:00Z", -0.5), label("2024-03-10T08:00:00Z", 1.0)];
+    let file = Path::new("sketch-labels.csv");
+    let (rows, values) = trainer::labels::join_to_rows(&t, &labels, file).expect("join by time");
+    assert_eq!((rows, values), (vec![1, 20], vec![0.5, -0.5]));
+    let mut untimed = t.clone();
+    untimed.state_time_utc_ms.clear();
+    let e = trainer::labels::join_to_rows(&untimed, &labels, file).expect_err("no row times").to_string();
+    assert!(e.contains("trainer dataset"), "{e}");
     let sidecar: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).expect("sidecar")).expect("json");
     assert_eq!(sidecar["provenance"]["profile_timezone"], "Europe/Berlin");

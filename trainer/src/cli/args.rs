@@ -372,7 +372,8 @@ pub struct SketchArgs {
     /// Units of the entries' `sgv`.
     #[arg(long, value_enum, default_value_t = Units::Auto)]
     pub units: Units,
-    /// Patient: one of --data's (default: its only one), or the name for --nightscout records.
+    /// Patient: one of --data's (default: its only one), or the name for --nightscout records
+    /// (default: me, as `trainer dataset` names them, so the labels join its rows).
     #[arg(long)]
     pub patient: Option<String>,
     /// Labels file, read back if it exists and saved as you draw [default: sketch-labels.csv;

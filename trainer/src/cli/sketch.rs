@@ -19,7 +19,7 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
                 r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
                 r.duplicate_treatments, r.skipped_treatments, import.len(), r.gap_steps
             );
-            let name = a.patient.clone().unwrap_or_else(|| "nightscout".into());
+            let name = a.patient.clone().unwrap_or_else(|| "me".into());
             let source = format!("{name} ({} steps from {})", import.len(), entries.display());
             (Series::from_import(&import, &name, source), PathBuf::from("sketch-labels.csv"))
         }

@@ -137,6 +137,9 @@ pub struct Transitions {
     pub carbs_g: Vec<f32>,
     /// Meal bolus given during the step, U.
     pub bolus_u: Vec<f32>,
+    /// UTC epoch ms of each row's state, for a dataset built from real records (`trainer
+    /// dataset`: its sidecar lists each episode's start); empty for simulated data.
+    pub state_time_utc_ms: Vec<i64>,
 }
 
 impl Transitions {
@@ -180,6 +183,12 @@ pub fn load_data(dir: &Path, patient: &str) -> Result<PatientData> {
         dir: dir.to_path_buf(),
         transitions,
     })
+}
+
+/// The UTC start of each episode, for a dataset built from real records.
+fn episode_starts_utc_ms(sidecar: &Sidecar) -> Option<Vec<i64>> {
+    let list = sidecar.provenance.as_ref()?.get("episode_starts_utc_ms")?.as_array()?;
+    list.iter().map(serde_json::Value::as_i64).collect()
 }
 
 /// Reads the sidecar of `dir`, checking it describes a dataset this build can read.
@@ -351,6 +360,22 @@ fn read_patient<'s>(
     }
     if (t.len() as u64) < entry.rows {
         return Err(DatasetError::Truncated { path: file, promised: entry.rows, found: t.len() });
+    }
+    if let Some(starts) = episode_starts_utc_ms(sidecar) {
+        let step_ms = i64::from(sidecar.step_minutes) * 60_000;
+        t.state_time_utc_ms = t
+            .episode
+            .iter()
+            .zip(&t.step)
+            .map(|(&e, &s)| starts.get(e as usize).map(|t0| t0 + i64::from(s) * step_ms))
+            .collect::<Option<Vec<i64>>>()
+            .ok_or_else(|| DatasetError::Committed {
+                path: dir.join(SIDECAR),
+                problem: format!(
+                    "its provenance lists {} episode starts, fewer than the file's episodes",
+                    starts.len()
+                ),
+            })?;
     }
     let episodes = t.episode.last().map_or(0, |e| e + 1);
     if !t.is_empty() && (episodes, terminated_episodes) != (entry.episodes, entry.terminated_episodes) {

@@ -206,6 +206,7 @@ pub fn build_dataset(
         "profile_dia_h": therapy.dia_h,
         "profile_timezone": therapy.timezone,
         "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
+        "episode_starts_utc_ms": kept.iter().map(|&&(a, _)| time(a)).collect::<Vec<_>>(),
         "gaps": gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
         "short_stretches_left_out": short.iter().map(|&&(a, b)| json!({ "from_utc": iso(time(a)), "transitions": b - a })).collect::<Vec<_>>(),
         "import": import.report,

@@ -180,7 +180,16 @@ pub fn read_labels(path: &Path, allow_outside_unit: bool) -> Result<Vec<LabelRow
 /// The rows of `t` that `labels` (read from `file`) label, and their values in the same
 /// order; a label for another patient or for a step the dataset does not hold is an error
 /// naming the file.
+///
+/// Labels with a UTC `time` (drawn on imported records, whose grid numbers its samples
+/// differently from a dataset built from the same records) join by time to the rows of a
+/// dataset that knows its rows' times (`trainer dataset`); a label on a sample that is no
+/// row's state there (a stretch left out, an episode's last reading) is not used, and the
+/// count is said on stderr. Such labels against a dataset without row times are an error.
 pub fn join_to_rows(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
+    if labels.iter().any(|l| l.time.is_some()) {
+        return join_by_time(t, labels, file);
+    }
     let index: HashMap<(u32, u32), usize> =
         t.episode.iter().zip(&t.step).enumerate().map(|(r, (&e, &s))| ((e, s), r)).collect();
     let mut rows = Vec::with_capacity(labels.len());
@@ -203,6 +212,62 @@ pub fn join_to_rows(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result
         };
         rows.push(r);
         values.push(l.reward);
+    }
+    Ok((rows, values))
+}
+
+fn join_by_time(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
+    if t.state_time_utc_ms.is_empty() {
+        return Err(LabelsError::Request(format!(
+            "{}: its labels carry UTC times (drawn on imported records), but {} does not know its rows' times; build the dataset from the same records with `trainer dataset`",
+            file.display(),
+            t.file.display()
+        )));
+    }
+    let index: HashMap<i64, usize> = t.state_time_utc_ms.iter().enumerate().map(|(r, &ms)| (ms, r)).collect();
+    let (mut rows, mut values, mut unused) = (Vec::new(), Vec::new(), 0usize);
+    for l in labels {
+        if l.patient != t.patient {
+            return Err(LabelsError::OtherPatient {
+                path: file.to_path_buf(),
+                found: l.patient.clone(),
+                expected: t.patient.clone(),
+            });
+        }
+        let Some(time) = l.time.as_deref() else {
+            return Err(LabelsError::Request(format!(
+                "{}: a label for episode {} step {} has no time while others do; relabel it on the sketch page",
+                file.display(),
+                l.episode,
+                l.step
+            )));
+        };
+        let ms = crate::data::nightscout::parse_iso_utc_ms(time).ok_or_else(|| {
+            LabelsError::Request(format!("{}: time '{time}' is not an ISO 8601 UTC time", file.display()))
+        })?;
+        match index.get(&ms) {
+            Some(&r) => {
+                rows.push(r);
+                values.push(l.reward);
+            }
+            None => unused += 1,
+        }
+    }
+    if unused > 0 {
+        eprintln!(
+            "labels: {unused} of {} labels in {} fall on samples that are no transition's state in {} (a stretch between gaps left out, or an episode's last reading): not used",
+            labels.len(),
+            file.display(),
+            t.file.display()
+        );
+    }
+    if rows.is_empty() {
+        return Err(LabelsError::Request(format!(
+            "{}: none of its {} labels falls on a transition of {}; the labels belong to other records",
+            file.display(),
+            labels.len(),
+            t.file.display()
+        )));
     }
     Ok((rows, values))
 }
