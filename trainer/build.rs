@@ -5,6 +5,23 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// What goes into the binary: the crates' sources, the tables and assets compiled in, the
+/// manifests and the lock file (cargo rescans a folder's files).
+const SOURCES: [&str; 12] = [
+    "ipc-types/src",
+    "sim-server/src",
+    "sim-server/presets",
+    "sim-server/data",
+    "controller/src",
+    "trainer/src",
+    "trainer/assets",
+    "Cargo.toml",
+    "Cargo.lock",
+    "sim-server/Cargo.toml",
+    "controller/Cargo.toml",
+    "trainer/Cargo.toml",
+];
+
 fn git(args: &[&str]) -> Option<String> {
     let out = Command::new("git").args(args).output().ok()?;
     out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
@@ -14,23 +31,32 @@ fn main() {
     let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap_or_else(|_| ".".into()));
     let root = manifest.parent().unwrap_or(Path::new(".")).to_path_buf();
     // the sources whose change makes another revision (cargo rescans a folder's files)
-    for dir in ["ipc-types/src", "sim-server/src", "sim-server/presets", "controller/src", "trainer/src"] {
-        println!("cargo:rerun-if-changed={}", root.join(dir).display());
+    for path in SOURCES {
+        if root.join(path).exists() {
+            println!("cargo:rerun-if-changed={}", root.join(path).display());
+        }
     }
     let revision = match git(&["-C", &root.display().to_string(), "rev-parse", "--short=12", "HEAD"]) {
         Some(commit) => {
             if let Some(dir) = git(&["-C", &root.display().to_string(), "rev-parse", "--absolute-git-dir"]) {
                 let dir = PathBuf::from(dir);
-                let branch = git(&["-C", &root.display().to_string(), "symbolic-ref", "-q", "HEAD"]);
-                // only files that exist: a missing one would rerun this script on every build
-                for file in [Some("HEAD".to_string()), branch, Some("packed-refs".to_string())].into_iter().flatten() {
-                    if dir.join(&file).is_file() {
-                        println!("cargo:rerun-if-changed={}", dir.join(file).display());
+                // HEAD's reflog changes with every commit and checkout (also in a linked
+                // worktree, and with packed refs); only files that exist, since a missing one
+                // would rerun this script on every build
+                let reflog = git(&["-C", &root.display().to_string(), "rev-parse", "--git-path", "logs/HEAD"])
+                    .map(|p| if Path::new(&p).is_absolute() { PathBuf::from(p) } else { root.join(p) });
+                for file in [Some(dir.join("HEAD")), reflog].into_iter().flatten() {
+                    if file.is_file() {
+                        println!("cargo:rerun-if-changed={}", file.display());
                     }
                 }
             }
-            let dirty = git(&["-C", &root.display().to_string(), "status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
+            // only the files the binary is built from: results/ or docs/ edits are not a build change
+            let mut args = vec!["-C".to_string(), root.display().to_string(), "status".into(), "--porcelain".into()];
+            args.extend(["--untracked-files=no".to_string(), "--".to_string()]);
+            args.extend(SOURCES.iter().map(|s| s.to_string()));
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            let dirty = git(&args).is_some_and(|s| !s.is_empty());
             if dirty {
                 format!("{commit}+dirty")
             } else {

@@ -16,7 +16,9 @@ for p in "$here"/priors/prior-*; do
   [ -e "$p" ] && [ ! -e "$sweep/cache/$(basename "$p")" ] && cp -r "$p" "$sweep/cache/"
 done
 cargo build --release
-bin="${TMPDIR:-/tmp}/paint-rs-bin/trainer-$(git rev-parse --short=12 HEAD)"
+rev="$(git rev-parse --short=12 HEAD)$(git diff --quiet HEAD -- ipc-types sim-server controller trainer Cargo.toml Cargo.lock || echo +dirty)"
+bin="${TMPDIR:-/tmp}/paint-rs-bin/trainer-$rev"
 mkdir -p "$(dirname "$bin")"
-cp target/release/trainer "$bin"
+# a copy under a temporary name moved into place: a sweep may be running the old copy
+cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --out "$sweep"

@@ -35,7 +35,7 @@ fn numbers(c: &BTreeMap<String, Vec<String>>, name: &str) -> Vec<f64> {
 /// Builds the dataset of the export in `ns` into `out`.
 fn build(ns: &Path, out: &Path, weight_kg: f64) -> trainer::data::own_records::BuildSummary {
     let text = std::fs::read_to_string(ns.join("profile.json")).expect("profile");
-    let tz = Profiles::parse(&text, "profile.json", &[]).expect("profile").records[0].store[0].tz().clone();
+    let tz = Profiles::parse(&text, "profile.json", &[]).expect("profile").default_tz().clone();
     let import =
         import_in(&ns.join("entries.json"), Some(&ns.join("treatments.json")), Units::MgDl, &tz).expect("import");
     let profiles = Profiles::parse(&text, "profile.json", &import.switches).expect("profile");

@@ -263,6 +263,39 @@ pub enum Command {
     /// Build the offline dataset from a patient's own Nightscout records (entries,
     /// treatments, profile): the same format `sim-server generate` writes.
     Dataset(DatasetArgs),
+    /// Judge policies offline on the last stretch of a dataset (no simulator needed):
+    /// fitted-Q 10-day returns, the recorded doses' own return, doses and the departure
+    /// from π_priori.
+    JudgeOffline {
+        /// Dataset folder (`trainer dataset` or `sim-server generate`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset.
+        #[arg(long)]
+        patient: String,
+        /// Policies: data (the recorded doses), basal, checkpoint:DIR (repeat or comma-separate).
+        #[arg(long, value_delimiter = ',', required = true)]
+        policy: Vec<String>,
+        /// π_priori's checkpoint (for the departure column).
+        #[arg(long)]
+        prior: Option<PathBuf>,
+        /// The reward judged: magni, or a reward model's folder (`model:DIR`, e.g. trained on
+        /// sketched labels).
+        #[arg(long, default_value = "magni")]
+        reward: String,
+        /// Fraction of the rows held out at the end (whole episodes).
+        #[arg(long, default_value_t = 0.25)]
+        holdout: f64,
+        /// Passes of the fitted Q over the held-out rows.
+        #[arg(long, default_value_t = 100)]
+        epochs: usize,
+        /// Discount of the fitted Q.
+        #[arg(long, default_value_t = 0.99)]
+        gamma: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Launch sim-server and controller, record their run, and summarise it.
     Collect {
         /// Run config (TOML); default: a small demonstrator dataset (3 median patients, 10 days).

@@ -16,7 +16,7 @@ pub fn dataset(a: DatasetArgs) -> Result<()> {
     let source = a.profile.display().to_string();
     // the time zone for times without an offset comes from the profile; the switches from
     // the treatments
-    let tz = Profiles::parse(&profile_text, &source, &[])?.records[0].store[0].tz().clone();
+    let tz = Profiles::parse(&profile_text, &source, &[])?.default_tz().clone();
     let import = import_in(&a.nightscout, Some(&a.treatments), a.units, &tz)?;
     let profiles = Profiles::parse(&profile_text, &source, &import.switches)?;
     let r = &import.report;
@@ -52,5 +52,43 @@ pub fn dataset(a: DatasetArgs) -> Result<()> {
         s.action_max_u_per_min,
         a.out.display()
     );
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn judge_offline(
+    data: &std::path::Path,
+    patient: &str,
+    policies: &[String],
+    prior: Option<&std::path::Path>,
+    reward: &str,
+    holdout: f64,
+    epochs: usize,
+    gamma: f64,
+    seed: u64,
+) -> Result<()> {
+    use trainer::evaluate::offline::{holdout_start, judge, markdown, OfflineConfig, OfflinePolicy};
+    if !(gamma > 0.0 && gamma < 1.0) {
+        bail!("--gamma {gamma}: the discount is between 0 and 1");
+    }
+    let d = trainer::data::load_data(data, patient)?;
+    let sidecar = trainer::data::load_sidecar(data)?;
+    let basal = sidecar.patients.iter().find(|p| p.patient == d.transitions.patient).map_or(0.0, |p| p.basal_u_per_min);
+    let policies =
+        policies.iter().map(|p| p.parse::<OfflinePolicy>().map_err(anyhow::Error::msg)).collect::<Result<Vec<_>>>()?;
+    let rewards: Vec<f32> = match reward {
+        "magni" => d.transitions.reward.clone(),
+        r => match r.strip_prefix("model:") {
+            Some(dir) => trainer::learn::RewardModel::load(std::path::Path::new(dir))?.label_all(&d.transitions)?,
+            None => bail!("--reward {r}: use magni or model:DIR (a reward model's folder)"),
+        },
+    };
+    let config = OfflineConfig { holdout_fraction: holdout, gamma, epochs, seed, ..OfflineConfig::default() };
+    let held = d.transitions.len() - holdout_start(&d.transitions, holdout)?;
+    let judgements = judge(&d, &rewards, basal, &policies, prior, &config)?;
+    print!("{}", markdown(&judgements, held, reward));
+    for j in &judgements {
+        eprintln!("{}", serde_json::to_string(j)?);
+    }
     Ok(())
 }

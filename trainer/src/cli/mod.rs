@@ -86,6 +86,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Sketch(args) => sketch::sketch(args),
         Command::Dataset(args) => dataset::dataset(args),
+        Command::JudgeOffline { data, patient, policy, prior, reward, holdout, epochs, gamma, seed } => {
+            dataset::judge_offline(&data, &patient, &policy, prior.as_deref(), &reward, holdout, epochs, gamma, seed)
+        }
         Command::PriorCurve { patients, seeds, snapshots, samples, episodes, days, config, sim_preset, out } => {
             let request = trainer::sweep::curve::CurveRequest {
                 patients,

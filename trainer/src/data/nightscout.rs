@@ -135,6 +135,8 @@ pub struct Treatment {
     pub suspend: bool,
     /// A profile switch.
     pub switch: Option<ProfileSwitch>,
+    /// The extended part of a combo bolus: (U/h, minutes).
+    pub extended: Option<(f64, f64)>,
 }
 
 /// Reads an entries export and, optionally, a treatments export, onto the grid (times
@@ -342,9 +344,22 @@ pub fn parse_treatments_in(
             None
         };
         let suspend = event.eq_ignore_ascii_case("Suspend Pump");
-        let resume = event.eq_ignore_ascii_case("Resume Pump");
+        // a resume, or a "Temp Basal" with neither rate nor percent (how AAPS's NSClient
+        // uploads a cancel), ends what runs
+        let resume = event.eq_ignore_ascii_case("Resume Pump")
+            || (event.eq_ignore_ascii_case("Temp Basal") && rate.is_none() && percent.is_none());
+        // a combo (extended) bolus: `insulin` now, `relative` U/h over `duration` minutes
+        let extended = if event.eq_ignore_ascii_case("Combo Bolus") {
+            match (nonnegative("relative")?, duration_min) {
+                (Some(u_per_h), Some(min)) if u_per_h > 0.0 && min > 0.0 => Some((u_per_h, min)),
+                _ => None,
+            }
+        } else {
+            None
+        };
         out.push(Treatment {
             time_ms,
+            extended,
             insulin_u: nonnegative("insulin")?,
             carbs_g: nonnegative("carbs")?,
             // a suspend runs at 0 until what comes next; a resume cancels what runs
@@ -370,6 +385,7 @@ pub fn parse_treatments_in(
             bits(t.duration_min),
             bits(t.percent),
             t.switch.as_ref().map(|w| format!("{w:?}")),
+            t.extended.map(|(a, b)| (a.to_bits(), b.to_bits())),
         ))
     });
     let duplicates = before - out.len();
@@ -435,7 +451,7 @@ fn resample(
             (None, Some(p)) => Some(Temp::Percent(1.0 + p / 100.0)),
             (None, None) => None,
         };
-        let usable = has_dose || (temp && running.is_some());
+        let usable = has_dose || t.extended.is_some() || (temp && running.is_some());
         let inside = (start_ms..end_ms).contains(&t.time_ms);
         if !usable || (!inside && !temp) {
             report.skipped_treatments += 1;
@@ -446,11 +462,22 @@ fn resample(
             bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0);
             carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0);
         }
+        if let Some((u_per_h, minutes)) = t.extended {
+            // spread over the steps it overlaps, by the minutes of each step it covers
+            let end = t.time_ms + (minutes * 60_000.0).round() as i64;
+            let first = (t.time_ms - start_ms).div_euclid(STEP_MS).max(0);
+            let last = ((end - 1 - start_ms).div_euclid(STEP_MS)).min(n as i64 - 1);
+            for k in first..=last {
+                let (a, b) = (start_ms + k * STEP_MS, start_ms + (k + 1) * STEP_MS);
+                let overlap_ms = (b.min(end) - a.max(t.time_ms)).max(0);
+                bolus[k as usize] += u_per_h * overlap_ms as f64 / 3_600_000.0;
+            }
+        }
         if let (true, Some(rate)) = (temp, running) {
             // a temp basal replaces the one running (treatments come in time order, so what
             // is set from its start on is the previous one's rest); duration 0 only cancels;
             // a suspend lasts until the next temp basal or resume
-            let end = if t.suspend && t.duration_min.is_none() {
+            let end = if t.suspend && t.duration_min.is_none_or(|d| d == 0.0) {
                 i64::MAX
             } else {
                 t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64)

@@ -11,9 +11,10 @@
 //!   features and IOB), never the action.
 //! - **Episodes** are the stretches of consecutive grid times with a CGM value; a gap the
 //!   importer could not bridge (readings more than 15 minutes apart) ends one, and each is
-//!   listed in the sidecar. A new episode's 4-hour history is padded as the simulator pads
-//!   one (its first reading, the scheduled basal), since what came before the gap is not
-//!   known.
+//!   listed in the sidecar. A new episode's 4-hour history replays the insulin and carbs
+//!   the records hold before it (the pump ran through the CGM gap), the CGM there padded
+//!   with the episode's first reading; before the records begin it is padded as the
+//!   simulator pads an episode (first reading, scheduled basal).
 //! - **Reward** is the Magni reward of the CGM after the step; there is no true BG in real
 //!   records, so `bg_mg_dl` is `NaN` ("unknown") and no episode is `terminated`, each ends
 //!   `truncated` (the data ends there; bootstrap).
@@ -33,6 +34,9 @@ use sim_server::risk::magni_reward;
 
 use crate::data::nightscout::{format_iso_utc, Import, STEP_MS};
 use crate::data::profile::Profiles;
+
+/// Steps of history the state looks back over (8 windows of 30 minutes).
+const HISTORY_STEPS: usize = 80;
 
 /// What the builder needs besides the records.
 #[derive(Debug, Clone)]
@@ -136,13 +140,30 @@ pub fn build_dataset(
     let path = out.join(&file_name);
     let mut writer = CsvTransitionWriter::create(&path, &opts.patient)?;
     let first_t = time(kept[0].0);
+    let before_profiles = (time(0) < profiles.records[0].start_ms).then(|| {
+        eprintln!(
+            "dataset: the records begin at {}, before the first profile record ({}); its settings are used for the time before it",
+            format_iso_utc(time(0)),
+            format_iso_utc(profiles.records[0].start_ms)
+        );
+        format_iso_utc(profiles.records[0].start_ms)
+    });
     let (therapy, _, _) = profiles.therapy_at(first_t);
     let mean_basal = therapy.basal.daily_mean() / 60.0;
     let mut delivered_sum = 0.0;
     for (episode, &&(a, b)) in kept.iter().enumerate() {
         let cgm = |k: usize| import.cgm_mg_dl[k].expect("a stretch has readings");
-        let scheduled = profiles.scheduled_basal_u_per_h(time(a))? / 60.0;
-        let mut h = FeatureHistory::new(cgm(a), scheduled, opts.weight_kg, mean_basal);
+        // the 4 hours before the episode: the insulin and carbs the grid holds there (the
+        // pump ran through the CGM gap), the episode's first reading where no CGM is known;
+        // before the records begin, the simulator's padding (first reading, scheduled basal)
+        let history_from = a.saturating_sub(HISTORY_STEPS);
+        let pad_basal = profiles.scheduled_basal_u_per_h(time(history_from))? / 60.0;
+        let mut h = FeatureHistory::new(cgm(a), pad_basal, opts.weight_kg, mean_basal);
+        for k in history_from..a {
+            let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
+            let insulin_u = rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k];
+            h.push(insulin_u, import.carbs_g[k], import.cgm_mg_dl[k + 1].unwrap_or(cgm(a)));
+        }
         for k in a..b {
             let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
             if rate > action_max * (1.0 + 1e-9) {
@@ -206,6 +227,8 @@ pub fn build_dataset(
         "profile_dia_h": therapy.dia_h,
         "profile_timezone": therapy.timezone,
         "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
+        "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),
+        "history": "each episode's 4-hour history replays the insulin and carbs of the grid before it (the pump runs through CGM gaps; CGM there is the episode's first reading); before the records begin, the simulator's padding (first reading, scheduled basal)",
         "episode_starts_utc_ms": kept.iter().map(|&&(a, _)| time(a)).collect::<Vec<_>>(),
         "gaps": gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
         "short_stretches_left_out": short.iter().map(|&&(a, b)| json!({ "from_utc": iso(time(a)), "transitions": b - a })).collect::<Vec<_>>(),

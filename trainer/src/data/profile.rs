@@ -201,11 +201,22 @@ impl Profiles {
         records.sort_by_key(|r| r.start_ms);
         let mut resolved = Vec::new();
         for w in switches {
+            // the profile as it was then: the record in force at the switch first, then the
+            // others, newest first
+            let i = records.partition_point(|r| r.start_ms <= w.time_ms).saturating_sub(1);
+            let in_force = &records[i];
             let therapy = match &w.profile_json {
-                Some(j) => therapy(&w.profile, j),
-                None => records
-                    .iter()
-                    .rev()
+                Some(j) => {
+                    let mut j = j.clone();
+                    let default_zone =
+                        in_force.store.iter().find(|t| t.name == in_force.default).map(|t| t.timezone.clone());
+                    if let (Some(obj), Some(zone)) = (j.as_object_mut(), default_zone) {
+                        obj.entry("timezone").or_insert(Value::String(zone));
+                    }
+                    therapy(&w.profile, &j)
+                }
+                None => std::iter::once(in_force)
+                    .chain(records.iter().rev())
                     .flat_map(|r| r.store.iter())
                     .find(|t| t.name == w.profile)
                     .cloned()
@@ -254,6 +265,13 @@ impl Profiles {
     /// The time zone of the profile in force at `ms` (for times without an offset).
     pub fn tz_at(&self, ms: i64) -> &TimeZone {
         self.therapy_at(ms).0.tz()
+    }
+
+    /// The time zone of the first record's default profile (for reading times without an
+    /// offset before the switches are known).
+    pub fn default_tz(&self) -> &TimeZone {
+        let r = &self.records[0];
+        r.store.iter().find(|t| t.name == r.default).expect("checked when parsed").tz()
     }
 
     /// The largest maximum basal any record gives (Loop's `loopSettings`), U/h.

@@ -165,6 +165,12 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
                     .collect()
             }
         };
+        // like with like: the PID of the patients and seeds the PAINT trials cover (mid-sweep
+        // the fast PID jobs have run for patients whose PAINT trials have not finished)
+        let covered: std::collections::BTreeSet<(&str, u64)> =
+            paint.iter().map(|r| (r.trial.patient.as_str(), r.trial.seed)).collect();
+        let pid: Vec<&ResultRow> =
+            pid.into_iter().filter(|r| covered.contains(&(r.trial.patient.as_str(), r.trial.seed))).collect();
         if pid.is_empty() || paint.is_empty() {
             continue;
         }
@@ -224,7 +230,7 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
     let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ > 0 that achieve it, the one with the best median reward is shown (otherwise the λ > 0 whose mean BG is closest). The \"none\" row is π_priori (λ = 0) against the PID at ");
     let _ = write!(
         s,
-        "{:.0} mg/dL. Rewards: median over patients and seeds (range).\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|\n",
+        "{:.0} mg/dL. Rewards: median over patients and seeds (range); the PID over the same patients and seeds as PAINT.\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|\n",
         paper::NONE_PID_TARGET
     );
     s.push_str(&table);

@@ -224,3 +224,54 @@ impl FastAgent {
         acts.tanh_output()
     }
 }
+
+/// Fitted-Q evaluation of a fixed policy (Le et al. 2019): one critic regressed on
+/// y = R⁽ⁿ⁾ + γ^m(1 − done)·Q′(s_{t+m}, π(s_{t+m})) with π's action at the bootstrap state
+/// given (no smoothing noise: π is evaluated, not improved), a soft-updated target every
+/// step. The same MLP, Adam and arithmetic as the TD3+BC critics.
+#[derive(Debug, Clone)]
+pub struct Fqe {
+    q: Trained,
+    lr: f32,
+    tau: f32,
+    x: Vec<f32>,
+    x_boot: Vec<f32>,
+}
+
+impl Fqe {
+    /// A fresh critic of `config`'s shape, initialised from `seed` (as TD3+BC's Q₁), with
+    /// `config`'s critic learning rate and τ.
+    pub fn new(config: &Td3BcConfig, seed: u64) -> Self {
+        let nets = Networks::init(config, seed);
+        Self {
+            q: Trained::new(Mlp { layers: nets.q1 }),
+            lr: config.critic_lr as f32,
+            tau: config.tau as f32,
+            x: Vec::new(),
+            x_boot: Vec::new(),
+        }
+    }
+
+    /// One regression step on batch `b`, π's normalised action at each bootstrap state in
+    /// `policy_boot`; returns (MSE, mean |Q|).
+    pub fn update(&mut self, b: &Batch, policy_boot: &[f32]) -> (f64, f64) {
+        let n = b.n;
+        assert_eq!(policy_boot.len(), n, "one policy action per bootstrap state");
+        state_action(&b.bootstrap_states, policy_boot, &mut self.x_boot);
+        self.q.target.forward(&self.x_boot, n, &mut self.q.target_acts);
+        let y: Vec<f32> = (0..n).map(|i| b.returns[i] + b.discounts[i] * self.q.target_acts.output()[i]).collect();
+        state_action(&b.states, &b.actions, &mut self.x);
+        let out = self.q.critic_step(&self.x, &y, self.lr);
+        self.q.target.soft_update(&self.q.net, self.tau);
+        out
+    }
+
+    /// Q(s, a) for normalised states (row-major) and normalised actions.
+    pub fn q(&self, states: &[f32], actions: &[f32]) -> Vec<f32> {
+        let mut x = Vec::new();
+        state_action(states, actions, &mut x);
+        let mut acts = Activations::default();
+        self.q.net.forward(&x, actions.len(), &mut acts);
+        acts.output().to_vec()
+    }
+}
