@@ -165,12 +165,13 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
                     .collect()
             }
         };
-        // like with like: the PID of the patients and seeds the PAINT trials cover (mid-sweep
-        // the fast PID jobs have run for patients whose PAINT trials have not finished)
-        let covered: std::collections::BTreeSet<(&str, u64)> =
-            paint.iter().map(|r| (r.trial.patient.as_str(), r.trial.seed)).collect();
-        let pid: Vec<&ResultRow> =
-            pid.into_iter().filter(|r| covered.contains(&(r.trial.patient.as_str(), r.trial.seed))).collect();
+        // like with like: only the patients and seeds both sides cover (mid-sweep one side
+        // has run for patients whose other side has not finished)
+        let key = |r: &&ResultRow| (r.trial.patient.clone(), r.trial.seed);
+        let on_pid: std::collections::BTreeSet<(String, u64)> = pid.iter().map(key).collect();
+        let on_paint: std::collections::BTreeSet<(String, u64)> = paint.iter().map(key).collect();
+        let pid: Vec<&ResultRow> = pid.into_iter().filter(|r| on_paint.contains(&key(r))).collect();
+        let paint: Vec<&ResultRow> = paint.into_iter().filter(|r| on_pid.contains(&key(r))).collect();
         if pid.is_empty() || paint.is_empty() {
             continue;
         }
