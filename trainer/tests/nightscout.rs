@@ -42,7 +42,7 @@ fn mmol_export_is_converted() {
     let g = import(&fixture("entries-mmol.json"), None, Units::Auto).expect("import");
     assert_eq!(g.report.units, "mmol/L");
     let first = g.cgm_mg_dl[0].expect("first");
-    assert!((f64::from(first) - 5.5 * MG_DL_PER_MMOL_L).abs() < 1e-3, "{first}");
+    assert!((first - 5.5 * MG_DL_PER_MMOL_L).abs() < 1e-3, "{first}");
     assert!(g.cgm_mg_dl.iter().all(|c| c.is_some_and(|v| (90.0..130.0).contains(&v))));
     let forced = import(&fixture("entries-mmol.json"), None, Units::MgDl).expect_err("mg/dL forced");
     assert!(format!("{forced:#}").contains("--units mmol/l"));
