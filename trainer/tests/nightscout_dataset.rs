@@ -152,7 +152,8 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
     let tmp = tempfile::tempdir().expect("tmp");
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/nightscout-profile");
     let out = tmp.path().join("me");
-    let run = || {
+    // `trainer dataset` on the fixture records with `args` (then --out `to`)
+    let dataset = |args: &[&str], to: &Path| {
         std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
             .args(["dataset", "--nightscout"])
             .arg(fixtures.join("entries.json"))
@@ -160,11 +161,13 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
             .arg(fixtures.join("treatments.json"))
             .arg("--profile")
             .arg(fixtures.join("profile.json"))
-            .args(["--weight-kg", "70", "--max-basal", "2", "--min-episode-steps", "10", "--out"])
-            .arg(&out)
+            .args(args)
+            .arg("--out")
+            .arg(to)
             .output()
             .expect("trainer dataset")
     };
+    let run = || dataset(&["--weight-kg", "70", "--max-basal", "2", "--min-episode-steps", "10"], &out);
     let o = run();
     let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "{text}");
@@ -221,17 +224,7 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
     let o = run();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("already holds a dataset"));
     // without a maximum basal the builder says where one comes from
-    let e = std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
-        .args(["dataset", "--nightscout"])
-        .arg(fixtures.join("entries.json"))
-        .arg("--treatments")
-        .arg(fixtures.join("treatments.json"))
-        .arg("--profile")
-        .arg(fixtures.join("profile.json"))
-        .args(["--weight-kg", "70", "--out"])
-        .arg(tmp.path().join("no-max"))
-        .output()
-        .expect("trainer dataset");
+    let e = dataset(&["--weight-kg", "70"], &tmp.path().join("no-max"));
     let err = String::from_utf8_lossy(&e.stderr);
     assert!(!e.status.success() && err.contains("--max-basal"), "{err}");
 }

@@ -150,6 +150,11 @@ pub fn build_dataset(
     });
     let (therapy, _, _) = profiles.therapy_at(first_t);
     let mean_basal = therapy.basal.daily_mean() / 60.0;
+    // the basal delivered over step k (U/min) and all the insulin of the step (U)
+    let delivered = |k: usize| -> anyhow::Result<(f64, f64)> {
+        let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
+        Ok((rate, rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k]))
+    };
     let mut delivered_sum = 0.0;
     for (episode, &&(a, b)) in kept.iter().enumerate() {
         let cgm = |k: usize| import.cgm_mg_dl[k].expect("a stretch has readings");
@@ -160,12 +165,11 @@ pub fn build_dataset(
         let pad_basal = profiles.scheduled_basal_u_per_h(time(history_from))? / 60.0;
         let mut h = FeatureHistory::new(cgm(a), pad_basal, opts.weight_kg, mean_basal);
         for k in history_from..a {
-            let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
-            let insulin_u = rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k];
+            let (_, insulin_u) = delivered(k)?;
             h.push(insulin_u, import.carbs_g[k], import.cgm_mg_dl[k + 1].unwrap_or(cgm(a)));
         }
         for k in a..b {
-            let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
+            let (rate, insulin_u) = delivered(k)?;
             if rate > action_max * (1.0 + 1e-9) {
                 bail!(
                     "at {} the pump delivered {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
@@ -174,7 +178,6 @@ pub fn build_dataset(
                 );
             }
             let state = h.features();
-            let insulin_u = rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k];
             h.push(insulin_u, import.carbs_g[k], cgm(k + 1));
             delivered_sum += rate;
             writer.write_row(Row {

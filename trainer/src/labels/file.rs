@@ -195,13 +195,7 @@ pub fn join_to_rows(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result
     let mut rows = Vec::with_capacity(labels.len());
     let mut values = Vec::with_capacity(labels.len());
     for l in labels {
-        if l.patient != t.patient {
-            return Err(LabelsError::OtherPatient {
-                path: file.to_path_buf(),
-                found: l.patient.clone(),
-                expected: t.patient.clone(),
-            });
-        }
+        same_patient(t, l, file)?;
         let Some(&r) = index.get(&(l.episode, l.step)) else {
             return Err(LabelsError::NotInDataset {
                 path: file.to_path_buf(),
@@ -216,6 +210,14 @@ pub fn join_to_rows(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result
     Ok((rows, values))
 }
 
+/// A label of `t`'s patient, or the error naming the file and both patients.
+fn same_patient(t: &Transitions, l: &LabelRow, file: &Path) -> Result<()> {
+    if l.patient == t.patient {
+        return Ok(());
+    }
+    Err(LabelsError::OtherPatient { path: file.to_path_buf(), found: l.patient.clone(), expected: t.patient.clone() })
+}
+
 fn join_by_time(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
     if t.state_time_utc_ms.is_empty() {
         return Err(LabelsError::Request(format!(
@@ -227,13 +229,7 @@ fn join_by_time(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Ve
     let index: HashMap<i64, usize> = t.state_time_utc_ms.iter().enumerate().map(|(r, &ms)| (ms, r)).collect();
     let (mut rows, mut values, mut unused) = (Vec::new(), Vec::new(), 0usize);
     for l in labels {
-        if l.patient != t.patient {
-            return Err(LabelsError::OtherPatient {
-                path: file.to_path_buf(),
-                found: l.patient.clone(),
-                expected: t.patient.clone(),
-            });
-        }
+        same_patient(t, l, file)?;
         let Some(time) = l.time.as_deref() else {
             return Err(LabelsError::Request(format!(
                 "{}: a label for episode {} step {} has no time while others do; relabel it on the sketch page",
