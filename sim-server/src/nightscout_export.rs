@@ -39,7 +39,8 @@ pub struct ExportOptions {
     /// 3-minute trace interpolated linearly).
     pub every_minutes: u32,
     /// Round as Nightscout stores a real upload: readings to whole mg/dL, boluses to
-    /// 0.05 U, temp basal rates to 0.05 U/h, carbs to whole grams.
+    /// 0.05 U, temp basal rates to 0.05 U/h, carbs to whole grams (the maximum basal, a
+    /// pump setting, stays as the simulator's action range has it).
     pub round: bool,
     /// UTC epoch ms of the first episode's start (a multiple of 3 minutes).
     pub start_ms: i64,
@@ -137,9 +138,12 @@ pub fn iso_ms(ms: i64) -> String {
     }
 }
 
+/// `v` to a multiple of `step` (1 / step a whole number) when rounding, written as the
+/// nearest double to that multiple (1.95, not 1.9500000000000002).
 fn rounded(v: f64, step: f64, round: bool) -> f64 {
     if round {
-        (v / step).round() * step
+        let per_unit = (1.0 / step).round();
+        (v * per_unit).round() / per_unit
     } else {
         v
     }
@@ -267,6 +271,9 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
     close(&mut open, &mut treatments);
 
     let u_per_h = |u_per_min: f64| rounded(u_per_min * 60.0, 0.05, opts.round);
+    // the maximum basal is the pump's setting, which the action range of the simulated
+    // patient's checkpoints is: never rounded, so a policy learnt from the export runs in
+    // that patient's simulator
     let at_midnight = |v: f64| json!([{ "time": "00:00", "timeAsSeconds": 0, "value": v }]);
     let store = json!({
         "dia": 4,
@@ -286,13 +293,14 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
         "units": "mg/dl",
         "enteredBy": SOURCE,
         "store": { "Default": store },
-        "loopSettings": { "maximumBasalRatePerHour": u_per_h(entry.action_max_u_per_min) },
+        "loopSettings": { "maximumBasalRatePerHour": entry.action_max_u_per_min * 60.0 },
     }]);
 
     std::fs::create_dir_all(out).map_err(|source| SimError::Io { path: out.to_path_buf(), source })?;
     let files = [out.join("entries.json"), out.join("treatments.json"), out.join("profile.json")];
     for (path, value) in files.iter().zip([json!(entries), json!(treatments), profile]) {
-        let text = serde_json::to_string_pretty(&value).expect("JSON serialises") + "\n";
+        // compact, as Nightscout's API returns it
+        let text = serde_json::to_string(&value).expect("JSON serialises") + "\n";
         write_private_atomically(path, text.as_bytes())?;
     }
     Ok(ExportSummary {

@@ -337,17 +337,53 @@ pub struct Common {
 #[derive(clap::Args)]
 pub struct PipelineArgs {
     /// Dataset folder; default: generate the demonstrator's data for --patient.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "nightscout")]
     pub data: Option<PathBuf>,
+    /// A patient's own records instead of a simulator's: the Nightscout entries export
+    /// (`/api/v1/entries.json`); needs --treatments, --nightscout-profile, --weight-kg and
+    /// a sketched --labels file. The policies are judged offline on the records' last
+    /// stretch (--holdout), which no stage learns from.
+    #[arg(long, requires_all = ["treatments", "nightscout_profile", "weight_kg"])]
+    pub nightscout: Option<PathBuf>,
+    /// With --nightscout: the treatments export (`/api/v1/treatments.json`).
+    #[arg(long, requires = "nightscout")]
+    pub treatments: Option<PathBuf>,
+    /// With --nightscout: the profile export (`/api/v1/profile.json`).
+    #[arg(long, requires = "nightscout")]
+    pub nightscout_profile: Option<PathBuf>,
+    /// With --nightscout: body weight, kg.
+    #[arg(long, requires = "nightscout")]
+    pub weight_kg: Option<f64>,
+    /// With --nightscout: the pump's maximum basal, U/h (default: Loop's loopSettings).
+    #[arg(long, requires = "nightscout")]
+    pub max_basal: Option<f64>,
+    /// With --nightscout: units of the entries' `sgv`.
+    #[arg(long, value_enum, default_value_t = Units::Auto)]
+    pub units: Units,
+    /// With --nightscout: fraction of the rows (whole episodes from the end) judged on.
+    #[arg(long, default_value_t = 0.25)]
+    pub holdout: f64,
+    /// With --nightscout: passes of the offline judge's fitted Q over the judged rows.
+    #[arg(long, default_value_t = 100)]
+    pub judge_epochs: usize,
+    /// With --nightscout: the offline judge's discount (its fitted Q runs at least
+    /// 5/((1 − γ)·0.01) updates per policy: 50,000 at 0.99).
+    #[arg(long, default_value_t = 0.99)]
+    pub judge_gamma: f64,
+    /// With --nightscout, for a simulated patient's export (`sim-server export-nightscout`,
+    /// --patient naming it): also run every judged policy in closed loop on that patient
+    /// (--sim-preset, --episodes, --days), the truth the offline judge is checked against.
+    #[arg(long, requires = "nightscout")]
+    pub check_in_simulator: bool,
     /// Transitions to collect without --data.
     #[arg(long, default_value_t = 100_000)]
     pub samples: u64,
     /// Without --data: generate in this process instead of through the three processes.
     #[arg(long)]
     pub in_process: bool,
-    /// Patient.
-    #[arg(long, default_value = "adult#003")]
-    pub patient: String,
+    /// Patient [default: adult#003; with --nightscout, the name the rows carry: me].
+    #[arg(long)]
+    pub patient: Option<String>,
     /// Simulation preset of the generated data without --data: spec (SPEC §1–2's bolus
     /// calculator) or paper (the demonstrator the paper's numbers came from).
     #[arg(long, default_value = "spec")]
@@ -358,9 +394,10 @@ pub struct PipelineArgs {
     /// Preference (simulated feedback).
     #[arg(long, default_value = "tir2")]
     pub preference: Preference,
-    /// Labelled samples.
-    #[arg(long, default_value_t = DEFAULT_LABEL_COUNT)]
-    pub labels: usize,
+    /// Labels: a number of simulated labels (--preference), or a labels file (the sketch
+    /// page's, or `trainer label`'s) the reward model learns from instead.
+    #[arg(long, default_value_t = LabelsArg::Count(DEFAULT_LABEL_COUNT))]
+    pub labels: LabelsArg,
     /// Fraction of labels negated.
     #[arg(long, default_value_t = 0.0)]
     pub negated: f64,
@@ -390,6 +427,37 @@ pub struct PipelineArgs {
     pub out: PathBuf,
 }
 
+/// `--labels`: a count of simulated labels, or a labels file.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LabelsArg {
+    /// Simulated labels of the preference.
+    Count(usize),
+    /// A labels file.
+    File(PathBuf),
+}
+
+impl std::str::FromStr for LabelsArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.is_empty() {
+            return Err("empty: give a number of simulated labels or a labels file".into());
+        }
+        if s.bytes().all(|b| b.is_ascii_digit()) {
+            return s.parse().map(Self::Count).map_err(|e| format!("'{s}': {e}"));
+        }
+        Ok(Self::File(PathBuf::from(s)))
+    }
+}
+
+impl std::fmt::Display for LabelsArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Count(n) => write!(f, "{n}"),
+            Self::File(p) => write!(f, "{}", p.display()),
+        }
+    }
+}
+
 /// `trainer sketch`'s arguments.
 #[derive(clap::Args)]
 pub struct SketchArgs {
@@ -413,6 +481,10 @@ pub struct SketchArgs {
     /// the demo's: DEMO_DIR/labels.csv].
     #[arg(long)]
     pub labels: Option<PathBuf>,
+    /// A checkpoint (π_priori or tuned, of this patient) whose suggested basal is drawn
+    /// beside the delivered one; needs --data (the state features are the dataset's).
+    #[arg(long, requires = "data")]
+    pub checkpoint: Option<PathBuf>,
     /// Folder the demo's dataset is generated into.
     #[arg(long, default_value = "sketch-demo")]
     pub demo_dir: PathBuf,

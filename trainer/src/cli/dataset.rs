@@ -1,49 +1,20 @@
 //! `trainer dataset`: a patient's own Nightscout records as the project's offline dataset.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 
 use crate::cli::args::DatasetArgs;
-use trainer::data::nightscout::{format_iso_utc, import_in};
-use trainer::data::own_records::{build_dataset, BuildOptions};
-use trainer::data::profile::Profiles;
+use trainer::data::own_records::{import_and_build, BuildOptions, RecordFiles};
 
 pub fn dataset(a: DatasetArgs) -> Result<()> {
-    if a.out.join(sim_server::dataset::SIDECAR).exists() {
-        bail!("{} already holds a dataset; choose another --out or remove it", a.out.display());
-    }
-    let profile_text =
-        std::fs::read_to_string(&a.profile).with_context(|| format!("reading {}", a.profile.display()))?;
-    let source = a.profile.display().to_string();
-    // the time zone for times without an offset comes from the profile; the switches from
-    // the treatments
-    let tz = Profiles::parse(&profile_text, &source, &[])?.default_tz().clone();
-    let import = import_in(&a.nightscout, Some(&a.treatments), a.units, &tz)?;
-    let profiles = Profiles::parse(&profile_text, &source, &import.switches)?;
-    let r = &import.report;
-    eprintln!(
-        "dataset: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped), {} profile records, {} profile switches",
-        r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
-        r.duplicate_treatments, r.skipped_treatments, profiles.records.len(), profiles.switches.len()
-    );
+    let files = RecordFiles { entries: a.nightscout, treatments: a.treatments, profile: a.profile, units: a.units };
     let opts = BuildOptions {
         patient: a.patient,
         weight_kg: a.weight_kg,
         max_basal_u_per_h: a.max_basal,
         min_episode_steps: a.min_episode_steps,
-        sources: vec![a.nightscout, a.treatments, a.profile],
+        sources: Vec::new(),
     };
-    let s = build_dataset(&import, &profiles, &opts, &a.out)?;
-    for g in &s.gaps {
-        eprintln!(
-            "dataset: gap {} → {} ({} min) ends an episode",
-            format_iso_utc(g.from_ms),
-            format_iso_utc(g.to_ms),
-            (g.to_ms - g.from_ms) / 60_000
-        );
-    }
-    for (t, n) in &s.short_stretches {
-        eprintln!("dataset: left out {n} transitions from {} (shorter than --min-episode-steps)", format_iso_utc(*t));
-    }
+    let s = import_and_build(&files, &opts, &a.out)?;
     println!(
         "dataset: {} transitions in {} episodes → {} (action range [0, {:.4}] U/min; where each value came from: {}/dataset.json)",
         s.rows,
@@ -68,9 +39,6 @@ pub fn judge_offline(
     seed: u64,
 ) -> Result<()> {
     use trainer::evaluate::offline::{holdout_start, judge, markdown, OfflineConfig, OfflinePolicy};
-    if !(gamma > 0.0 && gamma < 1.0) {
-        bail!("--gamma {gamma}: the discount is between 0 and 1");
-    }
     let d = trainer::data::load_data(data, patient)?;
     let sidecar = trainer::data::load_sidecar(data)?;
     let basal = sidecar.patients.iter().find(|p| p.patient == d.transitions.patient).map_or(0.0, |p| p.basal_u_per_min);

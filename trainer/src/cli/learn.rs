@@ -12,7 +12,8 @@ use trainer::labels::{join_to_rows, read_labels, write_labels, LabelConfig, Labe
 use trainer::learn::{Lambda, RewardModel, StageSummary, TrainConfig};
 use trainer::pipeline::PipelineRequest;
 
-use crate::cli::args::{Common, PipelineArgs};
+use crate::cli::args::{Common, LabelsArg, PipelineArgs};
+use trainer::labels::simulate::DEFAULT_LABEL_COUNT;
 
 fn config_of(common: &Common) -> Result<TrainConfig> {
     TrainConfig::resolve(common.profile, common.config.as_deref())
@@ -21,7 +22,7 @@ fn config_of(common: &Common) -> Result<TrainConfig> {
 pub fn label(data: &Path, patient: &str, config: &LabelConfig, out: &Path) -> Result<()> {
     let t = trainer::data::load_patient(data, patient)?;
     let l = trainer::labels::label(&t, config)?;
-    write_labels(out, false, &l.to_rows(&t))?;
+    write_labels(out, !t.state_time_utc_ms.is_empty(), &l.to_rows(&t))?;
     println!(
         "labelled {} of {} samples of {} with {:?} into {}",
         l.rows.len(),
@@ -119,25 +120,33 @@ pub fn evaluate(
 }
 
 pub fn pipeline(a: PipelineArgs) -> Result<()> {
+    if a.nightscout.is_some() {
+        return pipeline_on_records(a);
+    }
     if a.data.is_some() && a.sim_preset != "spec" {
         anyhow::bail!(
             "--sim-preset {} applies to generated data; the dataset given with --data brings its own simulation config (its dataset.json)",
             a.sim_preset
         );
     }
+    let (label_count, labels_file) = match a.labels {
+        LabelsArg::Count(n) => (n, None),
+        LabelsArg::File(f) => (DEFAULT_LABEL_COUNT, Some(f)),
+    };
     let request = &PipelineRequest {
         data: a.data,
         generate_samples: a.samples,
         in_process: a.in_process,
-        patient: a.patient,
+        patient: a.patient.unwrap_or_else(|| "adult#003".into()),
         sim: sim_server::SimConfig::preset(&a.sim_preset)?,
         config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
         labels: LabelConfig {
-            label_count: a.labels,
+            label_count,
             faults: LabelFaults { negated_fraction: a.negated, noise_sd: a.noise },
             seed: a.seed,
             ..LabelConfig::new(a.preference)
         },
+        labels_file,
         lambdas: a.lambda,
         seed: a.seed,
         eval_episodes: a.episodes,
@@ -150,15 +159,101 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
     print!("{}", std::fs::read_to_string(request.out.join("evaluation.md"))?);
     let t = &s.stage_times;
     let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
-    let tuning_updates: u64 = s.tuned.iter().map(|t| t.updates).sum();
-    // the λ are trained as one ensemble: its members share the stage's wall time
-    let tuning_rate = tuning_updates as f64 / s.tuned.iter().map(|t| t.wall_s).fold(0.0, f64::max);
-    let members = s.tuned.len();
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({members} λ, {tuning_rate:.0} updates/s in all), evaluation {:.1} s",
-        t.data_s, t.prior_s, t.reward_model_s, s.reward_model_updates_per_s, t.tuning_s, t.evaluation_s
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({}), evaluation {:.1} s",
+        t.data_s,
+        t.prior_s,
+        t.reward_model_s,
+        s.reward_model_updates_per_s,
+        t.tuning_s,
+        tuning_rate(&s.tuned),
+        t.evaluation_s
     );
     println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", request.out.display());
+    Ok(())
+}
+
+/// "K λ, N updates/s in all": the λ are trained as one ensemble, whose members share the
+/// stage's wall time.
+fn tuning_rate(tuned: &[StageSummary]) -> String {
+    let updates: u64 = tuned.iter().map(|t| t.updates).sum();
+    let wall = tuned.iter().map(|t| t.wall_s).fold(0.0, f64::max);
+    format!("{} λ, {:.0} updates/s in all", tuned.len(), updates as f64 / wall)
+}
+
+/// `trainer pipeline --nightscout …`: the chain on a patient's own records, judged offline.
+fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
+    use trainer::data::own_records::{BuildOptions, RecordFiles};
+    use trainer::evaluate::offline::OfflineConfig;
+    use trainer::pipeline::records::{run, RecordsRequest, SimulatorCheck};
+    let LabelsArg::File(labels) = a.labels else {
+        anyhow::bail!(
+            "with --nightscout, --labels names the sketched labels file (`trainer sketch --nightscout …` writes one); simulated labels need a simulated patient"
+        );
+    };
+    if a.prior.is_some() {
+        anyhow::bail!("--prior: on records the pipeline trains π_priori on the learnt stretch itself; leave it out");
+    }
+    let (Some(entries), Some(treatments), Some(profile), Some(weight_kg)) =
+        (a.nightscout, a.treatments, a.nightscout_profile, a.weight_kg)
+    else {
+        anyhow::bail!("--nightscout needs --treatments, --nightscout-profile and --weight-kg");
+    };
+    let simulator_check = a
+        .check_in_simulator
+        .then(|| -> Result<SimulatorCheck> {
+            Ok(SimulatorCheck {
+                sim: sim_server::SimConfig::preset(&a.sim_preset)?,
+                episodes: a.episodes,
+                days: a.days,
+            })
+        })
+        .transpose()?;
+    let config = TrainConfig::resolve(a.profile, a.config.as_deref())?;
+    let request = RecordsRequest {
+        files: RecordFiles { entries, treatments, profile, units: a.units },
+        build: BuildOptions {
+            patient: a.patient.unwrap_or_else(|| "me".into()),
+            weight_kg,
+            max_basal_u_per_h: a.max_basal,
+            min_episode_steps: 40,
+            sources: Vec::new(),
+        },
+        labels,
+        lambdas: a.lambda,
+        seed: a.seed,
+        judge: OfflineConfig {
+            holdout_fraction: a.holdout,
+            epochs: a.judge_epochs,
+            gamma: a.judge_gamma,
+            seed: a.seed,
+            // the fitted Q is the size of TD3+BC's critics
+            hidden: config.td3bc.hidden.clone(),
+        },
+        config,
+        simulator_check,
+        out: a.out,
+    };
+    let catalog = sim_server::Catalog::embedded();
+    let s = run(&catalog, &request)?;
+    print!("{}", std::fs::read_to_string(request.out.join("judgement.md"))?);
+    let t = &s.stage_times;
+    println!(
+        "\nstages: data {:.1} s, π_priori {:.1} s ({:.0} updates/s), reward model {:.1} s, tuning {:.1} s ({}), judging {:.1} s, simulator check {:.1} s",
+        t.data_s,
+        t.prior_s,
+        s.prior.updates_per_s,
+        t.reward_model_s,
+        t.tuning_s,
+        tuning_rate(&s.tuned),
+        t.judging_s,
+        t.simulator_check_s
+    );
+    println!(
+        "wrote {} (data, checkpoints, reward model, judgement.md, pipeline.json{})",
+        request.out.display(),
+        if s.simulator_check.is_some() { ", simulator-check/" } else { "" }
+    );
     Ok(())
 }
 

@@ -10,7 +10,13 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
     use std::io::Write;
     use trainer::sketch::{bind, serve, write_demo, Access, LabelStore, Series};
     let (series, default_labels) = match (&a.data, &a.nightscout) {
-        (Some(dir), _) => (Series::from_dataset(dir, a.patient.as_deref())?, PathBuf::from("sketch-labels.csv")),
+        (Some(dir), _) => {
+            let mut series = Series::from_dataset(dir, a.patient.as_deref())?;
+            if let Some(c) = &a.checkpoint {
+                series.suggest(dir, c)?;
+            }
+            (series, PathBuf::from("sketch-labels.csv"))
+        }
         (None, Some(entries)) => {
             let import = trainer::data::nightscout::import(entries, a.treatments.as_deref(), a.units)?;
             let r = &import.report;

@@ -152,6 +152,28 @@ impl Transitions {
     pub fn is_empty(&self) -> bool {
         self.action.is_empty()
     }
+
+    /// The rows in `range` (a time-ordered split: the stretch learnt from, the stretch judged
+    /// on), with the same patient and file.
+    pub fn rows(&self, range: std::ops::Range<usize>) -> Self {
+        let cut = |v: &[f32]| v[range.clone()].to_vec();
+        Self {
+            patient: self.patient.clone(),
+            file: self.file.clone(),
+            episode: self.episode[range.clone()].to_vec(),
+            step: self.step[range.clone()].to_vec(),
+            state: self.state[range.clone()].to_vec(),
+            action: cut(&self.action),
+            reward: cut(&self.reward),
+            next_state: self.next_state[range.clone()].to_vec(),
+            terminated: self.terminated[range.clone()].to_vec(),
+            truncated: self.truncated[range.clone()].to_vec(),
+            cgm_mg_dl: cut(&self.cgm_mg_dl),
+            carbs_g: cut(&self.carbs_g),
+            bolus_u: cut(&self.bolus_u),
+            state_time_utc_ms: self.state_time_utc_ms.get(range).map(<[i64]>::to_vec).unwrap_or_default(),
+        }
+    }
 }
 
 /// A dataset's transitions for one patient with what its sidecar says about them: the

@@ -32,7 +32,7 @@ use sim_server::dataset::{
 use sim_server::features::{feature_names, FeatureHistory};
 use sim_server::risk::magni_reward;
 
-use crate::data::nightscout::{format_iso_utc, Import, STEP_MS};
+use crate::data::nightscout::{format_iso_utc, import_in, Import, Units, STEP_MS};
 use crate::data::profile::Profiles;
 
 /// Steps of history the state looks back over (8 windows of 30 minutes).
@@ -78,6 +78,60 @@ pub struct BuildSummary {
     pub short_stretches: Vec<(i64, usize)>,
     /// Action range upper bound, U/min.
     pub action_max_u_per_min: f64,
+}
+
+/// The Nightscout exports a dataset is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordFiles {
+    /// `/api/v1/entries.json`.
+    pub entries: PathBuf,
+    /// `/api/v1/treatments.json`.
+    pub treatments: PathBuf,
+    /// `/api/v1/profile.json`.
+    pub profile: PathBuf,
+    /// Units of the entries' `sgv`.
+    pub units: Units,
+}
+
+/// Imports `files` — times without an offset in the profile's time zone, the profile
+/// switches from the treatments — and builds the dataset into `out` ([`build_dataset`];
+/// `opts.sources` is replaced by the three files), saying on stderr what was imported,
+/// which gaps end an episode and which stretches were left out.
+pub fn import_and_build(files: &RecordFiles, opts: &BuildOptions, out: &Path) -> anyhow::Result<BuildSummary> {
+    if out.join(sim_server::dataset::SIDECAR).exists() {
+        bail!("{} already holds a dataset; choose another folder or remove it", out.display());
+    }
+    let profile_text =
+        std::fs::read_to_string(&files.profile).with_context(|| format!("reading {}", files.profile.display()))?;
+    let source = files.profile.display().to_string();
+    // the time zone for times without an offset comes from the profile; the switches from
+    // the treatments
+    let tz = Profiles::parse(&profile_text, &source, &[])?.default_tz().clone();
+    let import = import_in(&files.entries, Some(&files.treatments), files.units, &tz)?;
+    let profiles = Profiles::parse(&profile_text, &source, &import.switches)?;
+    let r = &import.report;
+    eprintln!(
+        "dataset: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped), {} profile records, {} profile switches",
+        r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
+        r.duplicate_treatments, r.skipped_treatments, profiles.records.len(), profiles.switches.len()
+    );
+    let opts = BuildOptions {
+        sources: vec![files.entries.clone(), files.treatments.clone(), files.profile.clone()],
+        ..opts.clone()
+    };
+    let s = build_dataset(&import, &profiles, &opts, out)?;
+    for g in &s.gaps {
+        eprintln!(
+            "dataset: gap {} → {} ({} min) ends an episode",
+            format_iso_utc(g.from_ms),
+            format_iso_utc(g.to_ms),
+            (g.to_ms - g.from_ms) / 60_000
+        );
+    }
+    for (t, n) in &s.short_stretches {
+        eprintln!("dataset: left out {n} transitions from {} (shorter than --min-episode-steps)", format_iso_utc(*t));
+    }
+    Ok(s)
 }
 
 /// The basal delivered over grid step `k`, U/h.

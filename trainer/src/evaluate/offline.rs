@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use sim_server::controller::N_FEATURES;
 
 use crate::data::{PatientData, Transitions};
@@ -29,12 +30,13 @@ use controller::checkpoint::Checkpoint;
 /// Steps in ten days.
 pub const STEPS_10_DAYS: f64 = 4_800.0;
 
-/// τ of the fitted Q's target: faster than TD3+BC's 0.005, since the policy is fixed.
-pub const FQE_TAU: f64 = 0.01;
+/// τ of the fitted Q's target: ten times TD3+BC's 0.005, since the policy is fixed (the
+/// recorded doses' estimate, the one whose truth is known, stays within 2 % of it; DECISIONS).
+pub const FQE_TAU: f64 = 0.05;
 
 /// Updates the fitted Q needs whatever the data's size: the target moves at τ per update and
 /// a value propagates over 1/(1 − γ) steps, so 5/((1 − γ)·τ) updates bring the error of the
-/// bootstrap to e^−5 (50,000 at γ = 0.99).
+/// bootstrap to e^−5 (10,000 at γ = 0.99).
 pub fn min_updates(gamma: f64) -> usize {
     (5.0 / ((1.0 - gamma) * FQE_TAU)).ceil() as usize
 }
@@ -99,6 +101,22 @@ impl Default for OfflineConfig {
     }
 }
 
+impl OfflineConfig {
+    /// A discount in (0, 1), a held-out fraction in (0, 1), at least one pass.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if !(self.gamma > 0.0 && self.gamma < 1.0) {
+            bail!("the offline judge's discount is {}; it lies between 0 and 1 (exclusive)", self.gamma);
+        }
+        if !(self.holdout_fraction > 0.0 && self.holdout_fraction < 1.0) {
+            bail!("--holdout {}: the held-out fraction is between 0 and 1", self.holdout_fraction);
+        }
+        if self.epochs == 0 {
+            bail!("the offline judge needs at least one pass over the held-out rows");
+        }
+        Ok(())
+    }
+}
+
 /// One policy's judgement.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Judgement {
@@ -143,25 +161,6 @@ pub fn holdout_start(t: &Transitions, fraction: f64) -> anyhow::Result<usize> {
     Ok(start)
 }
 
-fn rows(t: &Transitions, from: usize) -> Transitions {
-    Transitions {
-        patient: t.patient.clone(),
-        file: t.file.clone(),
-        episode: t.episode[from..].to_vec(),
-        step: t.step[from..].to_vec(),
-        state: t.state[from..].to_vec(),
-        action: t.action[from..].to_vec(),
-        reward: t.reward[from..].to_vec(),
-        next_state: t.next_state[from..].to_vec(),
-        terminated: t.terminated[from..].to_vec(),
-        truncated: t.truncated[from..].to_vec(),
-        cgm_mg_dl: t.cgm_mg_dl[from..].to_vec(),
-        carbs_g: t.carbs_g[from..].to_vec(),
-        bolus_u: t.bolus_u[from..].to_vec(),
-        state_time_utc_ms: t.state_time_utc_ms.get(from..).map(<[i64]>::to_vec).unwrap_or_default(),
-    }
-}
-
 fn as_f64(s: &[f32; N_FEATURES]) -> [f64; N_FEATURES] {
     s.map(f64::from)
 }
@@ -187,11 +186,12 @@ pub fn judge(
     config: &OfflineConfig,
 ) -> anyhow::Result<Vec<Judgement>> {
     let t = &data.transitions;
+    config.validate()?;
     if rewards.len() != t.len() {
         bail!("{} rewards for {} rows", rewards.len(), t.len());
     }
     let h0 = holdout_start(t, config.holdout_fraction)?;
-    let hold = rows(t, h0);
+    let hold = t.rows(h0..t.len());
     let hold_rewards = &rewards[h0..];
     let scale = (hold_rewards.iter().map(|r| f64::from(r.abs())).sum::<f64>() / hold_rewards.len() as f64).max(1e-9);
     let norm = fit(&hold.state);
@@ -204,73 +204,83 @@ pub fn judge(
     };
     let prior = prior.map(load).transpose()?;
     let normalized = |a: f64| data.action.normalize(a) as f32;
-    let mut out = Vec::new();
-    for policy in policies {
-        let actor = match policy {
-            OfflinePolicy::Checkpoint(dir) => Some(load(dir)?),
-            _ => None,
-        };
-        // π's action at each state and at each bootstrap state (n = 1: the row's next state)
-        let (at_state, at_next): (Vec<f64>, Vec<f64>) = match policy {
-            OfflinePolicy::Data => {
-                let a: Vec<f64> = hold.action.iter().map(|&a| f64::from(a)).collect();
-                // SARSA: the next recorded dose, the row's own at an episode's end
-                let next = (0..hold.len())
-                    .map(|i| if i + 1 < hold.len() && hold.episode[i + 1] == hold.episode[i] { a[i + 1] } else { a[i] })
-                    .collect();
-                (a, next)
+    // each policy's fitted Q is its own seeded regression: run side by side on the cores,
+    // the same numbers whatever their count
+    policies
+        .par_iter()
+        .map(|policy| -> anyhow::Result<Judgement> {
+            let actor = match policy {
+                OfflinePolicy::Checkpoint(dir) => Some(load(dir)?),
+                _ => None,
+            };
+            // π's action at each state and at each bootstrap state (n = 1: the row's next state)
+            let (at_state, at_next): (Vec<f64>, Vec<f64>) = match policy {
+                OfflinePolicy::Data => {
+                    let a: Vec<f64> = hold.action.iter().map(|&a| f64::from(a)).collect();
+                    // SARSA: the next recorded dose, the row's own at an episode's end
+                    let next =
+                        (0..hold.len())
+                            .map(|i| {
+                                if i + 1 < hold.len() && hold.episode[i + 1] == hold.episode[i] {
+                                    a[i + 1]
+                                } else {
+                                    a[i]
+                                }
+                            })
+                            .collect();
+                    (a, next)
+                }
+                _ => (
+                    doses(policy, actor.as_ref(), basal_u_per_min, &hold.state),
+                    doses(policy, actor.as_ref(), basal_u_per_min, &hold.next_state),
+                ),
+            };
+            let boot: Vec<f32> = at_next.iter().map(|&a| normalized(a)).collect();
+            let td3 = Td3BcConfig { tau: FQE_TAU, hidden: config.hidden.clone(), ..Td3BcConfig::default() };
+            let mut fqe = Fqe::new(&td3, config.seed);
+            let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0f9e);
+            let batch = td3.batch_size;
+            let updates = (config.epochs * hold.len()).div_ceil(batch).max(min_updates(config.gamma));
+            for _ in 0..updates {
+                let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..hold.len())).collect();
+                let b = replay.batch(&idx);
+                let pb: Vec<f32> = idx.iter().map(|&i| boot[i]).collect();
+                fqe.update(&b, &pb);
             }
-            _ => (
-                doses(policy, actor.as_ref(), basal_u_per_min, &hold.state),
-                doses(policy, actor.as_ref(), basal_u_per_min, &hold.next_state),
-            ),
-        };
-        let boot: Vec<f32> = at_next.iter().map(|&a| normalized(a)).collect();
-        let td3 = Td3BcConfig { tau: FQE_TAU, hidden: config.hidden.clone(), ..Td3BcConfig::default() };
-        let mut fqe = Fqe::new(&td3, config.seed);
-        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0f9e);
-        let batch = td3.batch_size;
-        let updates = (config.epochs * hold.len()).div_ceil(batch).max(min_updates(config.gamma));
-        for _ in 0..updates {
-            let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..hold.len())).collect();
-            let b = replay.batch(&idx);
-            let pb: Vec<f32> = idx.iter().map(|&i| boot[i]).collect();
-            fqe.update(&b, &pb);
-        }
-        let states: Vec<f32> = hold.state.iter().flat_map(|s| norm.apply(s)).collect();
-        let acts: Vec<f32> = at_state.iter().map(|&a| normalized(a)).collect();
-        let q = fqe.q(&states, &acts);
-        let mean_q = q.iter().map(|&v| f64::from(v)).sum::<f64>() / q.len() as f64;
-        let fqe_return_10d = mean_q * scale * (1.0 - config.gamma) * STEPS_10_DAYS;
-        let monte_carlo_return_10d = matches!(policy, OfflinePolicy::Data)
-            .then(|| hold_rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / hold.len() as f64 * STEPS_10_DAYS);
-        let max = data.action.max_u_per_min;
-        let departure = match (&prior, policy) {
-            (Some(p), OfflinePolicy::Checkpoint(_) | OfflinePolicy::Basal) if basal_u_per_min > 0.0 => {
-                let mut d: Vec<f64> = hold
-                    .state
-                    .iter()
-                    .zip(&at_state)
-                    .map(|(s, a)| (a - p.act_u_per_min(&as_f64(s))).abs() / basal_u_per_min)
-                    .collect();
-                d.sort_by(f64::total_cmp);
-                let at = |q: f64| d[((d.len() - 1) as f64 * q).round() as usize];
-                Some([at(0.5), at(0.95), d[d.len() - 1]])
-            }
-            _ => None,
-        };
-        out.push(Judgement {
-            policy: policy.name(),
-            fqe_return_10d,
-            monte_carlo_return_10d,
-            mean_dose_u_per_min: at_state.iter().sum::<f64>() / at_state.len() as f64,
-            max_dose_u_per_min: at_state.iter().copied().fold(0.0, f64::max),
-            at_max_pct: 100.0 * at_state.iter().filter(|&&a| a >= max * (1.0 - 1e-9)).count() as f64
-                / at_state.len() as f64,
-            departure_from_prior_basals: departure,
-        });
-    }
-    Ok(out)
+            let states: Vec<f32> = hold.state.iter().flat_map(|s| norm.apply(s)).collect();
+            let acts: Vec<f32> = at_state.iter().map(|&a| normalized(a)).collect();
+            let q = fqe.q(&states, &acts);
+            let mean_q = q.iter().map(|&v| f64::from(v)).sum::<f64>() / q.len() as f64;
+            let fqe_return_10d = mean_q * scale * (1.0 - config.gamma) * STEPS_10_DAYS;
+            let monte_carlo_return_10d = matches!(policy, OfflinePolicy::Data)
+                .then(|| hold_rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / hold.len() as f64 * STEPS_10_DAYS);
+            let max = data.action.max_u_per_min;
+            let departure = match (&prior, policy) {
+                (Some(p), OfflinePolicy::Checkpoint(_) | OfflinePolicy::Basal) if basal_u_per_min > 0.0 => {
+                    let mut d: Vec<f64> = hold
+                        .state
+                        .iter()
+                        .zip(&at_state)
+                        .map(|(s, a)| (a - p.act_u_per_min(&as_f64(s))).abs() / basal_u_per_min)
+                        .collect();
+                    d.sort_by(f64::total_cmp);
+                    let at = |q: f64| d[((d.len() - 1) as f64 * q).round() as usize];
+                    Some([at(0.5), at(0.95), d[d.len() - 1]])
+                }
+                _ => None,
+            };
+            Ok(Judgement {
+                policy: policy.name(),
+                fqe_return_10d,
+                monte_carlo_return_10d,
+                mean_dose_u_per_min: at_state.iter().sum::<f64>() / at_state.len() as f64,
+                max_dose_u_per_min: at_state.iter().copied().fold(0.0, f64::max),
+                at_max_pct: 100.0 * at_state.iter().filter(|&&a| a >= max * (1.0 - 1e-9)).count() as f64
+                    / at_state.len() as f64,
+                departure_from_prior_basals: departure,
+            })
+        })
+        .collect()
 }
 
 /// The judgements as a Markdown table.

@@ -66,7 +66,9 @@ pub struct Labels {
 }
 
 impl Labels {
-    /// The labels as rows of a labels file for `t`.
+    /// The labels as rows of a labels file for `t`, each with its UTC time where `t` knows
+    /// its rows' times (a dataset built from records), so they join a dataset built again
+    /// from the same records as the sketch page's labels do.
     pub fn to_rows(&self, t: &Transitions) -> Vec<LabelRow> {
         self.rows
             .iter()
@@ -75,7 +77,7 @@ impl Labels {
                 patient: t.patient.clone(),
                 episode: t.episode[r],
                 step: t.step[r],
-                time: None,
+                time: t.state_time_utc_ms.get(r).map(|&ms| crate::data::nightscout::format_iso_utc(ms)),
                 reward,
             })
             .collect()

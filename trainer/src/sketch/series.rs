@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use serde_json::json;
 
 use crate::data::nightscout::{format_iso_utc, Import};
@@ -35,6 +35,9 @@ pub struct Series {
     pub step: Vec<u32>,
     /// A command that trains the reward model on these labels, shown to the user.
     pub train_hint: Option<String>,
+    /// A checkpoint's suggested basal at each sample, U/h, shown beside the delivered one:
+    /// (the checkpoint's folder, the rates).
+    pub suggested: Option<(String, Vec<Option<f32>>)>,
 }
 
 impl Series {
@@ -90,6 +93,7 @@ impl Series {
                 t.patient
             )),
             patient: t.patient,
+            suggested: None,
         })
     }
 
@@ -108,7 +112,38 @@ impl Series {
             episode: vec![0; n],
             step: (0..n as u32).collect(),
             train_hint: None,
+            suggested: None,
         }
+    }
+
+    /// Adds the basal `checkpoint` (a π_priori or tuned policy of this patient) would give at
+    /// each sample of dataset `dir` — the one the series came from: the state features are
+    /// the dataset's — as the page's suggestion lane.
+    pub fn suggest(&mut self, dir: &Path, checkpoint: &Path) -> anyhow::Result<()> {
+        let sidecar = load_sidecar(dir)?;
+        let t = load_patient(dir, &self.patient)?;
+        if t.len() != self.len() {
+            bail!(
+                "{}: {} rows, but the page shows {} samples; open the dataset itself with --data",
+                dir.display(),
+                t.len(),
+                self.len()
+            );
+        }
+        let max = sidecar.patients.iter().find(|p| p.patient == t.patient).map_or(f64::NAN, |p| p.action_max_u_per_min);
+        let c = controller::checkpoint::Checkpoint::load(checkpoint)
+            .with_context(|| format!("loading the checkpoint {}", checkpoint.display()))?;
+        c.check_matches(checkpoint, "the sketched dataset", &t.patient, max)?;
+        let rates = t
+            .state
+            .iter()
+            .map(|s| {
+                let a = c.act_u_per_min(&s.map(f64::from));
+                a.is_finite().then_some((a * 60.0) as f32)
+            })
+            .collect();
+        self.suggested = Some((checkpoint.display().to_string(), rates));
+        Ok(())
     }
 
     /// UTC time of sample `i` (imported records only).
@@ -131,6 +166,8 @@ impl Series {
             "episode": self.episode,
             "step": self.step,
             "train_hint": self.train_hint,
+            "suggested_from": self.suggested.as_ref().map(|(from, _)| from),
+            "suggested_basal_u_per_h": self.suggested.as_ref().map(|(_, v)| v),
         })
         .to_string()
     }

@@ -158,12 +158,19 @@ function drawCgm() {
   cursorLine(c, g);
 }
 
+// A checkpoint's suggested basal at sample i, U/h (null without a suggestion lane).
+function suggested(i) {
+  const v = S.data.suggested_basal_u_per_h;
+  return v ? v[i] : null;
+}
+
 function drawInsulin() {
   const c = $("insulin"), g = prepare(c), h = c.clientHeight;
   const i0 = Math.max(0, lowerBound(S.t0) - 1), i1 = Math.min(S.n, lowerBound(S.t1) + 1);
   let bmax = 0.5, bolusMax = 1;
   for (let i = i0; i < i1; i++) {
     const b = S.data.basal_u_per_h[i]; if (b !== null && b > bmax) bmax = b;
+    const sb = suggested(i); if (sb !== null && sb > bmax) bmax = sb;
     if (S.data.bolus_u[i] > bolusMax) bolusMax = S.data.bolus_u[i];
   }
   bmax *= 1.15;
@@ -181,6 +188,11 @@ function drawInsulin() {
     g.fillRect(x - 1.5, y(0) - bh, 3, bh);
   }
   series(c, g, (i) => S.data.basal_u_per_h[i], y, "#2a8a57", 1.5);
+  if (S.data.suggested_basal_u_per_h) {
+    g.setLineDash([4, 3]);
+    series(c, g, suggested, y, "#e8590c", 1.5);
+    g.setLineDash([]);
+  }
   cursorLine(c, g);
 }
 
@@ -359,7 +371,7 @@ function readout(t) {
   S.cursor = t;
   const i = nearest(t), d = S.data, f = (v, k) => v === null || v === undefined || Number.isNaN(v) ? "–" : v.toFixed(k);
   $("readout").textContent = timeText(d.minute[i], true) + " · CGM " + f(d.cgm[i], 0) + " mg/dL · basal " +
-    f(d.basal_u_per_h[i], 2) + " U/h · bolus " + f(d.bolus_u[i], 2) + " U · carbs " + f(d.carbs_g[i], 0) +
+    f(d.basal_u_per_h[i], 2) + " U/h" + (d.suggested_basal_u_per_h ? " (suggested " + f(suggested(i), 2) + ")" : "") + " · bolus " + f(d.bolus_u[i], 2) + " U · carbs " + f(d.carbs_g[i], 0) +
     " g · reward " + f(S.labels[i], 2) + "   (episode " + d.episode[i] + ", step " + d.step[i] + ")";
   redraw();
 }
@@ -476,6 +488,7 @@ async function main() {
     for (const [i, v] of l.values) S.labels[i] = v;
     $("source").textContent = d.source + " → " + l.file;
     if (d.train_hint) $("hint").textContent = "Then: " + d.train_hint.replace("LABELS", l.file);
+    if (d.suggested_from) $("insulin-legend").textContent = "basal U/h: delivered (line), suggested by " + d.suggested_from + " (dashed) · bolus U (bars)";
     const a = d.minute[0];
     S.t0 = a; S.t1 = a + DAY;
     setView(a, a + DAY);

@@ -1,7 +1,10 @@
 //! `trainer pipeline`: the whole PAINT chain for one patient, as named stages run in order —
 //! data (collected through the three processes, generated in process, or given) → π_priori →
 //! simulated labels and the reward model → tuning for each λ → closed-loop evaluation
-//! against the PID benchmark — each writing its folder under `--out` and timed.
+//! against the PID benchmark — each writing its folder under `--out` and timed. On a
+//! patient's own records (`--nightscout …`) the chain is [`records`]'s, judged offline.
+
+pub mod records;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,7 +16,7 @@ use sim_server::Catalog;
 
 use crate::data::{load_data, PatientData};
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
-use crate::labels::{label, write_labels, LabelConfig, Preference};
+use crate::labels::{join_to_rows, label, read_labels, write_labels, LabelConfig, Preference};
 use crate::learn::checkpoint_io::{check_same_patient, load_networks};
 use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, StageSummary, TrainConfig};
 
@@ -36,6 +39,8 @@ pub struct PipelineRequest {
     pub config: TrainConfig,
     /// Simulated labelling (its seed is replaced by `seed`).
     pub labels: LabelConfig,
+    /// A labels file the reward model learns from instead of simulated labels.
+    pub labels_file: Option<PathBuf>,
     /// λ values to tune for.
     pub lambdas: Vec<Lambda>,
     /// Training seed (labels, networks, batches; the evaluation seed derives from it).
@@ -92,7 +97,7 @@ pub fn tuned_dir_name(lambda: Lambda) -> String {
 }
 
 /// Runs `stage` and adds its wall time to `slot`.
-fn timed<T>(slot: &mut f64, stage: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+pub(crate) fn timed<T>(slot: &mut f64, stage: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
     let start = Instant::now();
     let out = stage();
     *slot += start.elapsed().as_secs_f64();
@@ -209,17 +214,32 @@ fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(Pat
     }
 }
 
-/// Simulated labels into `out/labels.csv`, the reward model trained on them in
-/// `out/reward-model`, and its labels of every transition (D′).
+/// Simulated labels into `out/labels.csv` (or the labels file given), the reward model
+/// trained on them in `out/reward-model`, and its labels of every transition (D′).
 fn reward_model_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(RewardModel, Vec<f32>)> {
-    let config = LabelConfig { seed: req.seed, ..req.labels };
-    let labels = label(&data.transitions, &config)?;
-    let labels_file = req.out.join("labels.csv");
-    write_labels(&labels_file, false, &labels.to_rows(&data.transitions))?;
-    let source =
-        format!("simulated {:?}, {} labels, {}", req.labels.preference, labels.rows.len(), labels_file.display());
+    let (rows, values, source) = match &req.labels_file {
+        Some(file) => {
+            let (rows, values) = join_to_rows(&data.transitions, &read_labels(file, false)?, file)?;
+            let source = format!("{} labels of {}", rows.len(), file.display());
+            (rows, values, source)
+        }
+        None => {
+            let config = LabelConfig { seed: req.seed, ..req.labels };
+            let labels = label(&data.transitions, &config)?;
+            let labels_file = req.out.join("labels.csv");
+            let with_time = !data.transitions.state_time_utc_ms.is_empty();
+            write_labels(&labels_file, with_time, &labels.to_rows(&data.transitions))?;
+            let source = format!(
+                "simulated {:?}, {} labels, {}",
+                req.labels.preference,
+                labels.rows.len(),
+                labels_file.display()
+            );
+            (labels.rows, labels.values, source)
+        }
+    };
     let dir = req.out.join("reward-model");
-    let model = train_reward(data, &labels.rows, &labels.values, &req.config, req.seed, &source, &dir)?;
+    let model = train_reward(data, &rows, &values, &req.config, req.seed, &source, &dir)?;
     let rewards = model.label_all(&data.transitions)?;
     Ok((model, rewards))
 }
@@ -246,9 +266,13 @@ fn evaluation_stage(
     }
     let patient = &data.transitions.patient;
     let results = evaluate(catalog, &data.sim, req.eval_days, patient, eval_seed, req.eval_episodes, &policies)?;
+    let labels = match &req.labels_file {
+        Some(file) => format!("the labels of {}", file.display()),
+        None => format!("{:?} preference, {} labels", req.labels.preference, req.labels.label_count),
+    };
     let title = format!(
-        "{patient}: {:?} preference, {} labels, seed {}, {:?} profile, {} episodes of {} days on evaluation seed {eval_seed}",
-        req.labels.preference, req.labels.label_count, req.seed, req.config.profile, req.eval_episodes, req.eval_days
+        "{patient}: {labels}, seed {}, {:?} profile, {} episodes of {} days on evaluation seed {eval_seed}",
+        req.seed, req.config.profile, req.eval_episodes, req.eval_days
     );
     write_report(&req.out, &title, &results)
 }

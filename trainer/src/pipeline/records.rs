@@ -1,0 +1,458 @@
+//! `trainer pipeline --nightscout …`: the PAINT chain on a patient's own records, where no
+//! simulator of the person exists (issue 17). Stages, each timed and writing its folder
+//! under `--out`:
+//!
+//! 1. **data** — the Nightscout exports as the project's dataset (`out/data`, owner-only;
+//!    [`import_and_build`]), split in time: the last whole episodes (`holdout` of the rows)
+//!    are the *judged* stretch, everything before it the *learnt* stretch. No stage below
+//!    learns from the judged stretch.
+//! 2. **π_priori** on the learnt stretch (the patient's pump as demonstrator).
+//! 3. **reward model** on the sketched labels that fall in the learnt stretch (joined by UTC
+//!    time; those in the judged stretch are counted and left out), then its labels of every
+//!    row (D′).
+//! 4. **tuning** for each λ (one ensemble) on the learnt stretch.
+//! 5. **judging offline** on the judged stretch ([`judge`]): fitted-Q evaluation of each
+//!    policy's 10-day return on the Magni reward and on the sketched reward, the recorded
+//!    doses' plain average beside it, the doses each policy would give and the tuned
+//!    policies' departure from π_priori (`judgement.md`).
+//! 6. Optionally, when the records are a simulated patient's (`sim-server
+//!    export-nightscout`), **the simulator check**: every judged policy in closed loop on
+//!    that patient, the truth the offline estimates are compared with — per-policy error
+//!    and the rank correlation (`simulator-check.md`). Only there can the judge be judged.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+use sim_server::Catalog;
+
+use crate::data::nightscout::format_iso_utc;
+use crate::data::own_records::{import_and_build, BuildOptions, RecordFiles};
+use crate::data::{load_data, load_sidecar, PatientData};
+use crate::evaluate::offline::{holdout_start, judge, markdown, Judgement, OfflineConfig, OfflinePolicy};
+use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
+use crate::labels::{join_to_rows, read_labels};
+use crate::learn::{train_prior, train_reward, tune, Lambda, StageSummary, TrainConfig};
+use crate::pipeline::{timed, tuned_dir_name};
+
+/// The dataset size the profiles' epochs are set for (the demonstrator's 100,000
+/// transitions): on fewer rows the records pipeline runs more epochs, the same updates.
+pub const PROFILE_ROWS: usize = 100_000;
+
+/// `config` with its π_priori and tuning epochs scaled so that `rows` transitions get the
+/// updates the profile gives [`PROFILE_ROWS`] (never fewer epochs than the profile's).
+pub fn scaled_to_rows(config: &TrainConfig, rows: usize) -> TrainConfig {
+    let scale = |epochs: usize| (epochs * PROFILE_ROWS).div_ceil(rows.max(1)).max(epochs);
+    TrainConfig { prior_epochs: scale(config.prior_epochs), tune_epochs: scale(config.tune_epochs), ..config.clone() }
+}
+
+/// Closed-loop check of the offline judge on a simulated patient's records.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimulatorCheck {
+    /// The simulation the records were exported from (its PID demonstrator stands for the
+    /// recorded doses).
+    pub sim: sim_server::SimConfig,
+    /// Evaluation episodes per policy.
+    pub episodes: u32,
+    /// Days per episode.
+    pub days: u32,
+}
+
+/// Everything one run on records needs.
+#[derive(Debug, Clone)]
+pub struct RecordsRequest {
+    /// The Nightscout exports.
+    pub files: RecordFiles,
+    /// Weight, maximum basal, the rows' name, the shortest episode.
+    pub build: BuildOptions,
+    /// The sketched labels (`trainer sketch --nightscout …`: rows with UTC times).
+    pub labels: PathBuf,
+    /// Training configuration (epochs from the profile).
+    pub config: TrainConfig,
+    /// λ values to tune for.
+    pub lambdas: Vec<Lambda>,
+    /// Training seed.
+    pub seed: u64,
+    /// The offline judge: held-out fraction, discount, passes, seed.
+    pub judge: OfflineConfig,
+    /// The simulator check, for a simulated patient's export (`build.patient` names the
+    /// catalog patient).
+    pub simulator_check: Option<SimulatorCheck>,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+/// Seconds each stage took.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RecordsStageTimes {
+    /// Importing the records and building the dataset.
+    pub data_s: f64,
+    /// π_priori.
+    pub prior_s: f64,
+    /// The reward model.
+    pub reward_model_s: f64,
+    /// Tuning for every λ.
+    pub tuning_s: f64,
+    /// Judging offline (both rewards).
+    pub judging_s: f64,
+    /// The closed-loop check (0 without one).
+    pub simulator_check_s: f64,
+}
+
+/// A stretch of the records.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stretch {
+    /// Transitions.
+    pub rows: usize,
+    /// Episodes (stretches between gaps).
+    pub episodes: usize,
+    /// First state's UTC time.
+    pub from_utc: String,
+    /// Last state's UTC time.
+    pub to_utc: String,
+}
+
+/// One policy's offline estimate beside its closed-loop truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckedPolicy {
+    /// Policy.
+    pub policy: String,
+    /// Fitted-Q estimate of the 10-day Magni return.
+    pub offline_return_10d: f64,
+    /// Median closed-loop return, scaled to 10 days.
+    pub closed_loop_return_10d: f64,
+    /// (estimate − truth) / |truth|, %.
+    pub error_pct: f64,
+}
+
+/// The simulator check's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckSummary {
+    /// Per policy, in the judged order.
+    pub policies: Vec<CheckedPolicy>,
+    /// Spearman's rank correlation of the estimates with the truth.
+    pub rank_correlation: f64,
+    /// Mean |error|, %.
+    pub mean_abs_error_pct: f64,
+    /// Whether the estimate picks the truly best policy.
+    pub picks_the_best: bool,
+    /// The closed-loop evaluation per policy.
+    pub evaluation: Vec<PolicySummary>,
+}
+
+/// What a run on records produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordsSummary {
+    /// Dataset built.
+    pub data: PathBuf,
+    /// The stretch every stage learnt from.
+    pub learnt: Stretch,
+    /// The stretch the policies are judged on.
+    pub judged: Stretch,
+    /// Labels the reward model learnt from (in the learnt stretch).
+    pub labels_used: usize,
+    /// Labels in the judged stretch, left out of learning.
+    pub labels_in_judged_stretch: usize,
+    /// π_priori's epochs (the profile's, scaled to the learnt rows: [`scaled_to_rows`]).
+    pub prior_epochs: usize,
+    /// Tuning epochs (likewise).
+    pub tune_epochs: usize,
+    /// π_priori.
+    pub prior: StageSummary,
+    /// Reward-model held-out MSE.
+    pub reward_model_holdout_mse: f64,
+    /// Tuned policies.
+    pub tuned: Vec<StageSummary>,
+    /// Offline judgement on the Magni reward.
+    pub magni: Vec<Judgement>,
+    /// Offline judgement on the sketched reward (the reward model's labels).
+    pub sketched: Vec<Judgement>,
+    /// The closed-loop check, for a simulated patient.
+    pub simulator_check: Option<CheckSummary>,
+    /// Seconds per stage.
+    pub stage_times: RecordsStageTimes,
+}
+
+fn stretch(data: &PatientData, range: std::ops::Range<usize>) -> Stretch {
+    let t = &data.transitions;
+    let time = |r: usize| t.state_time_utc_ms.get(r).map_or_else(|| "unknown".into(), |&ms| format_iso_utc(ms));
+    let mut episodes = t.episode[range.clone()].to_vec();
+    episodes.dedup();
+    Stretch { rows: range.len(), episodes: episodes.len(), from_utc: time(range.start), to_utc: time(range.end - 1) }
+}
+
+/// Runs the chain on records.
+pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSummary> {
+    req.config.validate().map_err(anyhow::Error::msg)?;
+    req.judge.validate()?;
+    if req.lambdas.is_empty() {
+        bail!("no λ to tune for; pass --lambda (e.g. 1,5)");
+    }
+    if let Some(check) = &req.simulator_check {
+        catalog.patient(&req.build.patient).with_context(|| {
+            format!(
+                "the simulator check runs the records' patient in the simulator, but '{}' is no simulated patient; name the exported patient with --patient, or leave out --check-in-simulator for a person's records",
+                req.build.patient
+            )
+        })?;
+        if check.days == 0 || check.episodes == 0 {
+            bail!("the simulator check needs at least one episode of at least one day");
+        }
+    }
+    // a labels file that cannot be read is an error before minutes of training
+    let labels = read_labels(&req.labels, false)?;
+    std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    let mut times = RecordsStageTimes::default();
+    let data_dir = req.out.join("data");
+    let data = timed(&mut times.data_s, || {
+        if data_dir.join(sim_server::dataset::SIDECAR).exists() {
+            bail!(
+                "{} already holds a dataset from an earlier run; choose another --out, or remove that folder to build it again",
+                data_dir.display()
+            );
+        }
+        import_and_build(&req.files, &req.build, &data_dir)?;
+        Ok(load_data(&data_dir, &req.build.patient)?)
+    })?;
+    let t = &data.transitions;
+    let h0 = holdout_start(t, req.judge.holdout_fraction)?;
+    let learnt_data = PatientData {
+        transitions: t.rows(0..h0),
+        action: data.action,
+        data_seed: data.data_seed,
+        sim: data.sim.clone(),
+        dir: data.dir.clone(),
+    };
+    let (learnt, judged) = (stretch(&data, 0..h0), stretch(&data, h0..t.len()));
+    eprintln!(
+        "pipeline: learning from {} transitions ({} → {}), judging on the last {} ({} → {})",
+        learnt.rows, learnt.from_utc, learnt.to_utc, judged.rows, judged.from_utc, judged.to_utc
+    );
+    // the profile's updates, not its epochs: a few weeks of records are a fraction of the
+    // 100,000 transitions the epochs were chosen on (DECISIONS "Learning from records")
+    let config = scaled_to_rows(&req.config, h0);
+    let prior_dir = req.out.join("prior");
+    let prior = timed(&mut times.prior_s, || {
+        eprintln!(
+            "pipeline: π_priori, {} epochs over {h0} transitions (the {:?} profile's {} epochs at {PROFILE_ROWS} transitions, in updates)",
+            config.prior_epochs, config.profile, req.config.prior_epochs
+        );
+        train_prior(&learnt_data, &config, req.seed, &prior_dir)
+    })?;
+    let (model, rewards, labels_used, labels_in_judged_stretch) = timed(&mut times.reward_model_s, || {
+        let (rows, values) = join_to_rows(t, &labels, &req.labels)?;
+        let (mut used_rows, mut used_values, mut later) = (Vec::new(), Vec::new(), 0);
+        for (r, v) in rows.into_iter().zip(values) {
+            if r < h0 {
+                used_rows.push(r);
+                used_values.push(v);
+            } else {
+                later += 1;
+            }
+        }
+        if later > 0 {
+            eprintln!("pipeline: {later} labels fall in the judged stretch: left out of learning");
+        }
+        if used_rows.is_empty() {
+            bail!(
+                "none of the {} labels in {} falls in the learnt stretch ({} → {}); label the earlier records, or hold out less (--holdout)",
+                labels.len(),
+                req.labels.display(),
+                learnt.from_utc,
+                learnt.to_utc
+            );
+        }
+        let source = format!("sketched, {} labels of {}", used_rows.len(), req.labels.display());
+        let dir = req.out.join("reward-model");
+        let model = train_reward(&learnt_data, &used_rows, &used_values, &config, req.seed, &source, &dir)?;
+        let rewards = model.label_all(t)?;
+        Ok((model, rewards, used_rows.len(), later))
+    })?;
+    let tuned = timed(&mut times.tuning_s, || {
+        let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
+        eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", config.tune_epochs);
+        let members: Vec<(Lambda, PathBuf)> =
+            req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
+        tune(&learnt_data, &prior_dir, &rewards[..h0], &members, &config, req.seed)
+    })?;
+    let mut policies = vec![OfflinePolicy::Data, OfflinePolicy::Basal, OfflinePolicy::Checkpoint(prior_dir.clone())];
+    policies.extend(req.lambdas.iter().map(|&l| OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l)))));
+    let basal =
+        load_sidecar(&data_dir)?.patients.iter().find(|p| p.patient == t.patient).map_or(0.0, |p| p.basal_u_per_min);
+    let (magni, sketched) = timed(&mut times.judging_s, || {
+        eprintln!(
+            "pipeline: judging {} policies offline on the judged stretch, on the Magni and the sketched reward",
+            policies.len()
+        );
+        let (magni, sketched) = rayon::join(
+            || judge(&data, &t.reward, basal, &policies, Some(&prior_dir), &req.judge),
+            || judge(&data, &rewards, basal, &policies, Some(&prior_dir), &req.judge),
+        );
+        Ok((magni?, sketched?))
+    })?;
+    let mut text = format!(
+        "# {} on own records\n\nLearnt from {} transitions ({} → {}), {} sketched labels ({} more in the judged stretch, left out); judged on {} transitions ({} → {}).\n\n## Magni reward\n\n{}\n## Sketched reward (the reward model's labels)\n\n{}",
+        t.patient,
+        learnt.rows,
+        learnt.from_utc,
+        learnt.to_utc,
+        labels_used,
+        labels_in_judged_stretch,
+        judged.rows,
+        judged.from_utc,
+        judged.to_utc,
+        markdown(&magni, judged.rows, "Magni"),
+        markdown(&sketched, judged.rows, "sketched")
+    );
+    let simulator_check = match &req.simulator_check {
+        None => None,
+        Some(check) => {
+            let c = timed(&mut times.simulator_check_s, || simulator_check(catalog, req, check, &policies, &magni))?;
+            text.push_str(&format!("\n## The judge against the simulator\n\n{}", check_markdown(&c, check)));
+            Some(c)
+        }
+    };
+    sim_server::dataset::write_atomically(&req.out.join("judgement.md"), text.as_bytes())?;
+    let summary = RecordsSummary {
+        data: data_dir,
+        learnt,
+        judged,
+        labels_used,
+        labels_in_judged_stretch,
+        prior_epochs: config.prior_epochs,
+        tune_epochs: config.tune_epochs,
+        prior,
+        reward_model_holdout_mse: model.meta.training.best_holdout_mse,
+        tuned,
+        magni,
+        sketched,
+        simulator_check,
+        stage_times: times,
+    };
+    sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
+    Ok(summary)
+}
+
+/// Every judged policy in closed loop on the simulated patient (the recorded doses as the
+/// simulation's noise-free PID benchmark, for reference: their truth is their own recorded
+/// return), the rest as they are.
+fn simulator_check(
+    catalog: &Catalog,
+    req: &RecordsRequest,
+    check: &SimulatorCheck,
+    policies: &[OfflinePolicy],
+    magni: &[Judgement],
+) -> anyhow::Result<CheckSummary> {
+    eprintln!(
+        "pipeline: the simulator check, {} policies × {} episodes of {} days on {}",
+        policies.len(),
+        check.episodes,
+        check.days,
+        req.build.patient
+    );
+    let eval: Vec<EvalPolicy> = policies
+        .iter()
+        .zip(magni)
+        .map(|(p, j)| match p {
+            OfflinePolicy::Data => Ok(EvalPolicy::Pid { target_mg_dl: check.sim.demonstrator.target_mg_dl }),
+            OfflinePolicy::Basal => Ok(EvalPolicy::Basal),
+            OfflinePolicy::Checkpoint(dir) => EvalPolicy::checkpoint(j.policy.clone(), dir),
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let seed = evaluation_seed(req.seed, 0)?;
+    let results = evaluate(catalog, &check.sim, check.days, &req.build.patient, seed, check.episodes, &eval)?;
+    let title = format!(
+        "{}: the offline judge's policies in closed loop, {} episodes of {} days on evaluation seed {seed}",
+        req.build.patient, check.episodes, check.days
+    );
+    let evaluation = write_report(&req.out.join("simulator-check"), &title, &results)?;
+    let scale = 10.0 / f64::from(check.days);
+    let checked: Vec<CheckedPolicy> = magni
+        .iter()
+        .zip(&evaluation)
+        .map(|(j, e)| {
+            // the recorded doses' truth is their own return on the judged stretch (the
+            // demonstrator with its exploration noise, which the PID benchmark lacks)
+            let truth = j.monte_carlo_return_10d.unwrap_or(e.reward_median * scale);
+            CheckedPolicy {
+                policy: j.policy.clone(),
+                offline_return_10d: j.fqe_return_10d,
+                closed_loop_return_10d: truth,
+                error_pct: 100.0 * (j.fqe_return_10d - truth) / truth.abs().max(1e-9),
+            }
+        })
+        .collect();
+    let est: Vec<f64> = checked.iter().map(|c| c.offline_return_10d).collect();
+    let truth: Vec<f64> = checked.iter().map(|c| c.closed_loop_return_10d).collect();
+    let argmax = |v: &[f64]| (0..v.len()).max_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap_or(0);
+    Ok(CheckSummary {
+        rank_correlation: spearman(&est, &truth),
+        mean_abs_error_pct: checked.iter().map(|c| c.error_pct.abs()).sum::<f64>() / checked.len() as f64,
+        picks_the_best: argmax(&est) == argmax(&truth),
+        policies: checked,
+        evaluation,
+    })
+}
+
+fn check_markdown(c: &CheckSummary, check: &SimulatorCheck) -> String {
+    let mut s = format!(
+        "The judged policies in closed loop on the simulated patient ({} episodes of {} days; the recorded doses' truth is their own return on the judged stretch, the demonstrator with its noise): Spearman rank correlation {:.2}, mean |error| {:.0} %, {} the best policy.\n\n| policy | offline 10-day return (fitted Q) | closed loop (median, 10 days) | error % |\n|---|---|---|---|\n",
+        check.episodes,
+        check.days,
+        c.rank_correlation,
+        c.mean_abs_error_pct,
+        if c.picks_the_best { "picks" } else { "does not pick" }
+    );
+    for p in &c.policies {
+        s.push_str(&format!(
+            "| {} | {:.0} | {:.0} | {:+.0} |\n",
+            p.policy, p.offline_return_10d, p.closed_loop_return_10d, p.error_pct
+        ));
+    }
+    s
+}
+
+/// Ranks (1-based), ties given their mean rank.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut r = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && v[order[j + 1]] == v[order[i]] {
+            j += 1;
+        }
+        for &k in &order[i..=j] {
+            r[k] = (i + j) as f64 / 2.0 + 1.0;
+        }
+        i = j + 1;
+    }
+    r
+}
+
+/// Spearman's rank correlation (Pearson's on the ranks; NaN when either side is constant).
+pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = ra.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spearman_ranks_with_ties() {
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[10.0, 20.0, 30.0, 40.0, 50.0]) - 1.0).abs() < 1e-12);
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[5.0, 4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+        // one swap of five: 1 − 6·2/(5·24) = 0.9
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[1.0, 2.0, 3.0, 5.0, 4.0]) - 0.9).abs() < 1e-12);
+        assert_eq!(ranks(&[3.0, 1.0, 3.0]), vec![2.5, 1.0, 2.5]);
+        assert!(spearman(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]).is_nan());
+    }
+}
