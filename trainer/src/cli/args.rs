@@ -367,7 +367,7 @@ pub struct PipelineArgs {
     #[arg(long, default_value_t = 100)]
     pub judge_epochs: usize,
     /// With --nightscout: the offline judge's discount (its fitted Q runs at least
-    /// 5/((1 − γ)·0.01) updates per policy: 50,000 at 0.99).
+    /// 5/((1 − γ)·τ) updates per policy, τ = 0.05: 10,000 at 0.99).
     #[arg(long, default_value_t = 0.99)]
     pub judge_gamma: f64,
     /// With --nightscout, for a simulated patient's export (`sim-server export-nightscout`,
@@ -522,7 +522,7 @@ pub struct DatasetArgs {
     #[arg(long, default_value = "me")]
     pub patient: String,
     /// Shortest stretch between gaps kept as an episode, in 3-minute steps (default: 2 h).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = trainer::data::own_records::DEFAULT_MIN_EPISODE_STEPS)]
     pub min_episode_steps: usize,
     /// Output folder (created owner-only).
     #[arg(long)]

@@ -40,8 +40,6 @@ pub fn judge_offline(
 ) -> Result<()> {
     use trainer::evaluate::offline::{holdout_start, judge, markdown, OfflineConfig, OfflinePolicy};
     let d = trainer::data::load_data(data, patient)?;
-    let sidecar = trainer::data::load_sidecar(data)?;
-    let basal = sidecar.patients.iter().find(|p| p.patient == d.transitions.patient).map_or(0.0, |p| p.basal_u_per_min);
     let policies =
         policies.iter().map(|p| p.parse::<OfflinePolicy>().map_err(anyhow::Error::msg)).collect::<Result<Vec<_>>>()?;
     let rewards: Vec<f32> = match reward {
@@ -53,7 +51,7 @@ pub fn judge_offline(
     };
     let config = OfflineConfig { holdout_fraction: holdout, gamma, epochs, seed, ..OfflineConfig::default() };
     let held = d.transitions.len() - holdout_start(&d.transitions, holdout)?;
-    let judgements = judge(&d, &rewards, basal, &policies, prior, &config)?;
+    let judgements = judge(&d, &rewards, &policies, prior, &config)?;
     print!("{}", markdown(&judgements, held, reward));
     for j in &judgements {
         eprintln!("{}", serde_json::to_string(j)?);

@@ -216,7 +216,7 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
             patient: a.patient.unwrap_or_else(|| "me".into()),
             weight_kg,
             max_basal_u_per_h: a.max_basal,
-            min_episode_steps: 40,
+            min_episode_steps: trainer::data::own_records::DEFAULT_MIN_EPISODE_STEPS,
             sources: Vec::new(),
         },
         labels,

@@ -183,6 +183,9 @@ pub struct PatientData {
     pub transitions: Transitions,
     /// Action range.
     pub action: ActionRange,
+    /// The patient's scheduled basal, U/min (the sidecar's; for records, the daily mean of
+    /// the profile in force at the first reading).
+    pub basal_u_per_min: f64,
     /// The dataset's run seed.
     pub data_seed: u64,
     /// The data's simulation config.
@@ -200,6 +203,7 @@ pub fn load_data(dir: &Path, patient: &str) -> Result<PatientData> {
     }
     Ok(PatientData {
         action: ActionRange { min_u_per_min: 0.0, max_u_per_min: entry.action_max_u_per_min },
+        basal_u_per_min: entry.basal_u_per_min,
         data_seed: sidecar.seed,
         sim: sidecar.config,
         dir: dir.to_path_buf(),

@@ -38,6 +38,9 @@ use crate::data::profile::Profiles;
 /// Steps of history the state looks back over (8 windows of 30 minutes).
 const HISTORY_STEPS: usize = 80;
 
+/// The shortest stretch between gaps kept as an episode, transitions (2 hours).
+pub const DEFAULT_MIN_EPISODE_STEPS: usize = 40;
+
 /// What the builder needs besides the records.
 #[derive(Debug, Clone)]
 pub struct BuildOptions {

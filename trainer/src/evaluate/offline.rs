@@ -107,9 +107,7 @@ impl OfflineConfig {
         if !(self.gamma > 0.0 && self.gamma < 1.0) {
             bail!("the offline judge's discount is {}; it lies between 0 and 1 (exclusive)", self.gamma);
         }
-        if !(self.holdout_fraction > 0.0 && self.holdout_fraction < 1.0) {
-            bail!("--holdout {}: the held-out fraction is between 0 and 1", self.holdout_fraction);
-        }
+        check_holdout(self.holdout_fraction)?;
         if self.epochs == 0 {
             bail!("the offline judge needs at least one pass over the held-out rows");
         }
@@ -136,12 +134,17 @@ pub struct Judgement {
     pub departure_from_prior_basals: Option<[f64; 3]>,
 }
 
-/// The first held-out row: whole episodes from the end, at least `fraction` of the rows,
-/// at least one episode, and at least one episode left to learn from.
-pub fn holdout_start(t: &Transitions, fraction: f64) -> anyhow::Result<usize> {
+fn check_holdout(fraction: f64) -> anyhow::Result<()> {
     if !(fraction > 0.0 && fraction < 1.0) {
         bail!("--holdout {fraction}: the held-out fraction is between 0 and 1");
     }
+    Ok(())
+}
+
+/// The first held-out row: whole episodes from the end, at least `fraction` of the rows,
+/// at least one episode, and at least one episode left to learn from.
+pub fn holdout_start(t: &Transitions, fraction: f64) -> anyhow::Result<usize> {
+    check_holdout(fraction)?;
     let want = (t.len() as f64 * fraction).ceil() as usize;
     let mut start = t.len();
     while start > 0 && t.len() - start < want {
@@ -175,17 +178,17 @@ fn doses(policy: &OfflinePolicy, actor: Option<&Checkpoint>, basal: f64, states:
 }
 
 /// Judges `policies` on the held-out rows of `data` with per-row `rewards` (the Magni
-/// reward, or a reward model's labels); `basal_u_per_min` is the scheduled basal (the unit
-/// of the departure), `prior` π_priori's checkpoint.
+/// reward, or a reward model's labels); the data's scheduled basal is the basal policy's
+/// dose and the unit of the departure, `prior` π_priori's checkpoint.
 pub fn judge(
     data: &PatientData,
     rewards: &[f32],
-    basal_u_per_min: f64,
     policies: &[OfflinePolicy],
     prior: Option<&Path>,
     config: &OfflineConfig,
 ) -> anyhow::Result<Vec<Judgement>> {
     let t = &data.transitions;
+    let basal_u_per_min = data.basal_u_per_min;
     config.validate()?;
     if rewards.len() != t.len() {
         bail!("{} rewards for {} rows", rewards.len(), t.len());
@@ -332,6 +335,7 @@ mod tests {
         assert_eq!(holdout_start(&t, 0.25).expect("split"), n / 2, "whole episodes from the end");
         let data = PatientData {
             action: ActionRange { min_u_per_min: 0.0, max_u_per_min: 0.1 },
+            basal_u_per_min: 0.01,
             data_seed: 0,
             sim: sim_server::SimConfig::default(),
             dir: PathBuf::from("."),
@@ -339,8 +343,7 @@ mod tests {
         };
         let config = OfflineConfig { holdout_fraction: 0.25, gamma: 0.9, epochs: 300, seed: 1, hidden: vec![32, 32] };
         let rewards = data.transitions.reward.clone();
-        let j =
-            judge(&data, &rewards, 0.01, &[OfflinePolicy::Data, OfflinePolicy::Basal], None, &config).expect("judge");
+        let j = judge(&data, &rewards, &[OfflinePolicy::Data, OfflinePolicy::Basal], None, &config).expect("judge");
         assert_eq!(j[0].monte_carlo_return_10d, Some(-48_000.0));
         for x in &j {
             assert!((x.fqe_return_10d + 48_000.0).abs() < 0.1 * 48_000.0, "{x:?}");

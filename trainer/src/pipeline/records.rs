@@ -28,7 +28,7 @@ use sim_server::Catalog;
 
 use crate::data::nightscout::format_iso_utc;
 use crate::data::own_records::{import_and_build, BuildOptions, RecordFiles};
-use crate::data::{load_data, load_sidecar, PatientData};
+use crate::data::{load_data, PatientData};
 use crate::evaluate::offline::{holdout_start, judge, markdown, Judgement, OfflineConfig, OfflinePolicy};
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
 use crate::labels::{join_to_rows, read_labels};
@@ -176,9 +176,8 @@ pub struct RecordsSummary {
 fn stretch(data: &PatientData, range: std::ops::Range<usize>) -> Stretch {
     let t = &data.transitions;
     let time = |r: usize| t.state_time_utc_ms.get(r).map_or_else(|| "unknown".into(), |&ms| format_iso_utc(ms));
-    let mut episodes = t.episode[range.clone()].to_vec();
-    episodes.dedup();
-    Stretch { rows: range.len(), episodes: episodes.len(), from_utc: time(range.start), to_utc: time(range.end - 1) }
+    let episodes = 1 + t.episode[range.clone()].windows(2).filter(|w| w[0] != w[1]).count();
+    Stretch { rows: range.len(), episodes, from_utc: time(range.start), to_utc: time(range.end - 1) }
 }
 
 /// Runs the chain on records.
@@ -205,12 +204,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let mut times = RecordsStageTimes::default();
     let data_dir = req.out.join("data");
     let data = timed(&mut times.data_s, || {
-        if data_dir.join(sim_server::dataset::SIDECAR).exists() {
-            bail!(
-                "{} already holds a dataset from an earlier run; choose another --out, or remove that folder to build it again",
-                data_dir.display()
-            );
-        }
+        // refuses a folder that holds a dataset already (an earlier run's)
         import_and_build(&req.files, &req.build, &data_dir)?;
         Ok(load_data(&data_dir, &req.build.patient)?)
     })?;
@@ -219,6 +213,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let learnt_data = PatientData {
         transitions: t.rows(0..h0),
         action: data.action,
+        basal_u_per_min: data.basal_u_per_min,
         data_seed: data.data_seed,
         sim: data.sim.clone(),
         dir: data.dir.clone(),
@@ -277,16 +272,14 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     })?;
     let mut policies = vec![OfflinePolicy::Data, OfflinePolicy::Basal, OfflinePolicy::Checkpoint(prior_dir.clone())];
     policies.extend(req.lambdas.iter().map(|&l| OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l)))));
-    let basal =
-        load_sidecar(&data_dir)?.patients.iter().find(|p| p.patient == t.patient).map_or(0.0, |p| p.basal_u_per_min);
     let (magni, sketched) = timed(&mut times.judging_s, || {
         eprintln!(
             "pipeline: judging {} policies offline on the judged stretch, on the Magni and the sketched reward",
             policies.len()
         );
         let (magni, sketched) = rayon::join(
-            || judge(&data, &t.reward, basal, &policies, Some(&prior_dir), &req.judge),
-            || judge(&data, &rewards, basal, &policies, Some(&prior_dir), &req.judge),
+            || judge(&data, &t.reward, &policies, Some(&prior_dir), &req.judge),
+            || judge(&data, &rewards, &policies, Some(&prior_dir), &req.judge),
         );
         Ok((magni?, sketched?))
     })?;

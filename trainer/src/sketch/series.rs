@@ -120,8 +120,8 @@ impl Series {
     /// each sample of dataset `dir` — the one the series came from: the state features are
     /// the dataset's — as the page's suggestion lane.
     pub fn suggest(&mut self, dir: &Path, checkpoint: &Path) -> anyhow::Result<()> {
-        let sidecar = load_sidecar(dir)?;
-        let t = load_patient(dir, &self.patient)?;
+        let data = crate::data::load_data(dir, &self.patient)?;
+        let t = &data.transitions;
         if t.len() != self.len() {
             bail!(
                 "{}: {} rows, but the page shows {} samples; open the dataset itself with --data",
@@ -130,10 +130,9 @@ impl Series {
                 self.len()
             );
         }
-        let max = sidecar.patients.iter().find(|p| p.patient == t.patient).map_or(f64::NAN, |p| p.action_max_u_per_min);
         let c = controller::checkpoint::Checkpoint::load(checkpoint)
             .with_context(|| format!("loading the checkpoint {}", checkpoint.display()))?;
-        c.check_matches(checkpoint, "the sketched dataset", &t.patient, max)?;
+        c.check_matches(checkpoint, "the sketched dataset", &t.patient, data.action.max_u_per_min)?;
         let rates = t
             .state
             .iter()
