@@ -213,6 +213,16 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
     let sidecar: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).expect("sidecar")).expect("json");
     assert_eq!(sidecar["provenance"]["profile_timezone"], "Europe/Berlin");
+    // the scheduled basal over time travels with the dataset (the offline judge's basal
+    // policy): the night rate, the day rate from 06:00 local, Sport from the switch; temp
+    // basals and the suspend are deliveries, not the schedule
+    let data = trainer::data::load_data(&out, "me").expect("load data");
+    let schedule = data.basal_schedule.expect("a records dataset has its schedule");
+    let at = |k: i64| schedule.at(t.state_time_utc_ms[0] + k * 180_000) * 60.0;
+    for (k, want) in [(0, 0.6), (10, 0.6), (19, 0.6), (20, 1.0), (30, 1.0), (69, 1.0), (70, 0.2), (79, 0.2)] {
+        assert!((at(k) - want).abs() < 1e-9, "step {k}: scheduled {} U/h, want {want}", at(k));
+    }
+    assert_eq!(schedule.changes().len(), 3, "{:?}", schedule.changes());
     assert_eq!(sidecar["patients"][0]["action_max_u_per_min"].as_f64(), Some(2.0 / 60.0));
     #[cfg(unix)]
     {

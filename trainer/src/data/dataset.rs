@@ -186,6 +186,10 @@ pub struct PatientData {
     /// The patient's scheduled basal, U/min (the sidecar's; for records, the daily mean of
     /// the profile in force at the first reading).
     pub basal_u_per_min: f64,
+    /// For a dataset built from records, the scheduled basal over time (the profile in
+    /// force, its switches and time zone); `None` for simulated data, whose scheduled basal
+    /// is `basal_u_per_min` at every step.
+    pub basal_schedule: Option<BasalSchedule>,
     /// The dataset's run seed.
     pub data_seed: u64,
     /// The data's simulation config.
@@ -204,11 +208,73 @@ pub fn load_data(dir: &Path, patient: &str) -> Result<PatientData> {
     Ok(PatientData {
         action: ActionRange { min_u_per_min: 0.0, max_u_per_min: entry.action_max_u_per_min },
         basal_u_per_min: entry.basal_u_per_min,
+        basal_schedule: basal_schedule(dir, &sidecar)?,
         data_seed: sidecar.seed,
         sim: sidecar.config,
         dir: dir.to_path_buf(),
         transitions,
     })
+}
+
+/// The provenance key of a records dataset's scheduled basal: `[[UTC ms, U/min], …]`.
+pub const BASAL_SCHEDULE_KEY: &str = "scheduled_basal_changes_utc_ms_u_per_min";
+
+/// A scheduled basal over time: the rate of each change point holds until the next (before
+/// the first, the first's rate), U/min.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BasalSchedule {
+    changes: Vec<(i64, f64)>,
+}
+
+impl BasalSchedule {
+    /// A schedule from its change points: at least one, times strictly ascending, rates
+    /// finite and ≥ 0.
+    pub fn new(changes: Vec<(i64, f64)>) -> std::result::Result<Self, String> {
+        if changes.is_empty() {
+            return Err("a basal schedule needs at least one rate".into());
+        }
+        if let Some(w) = changes.windows(2).find(|w| w[1].0 <= w[0].0) {
+            return Err(format!("its change times are not ascending ({} then {})", w[0].0, w[1].0));
+        }
+        if let Some(&(ms, rate)) = changes.iter().find(|(_, r)| !(r.is_finite() && *r >= 0.0)) {
+            return Err(format!("its rate at {ms} ms is {rate}, not a basal rate"));
+        }
+        Ok(Self { changes })
+    }
+
+    /// The change points, (UTC ms, U/min).
+    pub fn changes(&self) -> &[(i64, f64)] {
+        &self.changes
+    }
+
+    /// The scheduled basal at `ms`, U/min.
+    pub fn at(&self, ms: i64) -> f64 {
+        let k = self.changes.partition_point(|&(t, _)| t <= ms);
+        self.changes[k.saturating_sub(1)].1
+    }
+}
+
+/// The scheduled basal a records dataset's sidecar lists ([`BASAL_SCHEDULE_KEY`]); `None`
+/// for simulated data and for records datasets written before it was listed.
+fn basal_schedule(dir: &Path, sidecar: &Sidecar) -> Result<Option<BasalSchedule>> {
+    let Some(list) = sidecar.provenance.as_ref().and_then(|p| p.get(BASAL_SCHEDULE_KEY)) else {
+        return Ok(None);
+    };
+    let bad = |problem: String| DatasetError::Committed {
+        path: dir.join(SIDECAR),
+        problem: format!("its provenance's {BASAL_SCHEDULE_KEY} {problem}"),
+    };
+    let changes = list
+        .as_array()
+        .ok_or_else(|| bad("is not a list".into()))?
+        .iter()
+        .map(|pair| match pair.as_array().map(Vec::as_slice) {
+            Some([t, r]) => t.as_i64().zip(r.as_f64()),
+            _ => None,
+        })
+        .collect::<Option<Vec<(i64, f64)>>>()
+        .ok_or_else(|| bad("holds an entry that is not [UTC ms, U/min]".into()))?;
+    BasalSchedule::new(changes).map(Some).map_err(bad)
 }
 
 /// The UTC start of each episode, for a dataset built from real records.
@@ -417,4 +483,22 @@ fn read_patient<'s>(
         });
     }
     Ok((entry, t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BasalSchedule;
+
+    #[test]
+    fn a_basal_schedule_holds_each_rate_until_the_next_change() {
+        let s = BasalSchedule::new(vec![(1_000, 0.01), (2_000, 0.02), (3_000, 0.0)]).expect("schedule");
+        let rates: Vec<f64> = [0, 999, 1_000, 1_999, 2_000, 2_999, 3_000, i64::MAX].map(|ms| s.at(ms)).to_vec();
+        assert_eq!(rates, [0.01, 0.01, 0.01, 0.01, 0.02, 0.02, 0.0, 0.0]);
+        assert!(BasalSchedule::new(vec![]).is_err());
+        let e = BasalSchedule::new(vec![(2_000, 0.01), (2_000, 0.02)]).expect_err("not ascending");
+        assert!(e.contains("ascending"), "{e}");
+        let e = BasalSchedule::new(vec![(0, f64::NAN)]).expect_err("NaN");
+        assert!(e.contains("not a basal rate"), "{e}");
+        assert!(BasalSchedule::new(vec![(0, -0.01)]).is_err());
+    }
 }

@@ -268,8 +268,17 @@ pub fn build_dataset(
         mean_action_u_per_min: delivered_sum / rows as f64,
         digest,
     };
+    // the scheduled basal at every grid time, as change points (what the offline judge's
+    // basal policy gives, and the unit of a policy's departure)
+    let mut schedule: Vec<(i64, f64)> = Vec::new();
+    for k in 0..=n {
+        let rate = profiles.scheduled_basal_u_per_h(time(k))? / 60.0;
+        if schedule.last().is_none_or(|&(_, r)| r != rate) {
+            schedule.push((time(k), rate));
+        }
+    }
     let iso = |ms: i64| format_iso_utc(ms);
-    let provenance = json!({
+    let mut provenance = json!({
         "records": opts.sources.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "first_time_utc": iso(first_t),
         "last_time_utc": iso(time(kept[kept.len() - 1].1)),
@@ -289,11 +298,14 @@ pub fn build_dataset(
         "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
         "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),
         "history": "each episode's 4-hour history replays the insulin and carbs of the grid before it (the pump runs through CGM gaps; CGM there is the episode's first reading); before the records begin, the simulator's padding (first reading, scheduled basal)",
+        "scheduled_basal": "the scheduled basal (U/min) of the profile in force from each listed grid time (UTC ms) until the next",
         "episode_starts_utc_ms": kept.iter().map(|&&(a, _)| time(a)).collect::<Vec<_>>(),
         "gaps": gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
         "short_stretches_left_out": short.iter().map(|&&(a, b)| json!({ "from_utc": iso(time(a)), "transitions": b - a })).collect::<Vec<_>>(),
         "import": import.report,
     });
+    provenance[crate::data::dataset::BASAL_SCHEDULE_KEY] =
+        schedule.iter().map(|&(ms, rate)| json!([ms, rate])).collect::<serde_json::Value>();
     let sidecar = Sidecar {
         format: "paint-rs transitions".into(),
         format_version: FORMAT_VERSION,

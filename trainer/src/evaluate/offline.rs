@@ -168,18 +168,31 @@ fn as_f64(s: &[f32; N_FEATURES]) -> [f64; N_FEATURES] {
     s.map(f64::from)
 }
 
-/// The doses of `policy` at `states`, U/min.
-fn doses(policy: &OfflinePolicy, actor: Option<&Checkpoint>, basal: f64, states: &[[f32; N_FEATURES]]) -> Vec<f64> {
+/// The doses of `policy` at `states`, U/min; `basal` is the scheduled basal at each state.
+fn doses(policy: &OfflinePolicy, actor: Option<&Checkpoint>, basal: &[f64], states: &[[f32; N_FEATURES]]) -> Vec<f64> {
     match (policy, actor) {
-        (OfflinePolicy::Basal, _) => vec![basal; states.len()],
+        (OfflinePolicy::Basal, _) => basal.to_vec(),
         (OfflinePolicy::Checkpoint(_), Some(c)) => states.iter().map(|s| c.act_u_per_min(&as_f64(s))).collect(),
         _ => unreachable!("the data's doses are the recorded actions"),
     }
 }
 
+/// The scheduled basal at each state of `hold` and at each of its next states (3 minutes
+/// later), U/min: a records dataset's schedule at the rows' times, else the constant basal.
+fn scheduled_basal(data: &PatientData, hold: &Transitions) -> (Vec<f64>, Vec<f64>) {
+    match (&data.basal_schedule, hold.state_time_utc_ms.is_empty()) {
+        (Some(schedule), false) => {
+            let step_ms = i64::from(sim_server::config::STEP_MINUTES) * 60_000;
+            hold.state_time_utc_ms.iter().map(|&ms| (schedule.at(ms), schedule.at(ms + step_ms))).unzip()
+        }
+        _ => (vec![data.basal_u_per_min; hold.len()], vec![data.basal_u_per_min; hold.len()]),
+    }
+}
+
 /// Judges `policies` on the held-out rows of `data` with per-row `rewards` (the Magni
-/// reward, or a reward model's labels); the data's scheduled basal is the basal policy's
-/// dose and the unit of the departure, `prior` π_priori's checkpoint.
+/// reward, or a reward model's labels); the data's scheduled basal (a records dataset's
+/// schedule at each row's time) is the basal policy's dose and the unit of the departure,
+/// `prior` π_priori's checkpoint.
 pub fn judge(
     data: &PatientData,
     rewards: &[f32],
@@ -188,7 +201,6 @@ pub fn judge(
     config: &OfflineConfig,
 ) -> anyhow::Result<Vec<Judgement>> {
     let t = &data.transitions;
-    let basal_u_per_min = data.basal_u_per_min;
     config.validate()?;
     if rewards.len() != t.len() {
         bail!("{} rewards for {} rows", rewards.len(), t.len());
@@ -196,6 +208,7 @@ pub fn judge(
     let h0 = holdout_start(t, config.holdout_fraction)?;
     let hold = t.rows(h0..t.len());
     let hold_rewards = &rewards[h0..];
+    let (basal_at_state, basal_at_next) = scheduled_basal(data, &hold);
     let scale = (hold_rewards.iter().map(|r| f64::from(r.abs())).sum::<f64>() / hold_rewards.len() as f64).max(1e-9);
     let norm = fit(&hold.state);
     let returns = ReturnSpec { n_step: 1, gamma: config.gamma, reward_scale: scale };
@@ -234,8 +247,8 @@ pub fn judge(
                     (a, next)
                 }
                 _ => (
-                    doses(policy, actor.as_ref(), basal_u_per_min, &hold.state),
-                    doses(policy, actor.as_ref(), basal_u_per_min, &hold.next_state),
+                    doses(policy, actor.as_ref(), &basal_at_state, &hold.state),
+                    doses(policy, actor.as_ref(), &basal_at_next, &hold.next_state),
                 ),
             };
             let boot: Vec<f32> = at_next.iter().map(|&a| normalized(a)).collect();
@@ -259,12 +272,15 @@ pub fn judge(
                 .then(|| hold_rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / hold.len() as f64 * STEPS_10_DAYS);
             let max = data.action.max_u_per_min;
             let departure = match (&prior, policy) {
-                (Some(p), OfflinePolicy::Checkpoint(_) | OfflinePolicy::Basal) if basal_u_per_min > 0.0 => {
+                (Some(p), OfflinePolicy::Checkpoint(_) | OfflinePolicy::Basal) if data.basal_u_per_min > 0.0 => {
+                    // in units of the basal scheduled then (the daily mean where it is 0)
+                    let unit = |b: f64| if b > 0.0 { b } else { data.basal_u_per_min };
                     let mut d: Vec<f64> = hold
                         .state
                         .iter()
                         .zip(&at_state)
-                        .map(|(s, a)| (a - p.act_u_per_min(&as_f64(s))).abs() / basal_u_per_min)
+                        .zip(&basal_at_state)
+                        .map(|((s, a), &b)| (a - p.act_u_per_min(&as_f64(s))).abs() / unit(b))
                         .collect();
                     d.sort_by(f64::total_cmp);
                     let at = |q: f64| d[((d.len() - 1) as f64 * q).round() as usize];
@@ -336,6 +352,7 @@ mod tests {
         let data = PatientData {
             action: ActionRange { min_u_per_min: 0.0, max_u_per_min: 0.1 },
             basal_u_per_min: 0.01,
+            basal_schedule: None,
             data_seed: 0,
             sim: sim_server::SimConfig::default(),
             dir: PathBuf::from("."),
@@ -352,5 +369,21 @@ mod tests {
         assert!("pid".parse::<OfflinePolicy>().expect_err("pid").contains("integral"));
         let e = holdout_start(&data.transitions, 0.9).expect_err("nothing left").to_string();
         assert!(e.contains("no earlier episode"), "{e}");
+        // a records dataset's basal policy follows the schedule at each row's time, and at
+        // each next state's (3 minutes on): here a change to 0.03 at row 300's time
+        let mut records = data;
+        let t0 = 1_700_000_000_000_i64;
+        records.transitions.state_time_utc_ms = (0..n as i64).map(|i| t0 + i * 180_000).collect();
+        let change = t0 + 300 * 180_000;
+        records.basal_schedule =
+            Some(crate::data::dataset::BasalSchedule::new(vec![(t0, 0.01), (change, 0.03)]).expect("schedule"));
+        let hold = records.transitions.rows(n / 2..n);
+        let (at_state, at_next) = scheduled_basal(&records, &hold);
+        assert_eq!((at_state[99], at_state[100], at_next[98], at_next[99]), (0.01, 0.03, 0.01, 0.03));
+        let b = doses(&OfflinePolicy::Basal, None, &at_state, &hold.state);
+        assert!((b.iter().sum::<f64>() / b.len() as f64 - 0.02).abs() < 1e-12);
+        records.transitions.state_time_utc_ms.clear();
+        let hold = records.transitions.rows(n / 2..n);
+        assert_eq!(scheduled_basal(&records, &hold).0, vec![0.01; n / 2], "no times: the constant basal");
     }
 }

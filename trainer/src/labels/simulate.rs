@@ -121,6 +121,13 @@ pub fn sample(t: &Transitions, r: usize) -> Sample {
 /// Labels `t` as `config` says; a bad config or more labels than rows is an error.
 pub fn label(t: &Transitions, config: &LabelConfig) -> Result<Labels, LabelsError> {
     config.validate().map_err(LabelsError::Request)?;
+    if config.preference == Preference::MealPreemption && !t.state_time_utc_ms.is_empty() {
+        // its clock is the episode's (episodes of simulated data start at midnight) and its
+        // meal times the simulator's scenario: neither is a person's
+        return Err(LabelsError::Request(
+            "meal pre-emption labels the 2 hours before the simulator's mean meal times, which are not this person's; on records, draw the preference on the sketch page instead (trainer sketch)".into(),
+        ));
+    }
     let rows = select_segments(t.len(), config.label_count, config.segment_steps, config.seed)
         .map_err(LabelsError::Request)?;
     let samples: Vec<Sample> = rows.iter().map(|&r| sample(t, r)).collect();
@@ -169,5 +176,12 @@ mod tests {
         let s = sample(&t, 25);
         assert_eq!((s.glucose_30_min_ago_mg_dl, s.previous_glucose_mg_dl, s.minute_of_day), (250.0, 120.0, 75));
         assert_eq!(sample(&t, 3).glucose_30_min_ago_mg_dl, 120.0, "padded with the episode's first reading");
+        // on records (rows with times) meal pre-emption's clock and meal times are not the
+        // person's: refused, with the way out; a glucose preference still labels them
+        t.state_time_utc_ms = (0..100).map(|k| 1_700_000_000_000 + k * 180_000).collect();
+        let meal = LabelConfig { label_count: 10, ..LabelConfig::new(Preference::MealPreemption) };
+        let e = label(&t, &meal).expect_err("meal pre-emption on records").to_string();
+        assert!(e.contains("sketch"), "{e}");
+        assert!(label(&t, &LabelConfig { label_count: 10, ..LabelConfig::new(Preference::Tir2) }).is_ok());
     }
 }

@@ -214,6 +214,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         transitions: t.rows(0..h0),
         action: data.action,
         basal_u_per_min: data.basal_u_per_min,
+        basal_schedule: data.basal_schedule.clone(),
         data_seed: data.data_seed,
         sim: data.sim.clone(),
         dir: data.dir.clone(),
