@@ -79,3 +79,33 @@ fn ensemble_members_equal_separate_tunings() {
         }
     }
 }
+
+/// `tune_critics = "fresh"`: the critics start from new weights (the tuned critics differ
+/// from a tuning that starts from π_priori's), the actor still from π_priori and anchored to
+/// it (λ = 0 gives π_priori's actor back bit for bit), and the default configuration's JSON
+/// (what checkpoints record and sweep caches hash) does not mention the option.
+#[test]
+fn fresh_critics_leave_the_actor_anchored_to_the_prior() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let data = small_data(dir.path(), 6);
+    let mut config = TrainConfig::default();
+    config.td3bc.hidden = vec![16, 16];
+    config.prior_epochs = 2;
+    config.tune_epochs = 2;
+    assert!(!serde_json::to_string(&config).expect("json").contains("tune_critics"));
+    let prior = dir.path().join("prior");
+    train_prior(&data, &config, 3, &prior).expect("prior");
+    let rewards: Vec<f32> = data.transitions.state.iter().map(|s| ((s[0] - 140.0) / 100.0).clamp(-1.0, 1.0)).collect();
+    let lambda = |l: &str| l.parse::<Lambda>().expect("λ");
+    let spec = dir.path().join("spec");
+    tune(&data, &prior, &rewards, &[(lambda("1"), spec.clone())], &config, 9).expect("spec");
+    config.tune_critics = trainer::learn::config::TuneCritics::Fresh;
+    assert!(serde_json::to_string(&config).expect("json").contains(r#""tune_critics":"fresh""#));
+    let (fresh, zero) = (dir.path().join("fresh"), dir.path().join("zero"));
+    tune(&data, &prior, &rewards, &[(lambda("1"), fresh.clone()), (lambda("0"), zero.clone())], &config, 9)
+        .expect("fresh");
+    let read = |d: &Path, f: &str| std::fs::read(d.join(f)).expect("weights");
+    assert_ne!(read(&fresh, "critic.bin"), read(&spec, "critic.bin"), "the critics started elsewhere");
+    assert_eq!(read(&zero, "actor.bin"), read(&prior, "actor.bin"), "λ = 0: π_priori's actor");
+    assert_ne!(read(&fresh, "actor.bin"), read(&prior, "actor.bin"));
+}

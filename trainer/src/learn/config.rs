@@ -36,6 +36,29 @@ pub struct TrainConfig {
     pub tune_epochs: usize,
     /// Reward model.
     pub reward_model: RewardModelConfig,
+    /// Where the tuning's critics start (written only when not SPEC's, so a default
+    /// configuration reads, and hashes, as before).
+    #[serde(skip_serializing_if = "TuneCritics::is_prior")]
+    pub tune_critics: TuneCritics,
+}
+
+/// Where PAINT's tuning starts its critics. SPEC §5: from π_priori's, which learnt the
+/// Magni reward's value and re-learn the labels' (DECISIONS "The tuning's critics").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TuneCritics {
+    /// π_priori's critics (SPEC).
+    #[default]
+    Prior,
+    /// Freshly initialised critics (seeded by the tuning seed): nothing of the Magni value
+    /// to unlearn; the actor still starts from π_priori and is anchored to it.
+    Fresh,
+}
+
+impl TuneCritics {
+    fn is_prior(&self) -> bool {
+        *self == Self::Prior
+    }
 }
 
 impl Default for TrainConfig {
@@ -57,6 +80,7 @@ impl TrainConfig {
             prior_epochs,
             tune_epochs,
             reward_model: RewardModelConfig { max_epochs, patience, ..RewardModelConfig::default() },
+            tune_critics: TuneCritics::Prior,
         }
     }
 

@@ -14,13 +14,17 @@ use serde::Serialize;
 
 use crate::data::PatientData;
 use crate::learn::checkpoint_io::{check_same_patient, load_networks, save_policy, PolicyRecord};
-use crate::learn::config::{Lambda, TrainConfig};
+use crate::learn::config::{Lambda, TrainConfig, TuneCritics};
 use crate::learn::fast::FastAgent;
 use crate::learn::inputs::{fit, Normalization};
 use crate::learn::progress::{epoch_bar, epoch_line, log_epoch};
 use crate::learn::replay::Replay;
 use crate::learn::reward_model::RewardModel;
-use crate::learn::td3bc::{train, updates_per_epoch, EpochLog};
+use crate::learn::td3bc::{train, updates_per_epoch, EpochLog, Networks};
+
+/// Mixed into the tuning seed for fresh critics (`TuneCritics::Fresh`): not π_priori's
+/// initial weights again.
+const FRESH_CRITICS_SEED: u64 = 0x0063_7269_7469_6373; // "critics"
 
 /// TD3+BC's α: the Q weight while training π_priori (SPEC §5).
 pub const PRIOR_ALPHA: f64 = 2.5;
@@ -216,8 +220,12 @@ pub fn tune(
             );
         }
     }
-    let (checkpoint, nets) = load_networks(prior_dir)?;
+    let (checkpoint, mut nets) = load_networks(prior_dir)?;
     check_same_patient(&checkpoint, prior_dir, data)?;
+    if config.tune_critics == TuneCritics::Fresh {
+        let fresh = Networks::init(&config.td3bc, seed ^ FRESH_CRITICS_SEED);
+        (nets.q1, nets.q2) = (fresh.q1, fresh.q2);
+    }
     let t = &data.transitions;
     let norm = checkpoint.meta.normalization.clone();
     let replay = Replay::build(t, rewards, &norm, data.action, config.td3bc.returns());

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use sim_server::{Catalog, SimConfig};
 
 use crate::labels::{LabelFaults, Preference};
+use crate::learn::config::TuneCritics;
 use crate::learn::{Lambda, Profile, TrainConfig};
 use crate::sweep::trial::{Arm, PaintArm, Trial};
 
@@ -125,6 +126,11 @@ pub struct SweepFile {
     /// Training config overriding the profile's (optional).
     #[serde(default)]
     pub train: Option<TrainConfig>,
+    /// Where the tunings' critics start, over the profile's (or `[train]`'s) config:
+    /// `prior` (SPEC) or `fresh` (DECISIONS "The tuning's critics"). π_priori and the
+    /// reward models do not depend on it, so a sweep on the same cache reuses them.
+    #[serde(default)]
+    pub tune_critics: Option<TuneCritics>,
     /// The simulation preset the `[sim]` table starts from (`spec`, the default, or
     /// `paper`: the demonstrator the paper's numbers came from).
     #[serde(default)]
@@ -239,7 +245,10 @@ impl SweepFile {
     /// then the PID benchmarks).
     pub fn expand(&self, sweep_dir: &Path, profile: Profile) -> Vec<Trial> {
         let g = &self.grid;
-        let train = self.train.clone().unwrap_or_else(|| TrainConfig::for_profile(profile));
+        let mut train = self.train.clone().unwrap_or_else(|| TrainConfig::for_profile(profile));
+        if let Some(critics) = self.tune_critics {
+            train.tune_critics = critics;
+        }
         let catalog = Catalog::embedded();
         let patients: Vec<String> = g
             .patients

@@ -47,6 +47,15 @@ fn the_repository_sweep_files_load() {
         "the paper's three median patients"
     );
     assert_eq!(targets.sim, SimConfig::preset("paper").expect("preset"));
+    // the fresh-critics table: the same trials but for the tunings' critics, so the same
+    // priors and reward models (one cache) and other trial ids
+    let fresh = SweepFile::load(&dir.join("bg-targets-fresh-critics.toml")).expect("load");
+    let (a, b) = (targets.expand(Path::new("."), Profile::Paper), fresh.expand(Path::new("."), Profile::Paper));
+    assert_eq!((a.len(), b.len()), (333, 279), "λ = 0 (π_priori) is left to bg-targets.toml");
+    assert!(b.iter().all(|t| t.train.tune_critics == crate::learn::config::TuneCritics::Fresh));
+    let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
+    assert_eq!(keys(&a[1]), keys(&b[0]), "λ = 0.5 of adolescent#006, seed 0, target 100 in both");
+    assert_ne!(a[1].compute_id(), b[0].compute_id());
 }
 
 #[test]
