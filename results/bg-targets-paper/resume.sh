@@ -21,18 +21,22 @@ bin="${TMPDIR:-/tmp}/paint-rs-bin/trainer-$rev"
 mkdir -p "$(dirname "$bin")"
 # a copy under a temporary name moved into place: a sweep may be running the old copy
 cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
-# the larger λ (sweeps/bg-targets-high-lambda.toml) run beside it, one worker each, on the
-# same cache (priors, reward models; the cache lock makes one of them wait for a model the
-# other is training), so both tables fill in together
-high=runs/bg-targets-high-lambda-paper
-mkdir -p "$high"
-[ -e "$high/cache" ] || ln -s "$(pwd)/$sweep/cache" "$high/cache"
-[ -f "$high/results.jsonl" ] || [ ! -f "$here/high-lambda/results.jsonl" ] || cp "$here/high-lambda/results.jsonl" "$high/results.jsonl"
+# beside it, one worker each on the same cache (priors, reward models; the cache lock makes
+# one wait for a model the other is training): first the table with fresh tuning critics
+# (sweeps/bg-targets-fresh-critics.toml, DECISIONS "The tuning's critics"), then the larger
+# λ (sweeps/bg-targets-high-lambda.toml)
+side() { # sweep file, folder, saved rows
+  mkdir -p "$2"
+  [ -e "$2/cache" ] || ln -s "$(pwd)/$sweep/cache" "$2/cache"
+  [ -f "$2/results.jsonl" ] || [ ! -f "$3" ] || cp "$3" "$2/results.jsonl"
+  RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep "$1" --profile paper --seeds 0 --workers 1 --out "$2"
+}
 RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &
 main_pid=$!
-RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets-high-lambda.toml --profile paper --seeds 0 --workers 1 --out "$high" &
-high_pid=$!
+(side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl" &&
+  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
+side_pid=$!
 status=0
 wait "$main_pid" || status=$?
-wait "$high_pid" || status=$?
+wait "$side_pid" || status=$?
 exit "$status"

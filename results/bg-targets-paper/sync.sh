@@ -17,4 +17,10 @@ if [ -f runs/bg-targets-high-lambda-paper/results.jsonl ]; then
 fi
 [ -f "$here/high-lambda/results.jsonl" ] && dirs+=("$here/high-lambda")
 "${TRAINER:-target/release/trainer}" sweep-report "${dirs[@]}" --out "$here/report" > /dev/null
-echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 rows; report in $here/report/report.md"
+# the fresh-critics table has a report of its own: its λ rows are another tuning's
+if [ -f runs/bg-targets-fresh-critics-paper/results.jsonl ]; then
+  mkdir -p "$here/fresh-critics"
+  cp runs/bg-targets-fresh-critics-paper/results.jsonl "$here/fresh-critics/results.jsonl"
+  "${TRAINER:-target/release/trainer}" sweep-report "$here/fresh-critics" --out "$here/fresh-critics/report" > /dev/null
+fi
+echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 SPEC-critics rows, $(cat "$here"/fresh-critics/results.jsonl 2>/dev/null | wc -l) of 93 fresh-critics rows; reports in $here/report/report.md and $here/fresh-critics/report/report.md"
