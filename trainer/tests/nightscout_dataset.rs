@@ -233,6 +233,12 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
     // a second run does not overwrite the person's dataset
     let o = run();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("already holds a dataset"));
+    // a schedule above the maximum basal is refused before anything is written
+    let low = tmp.path().join("low-max");
+    let e = dataset(&["--weight-kg", "70", "--max-basal", "0.9"], &low);
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert!(!e.status.success() && err.contains("schedules 1.000 U/h") && err.contains("--max-basal"), "{err}");
+    assert!(!low.exists(), "nothing written");
     // without a maximum basal the builder says where one comes from
     let e = dataset(&["--weight-kg", "70"], &tmp.path().join("no-max"));
     let err = String::from_utf8_lossy(&e.stderr);

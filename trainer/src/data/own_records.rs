@@ -192,6 +192,22 @@ pub fn build_dataset(
             opts.min_episode_steps.max(1) * 3
         );
     }
+    // the scheduled basal at every grid time, as change points (what the offline judge's
+    // basal policy gives, and the unit of a policy's departure)
+    let mut schedule: Vec<(i64, f64)> = Vec::new();
+    for k in 0..=n {
+        let rate = profiles.scheduled_basal_u_per_h(time(k))? / 60.0;
+        if rate > action_max * (1.0 + 1e-9) {
+            bail!(
+                "at {} the profile schedules {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
+                format_iso_utc(time(k)),
+                rate * 60.0
+            );
+        }
+        if schedule.last().is_none_or(|&(_, r)| r != rate) {
+            schedule.push((time(k), rate));
+        }
+    }
     create_private_dir(out)?;
     let file_name = format!("{}.csv", opts.patient.replace(['#', '/', '\\', ' '], "_"));
     let path = out.join(&file_name);
@@ -268,15 +284,6 @@ pub fn build_dataset(
         mean_action_u_per_min: delivered_sum / rows as f64,
         digest,
     };
-    // the scheduled basal at every grid time, as change points (what the offline judge's
-    // basal policy gives, and the unit of a policy's departure)
-    let mut schedule: Vec<(i64, f64)> = Vec::new();
-    for k in 0..=n {
-        let rate = profiles.scheduled_basal_u_per_h(time(k))? / 60.0;
-        if schedule.last().is_none_or(|&(_, r)| r != rate) {
-            schedule.push((time(k), rate));
-        }
-    }
     let iso = |ms: i64| format_iso_utc(ms);
     let mut provenance = json!({
         "records": opts.sources.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
