@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use sim_server::{Catalog, SimConfig};
 use trainer::data::demonstrator::generate_demonstrator_data;
 use trainer::data::{load_data, PatientData};
+use trainer::learn::config::TuneCritics;
 use trainer::learn::stages::{train_prior, train_prior_snapshots, tune};
 use trainer::learn::{Lambda, TrainConfig};
 
@@ -80,7 +81,7 @@ fn ensemble_members_equal_separate_tunings() {
     }
 }
 
-/// `tune_critics = "fresh"`: the critics start from new weights (the tuned critics differ
+/// `tune_critics = "fresh"` and `"fitted"`: the critics start from other weights (the tuned critics differ
 /// from a tuning that starts from π_priori's), the actor still from π_priori and anchored to
 /// it (λ = 0 gives π_priori's actor back bit for bit), and the default configuration's JSON
 /// (what checkpoints record and sweep caches hash) does not mention the option.
@@ -99,13 +100,30 @@ fn fresh_critics_leave_the_actor_anchored_to_the_prior() {
     let lambda = |l: &str| l.parse::<Lambda>().expect("λ");
     let spec = dir.path().join("spec");
     tune(&data, &prior, &rewards, &[(lambda("1"), spec.clone())], &config, 9).expect("spec");
-    config.tune_critics = trainer::learn::config::TuneCritics::Fresh;
-    assert!(serde_json::to_string(&config).expect("json").contains(r#""tune_critics":"fresh""#));
-    let (fresh, zero) = (dir.path().join("fresh"), dir.path().join("zero"));
-    tune(&data, &prior, &rewards, &[(lambda("1"), fresh.clone()), (lambda("0"), zero.clone())], &config, 9)
-        .expect("fresh");
     let read = |d: &Path, f: &str| std::fs::read(d.join(f)).expect("weights");
-    assert_ne!(read(&fresh, "critic.bin"), read(&spec, "critic.bin"), "the critics started elsewhere");
-    assert_eq!(read(&zero, "actor.bin"), read(&prior, "actor.bin"), "λ = 0: π_priori's actor");
-    assert_ne!(read(&fresh, "actor.bin"), read(&prior, "actor.bin"));
+    for (critics, name) in [(TuneCritics::Fresh, "fresh"), (TuneCritics::Fitted, "fitted")] {
+        config.tune_critics = critics;
+        assert!(serde_json::to_string(&config).expect("json").contains(&format!(r#""tune_critics":"{name}""#)));
+        let (one, zero) = (dir.path().join(format!("{name}-1")), dir.path().join(format!("{name}-0")));
+        tune(&data, &prior, &rewards, &[(lambda("1"), one.clone()), (lambda("0"), zero.clone())], &config, 9)
+            .expect(name);
+        assert_ne!(read(&one, "critic.bin"), read(&spec, "critic.bin"), "{name}: the critics started elsewhere");
+        assert_eq!(read(&zero, "actor.bin"), read(&prior, "actor.bin"), "{name}, λ = 0: π_priori's actor");
+        assert_ne!(read(&one, "actor.bin"), read(&prior, "actor.bin"), "{name}");
+    }
+}
+
+/// The fitted critics' target: the discounted return to the episode's end, the episode's
+/// mean reward going on past a truncation, nothing past a termination.
+#[test]
+fn monte_carlo_returns_sum_to_the_episode_end() {
+    let mut t = trainer::data::Transitions::default();
+    for (e, terminated) in [(0, false), (0, false), (1, false), (1, true)] {
+        t.episode.push(e);
+        t.terminated.push(terminated);
+        t.action.push(0.0);
+    }
+    let g = trainer::learn::stages::monte_carlo_returns(&t, &[1.0, 3.0, 2.0, 4.0], 0.5);
+    // episode 0 truncated: mean 2 for ever after its last row is 2 / (1 − 0.5) = 4
+    assert_eq!(g, [1.0 + 0.5 * (3.0 + 0.5 * 4.0), 3.0 + 0.5 * 4.0, 2.0 + 0.5 * 4.0, 4.0]);
 }

@@ -53,7 +53,14 @@ pub enum TuneCritics {
     /// Freshly initialised critics (seeded by the tuning seed): nothing of the Magni value
     /// to unlearn; the actor still starts from π_priori and is anchored to it.
     Fresh,
+    /// π_priori's critics first regressed onto the labels' Monte Carlo return of the
+    /// data's own actions ([`FIT_EPOCHS`] epochs, no bootstrap), so the tuning starts from
+    /// critics on the labels' value instead of unlearning the Magni value by TD.
+    Fitted,
 }
+
+/// Epochs of the `fitted` critics' regression onto the labels' Monte Carlo return.
+pub const FIT_EPOCHS: usize = 10;
 
 impl TuneCritics {
     fn is_prior(&self) -> bool {

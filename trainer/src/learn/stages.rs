@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use crate::data::PatientData;
 use crate::learn::checkpoint_io::{check_same_patient, load_networks, save_policy, PolicyRecord};
-use crate::learn::config::{Lambda, TrainConfig, TuneCritics};
+use crate::learn::config::{Lambda, TrainConfig, TuneCritics, FIT_EPOCHS};
 use crate::learn::fast::FastAgent;
 use crate::learn::inputs::{fit, Normalization};
 use crate::learn::progress::{epoch_bar, epoch_line, log_epoch};
@@ -25,6 +25,9 @@ use crate::learn::td3bc::{train, updates_per_epoch, EpochLog, Networks};
 /// Mixed into the tuning seed for fresh critics (`TuneCritics::Fresh`): not π_priori's
 /// initial weights again.
 const FRESH_CRITICS_SEED: u64 = 0x0063_7269_7469_6373; // "critics"
+
+/// Mixed into the tuning seed for the batches of the `fitted` critics' regression.
+const FIT_CRITICS_SEED: u64 = 0x0066_6974_7465_6421; // "fitted!"
 
 /// TD3+BC's α: the Q weight while training π_priori (SPEC §5).
 pub const PRIOR_ALPHA: f64 = 2.5;
@@ -222,12 +225,16 @@ pub fn tune(
     }
     let (checkpoint, mut nets) = load_networks(prior_dir)?;
     check_same_patient(&checkpoint, prior_dir, data)?;
-    if config.tune_critics == TuneCritics::Fresh {
-        let fresh = Networks::init(&config.td3bc, seed ^ FRESH_CRITICS_SEED);
-        (nets.q1, nets.q2) = (fresh.q1, fresh.q2);
-    }
     let t = &data.transitions;
     let norm = checkpoint.meta.normalization.clone();
+    match config.tune_critics {
+        TuneCritics::Prior => {}
+        TuneCritics::Fresh => {
+            let fresh = Networks::init(&config.td3bc, seed ^ FRESH_CRITICS_SEED);
+            (nets.q1, nets.q2) = (fresh.q1, fresh.q2);
+        }
+        TuneCritics::Fitted => (nets.q1, nets.q2) = fit_critics(data, rewards, &norm, &nets, config, seed),
+    }
     let replay = Replay::build(t, rewards, &norm, data.action, config.td3bc.returns());
     let members: Vec<Member> = members
         .iter()
@@ -244,6 +251,60 @@ pub fn tune(
     let agents = members.iter().map(|_| FastAgent::from_networks(config.td3bc.clone(), &nets, true)).collect();
     let stage = Td3Stage { kind: "tuned", epochs: vec![config.tune_epochs], members, seed };
     run_stage(data, &replay, &norm, stage, agents)
+}
+
+/// The discounted return Σ_k γ^k r_{t+k} of every row to its episode's end; past a
+/// truncation (the data ends, the episode does not) the episode's mean reward is taken to
+/// go on for ever, past a termination nothing follows.
+pub fn monte_carlo_returns(t: &crate::data::Transitions, rewards: &[f32], gamma: f64) -> Vec<f32> {
+    let mut out = vec![0.0f32; t.len()];
+    let mut end = t.len();
+    while end > 0 {
+        let mut start = end - 1;
+        while start > 0 && t.episode[start - 1] == t.episode[end - 1] {
+            start -= 1;
+        }
+        let mean = rewards[start..end].iter().map(|&r| f64::from(r)).sum::<f64>() / (end - start) as f64;
+        let mut g = if t.terminated[end - 1] { 0.0 } else { mean / (1.0 - gamma) };
+        for r in (start..end).rev() {
+            g = f64::from(rewards[r]) + gamma * g;
+            out[r] = g as f32;
+        }
+        end = start;
+    }
+    out
+}
+
+/// π_priori's critics regressed onto the labels' Monte Carlo return of the data's actions
+/// ([`FIT_EPOCHS`] epochs; every row terminal, so the target is the return itself and the
+/// actor, with a Q weight of 0 and anchored to itself, does not move). One fit serves every
+/// member of an ensemble.
+fn fit_critics(
+    data: &PatientData,
+    rewards: &[f32],
+    norm: &Normalization,
+    nets: &Networks,
+    config: &TrainConfig,
+    seed: u64,
+) -> (Vec<controller::checkpoint::Dense>, Vec<controller::checkpoint::Dense>) {
+    let t = &data.transitions;
+    let td3 = &config.td3bc;
+    let returns = monte_carlo_returns(t, rewards, td3.gamma);
+    // the return of a row is its whole future: γ^k weights fold into the "reward" of a
+    // one-step target that never bootstraps
+    let mut terminal = t.clone();
+    terminal.terminated = vec![true; t.len()];
+    let spec = crate::learn::replay::ReturnSpec { n_step: 1, gamma: td3.gamma, reward_scale: td3.reward_scale };
+    let replay = Replay::build(&terminal, &returns, norm, data.action, spec);
+    let mut agents = vec![FastAgent::from_networks(td3.clone(), nets, true)];
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ FIT_CRITICS_SEED);
+    let start = Instant::now();
+    let mut log = log_epoch("critics fit to the labels' return", FIT_EPOCHS);
+    on_pool(0, || {
+        train(&mut agents, &[0.0], &replay, 1..=FIT_EPOCHS, &mut rng, start, &mut |_, l: &EpochLog| log(l));
+    });
+    let (q1, q2) = agents[0].critic_layers();
+    (q1.to_vec(), q2.to_vec())
 }
 
 /// Trains the reward model on labelled rows and writes its folder.
