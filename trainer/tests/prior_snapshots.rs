@@ -19,6 +19,19 @@ fn small_data(dir: &Path, seed: u64) -> PatientData {
     load_data(&data_dir, "adult#003").expect("load")
 }
 
+/// Data of `data_seed`, a small config tuning for `tune_epochs`, and its π_priori (2 epochs,
+/// seed 3) under `dir/prior`.
+fn tuning_setup(dir: &Path, data_seed: u64, tune_epochs: usize) -> (PatientData, TrainConfig, PathBuf) {
+    let data = small_data(dir, data_seed);
+    let mut config = TrainConfig::default();
+    config.td3bc.hidden = vec![16, 16];
+    config.prior_epochs = 2;
+    config.tune_epochs = tune_epochs;
+    let prior = dir.join("prior");
+    train_prior(&data, &config, 3, &prior).expect("prior");
+    (data, config, prior)
+}
+
 #[test]
 fn snapshots_equal_separate_runs_of_their_epochs() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -47,13 +60,7 @@ fn snapshots_equal_separate_runs_of_their_epochs() {
 #[test]
 fn ensemble_members_equal_separate_tunings() {
     let dir = tempfile::tempdir().expect("tmp");
-    let data = small_data(dir.path(), 5);
-    let mut config = TrainConfig::default();
-    config.td3bc.hidden = vec![16, 16];
-    config.prior_epochs = 2;
-    config.tune_epochs = 3;
-    let prior = dir.path().join("prior");
-    train_prior(&data, &config, 3, &prior).expect("prior");
+    let (data, config, prior) = tuning_setup(dir.path(), 5, 3);
     // any per-row reward will do: a smooth function of glucose
     let rewards: Vec<f32> =
         data.transitions.state.iter().map(|s| (1.0 - ((s[0] - 120.0) / 80.0).powi(2)).clamp(-1.0, 1.0)).collect();
@@ -88,14 +95,8 @@ fn ensemble_members_equal_separate_tunings() {
 #[test]
 fn fresh_critics_leave_the_actor_anchored_to_the_prior() {
     let dir = tempfile::tempdir().expect("tmp");
-    let data = small_data(dir.path(), 6);
-    let mut config = TrainConfig::default();
-    config.td3bc.hidden = vec![16, 16];
-    config.prior_epochs = 2;
-    config.tune_epochs = 2;
+    let (data, mut config, prior) = tuning_setup(dir.path(), 6, 2);
     assert!(!serde_json::to_string(&config).expect("json").contains("tune_critics"));
-    let prior = dir.path().join("prior");
-    train_prior(&data, &config, 3, &prior).expect("prior");
     let rewards: Vec<f32> = data.transitions.state.iter().map(|s| ((s[0] - 140.0) / 100.0).clamp(-1.0, 1.0)).collect();
     let lambda = |l: &str| l.parse::<Lambda>().expect("λ");
     let spec = dir.path().join("spec");

@@ -276,9 +276,9 @@ pub fn monte_carlo_returns(t: &crate::data::Transitions, rewards: &[f32], gamma:
 }
 
 /// π_priori's critics regressed onto the labels' Monte Carlo return of the data's actions
-/// ([`FIT_EPOCHS`] epochs; every row terminal, so the target is the return itself and the
-/// actor, with a Q weight of 0 and anchored to itself, does not move). One fit serves every
-/// member of an ensemble.
+/// ([`FIT_EPOCHS`] epochs; a one-step target with γ = 0, so the target is the return
+/// itself, and the actor, with a Q weight of 0 and anchored to itself, does not move). One
+/// fit serves every member of an ensemble.
 fn fit_critics(
     data: &PatientData,
     rewards: &[f32],
@@ -290,12 +290,10 @@ fn fit_critics(
     let t = &data.transitions;
     let td3 = &config.td3bc;
     let returns = monte_carlo_returns(t, rewards, td3.gamma);
-    // the return of a row is its whole future: γ^k weights fold into the "reward" of a
-    // one-step target that never bootstraps
-    let mut terminal = t.clone();
-    terminal.terminated = vec![true; t.len()];
-    let spec = crate::learn::replay::ReturnSpec { n_step: 1, gamma: td3.gamma, reward_scale: td3.reward_scale };
-    let replay = Replay::build(&terminal, &returns, norm, data.action, spec);
+    // the return of a row is its whole future: a one-step target with γ = 0 never
+    // bootstraps (and, unlike marking every row terminal, adds no absorbing-state term)
+    let spec = crate::learn::replay::ReturnSpec { n_step: 1, gamma: 0.0, reward_scale: td3.reward_scale };
+    let replay = Replay::build(t, &returns, norm, data.action, spec);
     let mut agents = vec![FastAgent::from_networks(td3.clone(), nets, true)];
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ FIT_CRITICS_SEED);
     let start = Instant::now();

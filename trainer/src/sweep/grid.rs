@@ -127,7 +127,7 @@ pub struct SweepFile {
     #[serde(default)]
     pub train: Option<TrainConfig>,
     /// Where the tunings' critics start, over the profile's (or `[train]`'s) config:
-    /// `prior` (SPEC) or `fresh` (DECISIONS "The tuning's critics"). π_priori and the
+    /// `prior` (SPEC), `fresh` or `fitted` (DECISIONS "The tuning's critics"). π_priori and the
     /// reward models do not depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub tune_critics: Option<TuneCritics>,
