@@ -3,16 +3,8 @@
 # (λ = 1, 2.5) and target 120 (λ = 1, 2.5, 5), with the PID at each target.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-bin=${TRAINER:-target/release/trainer}
-c=runs/bg-targets-paper/cache
-data=$c/data-548712b884b52b6a; prior=$c/prior-08494cb8b01b9290
-out=runs/critics-probe; mkdir -p $out
-printf 'tune_critics = "fresh"\n' > $out/fresh.toml
-tune() { # reward model, λ list, folder
-  [ -e $3/done ] && return
-  RAYON_NUM_THREADS=2 nice -n 5 $bin tune --data $data --patient adult#003 --config $out/fresh.toml --prior $prior \
-    --reward-model $c/$1 --lambda $2 --epochs 30 --out $3 2> $3.log && touch $3/done
-}
+critics=fresh
+. results/critics-probe/common.sh
 tune reward-97dd5d55ba61a243 1,2.5 $out/fresh100
 tune reward-00b85572dcd87e01 1,2.5,5 $out/fresh120
 nice -n 5 $bin evaluate --data $data --patient adult#003 --policy pid:100 --policy pid:120 \

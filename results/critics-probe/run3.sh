@@ -4,16 +4,8 @@
 # and target 120, with the PID at each target.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-bin=${TRAINER:-target/release/trainer}
-c=runs/bg-targets-paper/cache
-data=$c/data-548712b884b52b6a; prior=$c/prior-08494cb8b01b9290
-out=runs/critics-probe; mkdir -p $out
-printf 'tune_critics = "fitted"\n' > $out/fitted.toml
-tune() { # reward model, λ list, folder
-  [ -e $3/done ] && return
-  RAYON_NUM_THREADS=2 nice -n 5 $bin tune --data $data --patient adult#003 --config $out/fitted.toml --prior $prior \
-    --reward-model $c/$1 --lambda $2 --epochs 30 --out $3 2> $3.log && touch $3/done
-}
+critics=fitted
+. results/critics-probe/common.sh
 tune reward-97dd5d55ba61a243 1,2.5,5 $out/fitted100
 tune reward-00b85572dcd87e01 1,2.5,5 $out/fitted120
 p=(); for d in fitted100 fitted120; do for l in 1 2.5 5; do p+=(--policy checkpoint:$out/$d/tuned-lambda-$l); done; done

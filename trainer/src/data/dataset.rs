@@ -198,6 +198,21 @@ pub struct PatientData {
     pub dir: PathBuf,
 }
 
+impl PatientData {
+    /// The same patient's facts with only the transitions in `range` (a held-out split).
+    pub fn rows(&self, range: std::ops::Range<usize>) -> PatientData {
+        PatientData {
+            transitions: self.transitions.rows(range),
+            action: self.action,
+            basal_u_per_min: self.basal_u_per_min,
+            basal_schedule: self.basal_schedule.clone(),
+            data_seed: self.data_seed,
+            sim: self.sim.clone(),
+            dir: self.dir.clone(),
+        }
+    }
+}
+
 /// Loads `patient` from dataset `dir` with its sidecar's facts; an empty file is an error.
 pub fn load_data(dir: &Path, patient: &str) -> Result<PatientData> {
     let sidecar = load_sidecar(dir)?;

@@ -11,13 +11,18 @@ use crate::learn::reward_model::RewardModelConfig;
 use crate::learn::td3bc::Td3BcConfig;
 
 /// Epoch budgets: `paper` is the paper's (300 π_priori, 150 tuning, ≤ 500 reward model);
-/// `quick` (80 π_priori epochs, chosen from the measured curve in `docs/prior-curve/`, 10
-/// tuning, ≤ 60 reward model) finishes the whole pipeline in minutes on 2 cores.
+/// `quick` (80 π_priori epochs, chosen from the measured curve in `docs/prior-curve/`; 40
+/// tuning, the fewest that move the target-180 policy the labels' way,
+/// `results/tuning-epochs/`; ≤ 60 reward model) finishes the whole pipeline in minutes on
+/// 2 cores; `medium` (quick's epochs with the paper's reward model) is the sweeps' smaller
+/// profile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
-    /// Reduced epochs.
+    /// Reduced epochs: the README's pipeline in minutes.
     Quick,
+    /// Quick's epochs with the paper's reward model: sweeps at a quarter of the paper's cost.
+    Medium,
     /// The paper's epochs.
     Paper,
 }
@@ -78,7 +83,8 @@ impl TrainConfig {
     /// The configuration of a profile.
     pub fn for_profile(profile: Profile) -> Self {
         let (prior_epochs, tune_epochs, max_epochs, patience) = match profile {
-            Profile::Quick => (80, 10, 60, 10),
+            Profile::Quick => (80, 40, 60, 10),
+            Profile::Medium => (80, 40, 500, 20),
             Profile::Paper => (300, 150, 500, 20),
         };
         Self {

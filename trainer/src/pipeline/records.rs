@@ -210,15 +210,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     })?;
     let t = &data.transitions;
     let h0 = holdout_start(t, req.judge.holdout_fraction)?;
-    let learnt_data = PatientData {
-        transitions: t.rows(0..h0),
-        action: data.action,
-        basal_u_per_min: data.basal_u_per_min,
-        basal_schedule: data.basal_schedule.clone(),
-        data_seed: data.data_seed,
-        sim: data.sim.clone(),
-        dir: data.dir.clone(),
-    };
+    let learnt_data = data.rows(0..h0);
     let (learnt, judged) = (stretch(&data, 0..h0), stretch(&data, h0..t.len()));
     eprintln!(
         "pipeline: learning from {} transitions ({} → {}), judging on the last {} ({} → {})",
