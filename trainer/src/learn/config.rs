@@ -184,4 +184,21 @@ mod tests {
         assert_eq!(Lambda::new(2.5).expect("λ").to_string(), "2.5");
         assert_eq!(Lambda::ZERO.to_string(), "0");
     }
+
+    #[test]
+    fn medium_is_quick_with_the_papers_reward_model() {
+        let (quick, medium, paper) = (
+            TrainConfig::for_profile(Profile::Quick),
+            TrainConfig::for_profile(Profile::Medium),
+            TrainConfig::for_profile(Profile::Paper),
+        );
+        assert_eq!((medium.prior_epochs, medium.tune_epochs), (quick.prior_epochs, quick.tune_epochs));
+        assert_eq!(medium.reward_model, paper.reward_model);
+        assert_ne!(medium.reward_model, quick.reward_model);
+        // a checkpoint names its profile, and an older one (quick or paper) still reads
+        let text = toml::to_string(&medium).expect("toml");
+        assert!(text.contains("profile = \"medium\""), "{text}");
+        assert_eq!(toml::from_str::<TrainConfig>(&text).expect("toml"), medium);
+        assert_eq!(<Profile as clap::ValueEnum>::from_str("medium", false), Ok(Profile::Medium));
+    }
 }
