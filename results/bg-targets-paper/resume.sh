@@ -35,8 +35,9 @@ side() { # sweep file, folder, saved rows[, profile]
   [ -f "$2/results.jsonl" ] || [ ! -f "$3" ] || cp "$3" "$2/results.jsonl"
   RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep "$1" --profile "${4:-paper}" --seeds 0 --workers 1 --out "$2"
 }
+. "$here/queue.sh"
 medium() { # the item-3b sweeps, one after the other
-  for name in case-meal case-compression robustness-labels robustness-negated robustness-noise strategies; do
+  for name in "${medium_sweeps[@]}"; do
     side "sweeps/$name.toml" "runs/$name-medium" "results/$name-medium/results.jsonl" medium || return
   done
 }

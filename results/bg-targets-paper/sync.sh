@@ -17,24 +17,19 @@ if [ -f runs/bg-targets-high-lambda-paper/results.jsonl ]; then
 fi
 [ -f "$here/high-lambda/results.jsonl" ] && dirs+=("$here/high-lambda")
 "${TRAINER:-target/release/trainer}" sweep-report "${dirs[@]}" --out "$here/report" > /dev/null
-# the fresh-critics table has a report of its own: its λ rows are another tuning's
-if [ -f runs/bg-targets-fresh-critics-paper/results.jsonl ]; then
-  mkdir -p "$here/fresh-critics"
-  cp runs/bg-targets-fresh-critics-paper/results.jsonl "$here/fresh-critics/results.jsonl"
-  "${TRAINER:-target/release/trainer}" sweep-report "$here/fresh-critics" --out "$here/fresh-critics/report" > /dev/null
-fi
-# the common goals (same cache, same preset) have their own folder
-if [ -f runs/common-goals-paper/results.jsonl ]; then
-  cg=results/common-goals-paper
-  mkdir -p "$cg"
-  cp runs/common-goals-paper/results.jsonl "$cg/results.jsonl"
-  "${TRAINER:-target/release/trainer}" sweep-report "$cg" --out "$cg/report" > /dev/null
-fi
+report_into() { # sweep folder, results folder: its rows copied there, with a report of their own
+  [ -f "$1/results.jsonl" ] || return 0
+  mkdir -p "$2"
+  cp "$1/results.jsonl" "$2/results.jsonl"
+  "${TRAINER:-target/release/trainer}" sweep-report "$2" --out "$2/report" > /dev/null
+}
+# the fresh-critics table apart: its λ rows are another tuning's
+report_into runs/bg-targets-fresh-critics-paper "$here/fresh-critics"
+# the common goals (same cache, same preset)
+report_into runs/common-goals-paper results/common-goals-paper
 # item 3b at the medium profile: one folder per sweep
-for name in case-meal case-compression robustness-labels robustness-negated robustness-noise strategies; do
-  [ -f "runs/$name-medium/results.jsonl" ] || continue
-  mkdir -p "results/$name-medium"
-  cp "runs/$name-medium/results.jsonl" "results/$name-medium/results.jsonl"
-  "${TRAINER:-target/release/trainer}" sweep-report "results/$name-medium" --out "results/$name-medium/report" > /dev/null
+. "$here/queue.sh"
+for name in "${medium_sweeps[@]}"; do
+  report_into "runs/$name-medium" "results/$name-medium"
 done
 echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 SPEC-critics rows, $(cat "$here"/fresh-critics/results.jsonl 2>/dev/null | wc -l) of 93 fresh-critics rows, $(cat results/common-goals-paper/results.jsonl 2>/dev/null | wc -l) common-goals rows; reports in $here/report/report.md and $here/fresh-critics/report/report.md"

@@ -195,7 +195,7 @@ mod tests {
         assert_eq!((medium.prior_epochs, medium.tune_epochs), (quick.prior_epochs, quick.tune_epochs));
         assert_eq!(medium.reward_model, paper.reward_model);
         assert_ne!(medium.reward_model, quick.reward_model);
-        // a checkpoint names its profile, and an older one (quick or paper) still reads
+        // a checkpoint names its profile and reads back; the CLI takes the name
         let text = toml::to_string(&medium).expect("toml");
         assert!(text.contains("profile = \"medium\""), "{text}");
         assert_eq!(toml::from_str::<TrainConfig>(&text).expect("toml"), medium);
