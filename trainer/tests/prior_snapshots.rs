@@ -28,7 +28,7 @@ fn tuning_setup(dir: &Path, data_seed: u64, tune_epochs: usize) -> (PatientData,
     config.prior_epochs = 2;
     config.tune_epochs = tune_epochs;
     let prior = dir.join("prior");
-    train_prior(&data, &config, 3, &prior).expect("prior");
+    train_prior(&data, &config, 3, &prior, None).expect("prior");
     (data, config, prior)
 }
 
@@ -47,7 +47,7 @@ fn snapshots_equal_separate_runs_of_their_epochs() {
     for (e, snapshot) in &snapshots {
         config.prior_epochs = *e;
         let single = dir.path().join(format!("single-{e}"));
-        train_prior(&data, &config, 7, &single).expect("single run");
+        train_prior(&data, &config, 7, &single, None).expect("single run");
         for file in ["actor.bin", "critic.bin"] {
             let a = std::fs::read(snapshot.join(file)).expect("snapshot");
             assert_eq!(a, std::fs::read(single.join(file)).expect("single"), "epoch {e}: {file}");
@@ -69,12 +69,12 @@ fn ensemble_members_equal_separate_tunings() {
         let members: Vec<(Lambda, PathBuf)> =
             lambdas.iter().map(|&l| (l, dir.path().join(format!("ensemble-{threads}-{l}")))).collect();
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
-        let summaries = pool.install(|| tune(&data, &prior, &rewards, &members, &config, 9)).expect("ensemble");
+        let summaries = pool.install(|| tune(&data, &prior, &rewards, &members, &config, 9, None)).expect("ensemble");
         assert_eq!(summaries.len(), 3);
         for (lambda, member_dir) in &members {
             let single = dir.path().join(format!("single-{lambda}"));
             if !single.exists() {
-                tune(&data, &prior, &rewards, &[(*lambda, single.clone())], &config, 9).expect("single");
+                tune(&data, &prior, &rewards, &[(*lambda, single.clone())], &config, 9, None).expect("single");
             }
             for file in ["actor.bin", "critic.bin"] {
                 let a = std::fs::read(member_dir.join(file)).expect("member");
@@ -100,13 +100,13 @@ fn fresh_critics_leave_the_actor_anchored_to_the_prior() {
     let rewards: Vec<f32> = data.transitions.state.iter().map(|s| ((s[0] - 140.0) / 100.0).clamp(-1.0, 1.0)).collect();
     let lambda = |l: &str| l.parse::<Lambda>().expect("λ");
     let spec = dir.path().join("spec");
-    tune(&data, &prior, &rewards, &[(lambda("1"), spec.clone())], &config, 9).expect("spec");
+    tune(&data, &prior, &rewards, &[(lambda("1"), spec.clone())], &config, 9, None).expect("spec");
     let read = |d: &Path, f: &str| std::fs::read(d.join(f)).expect("weights");
     for (critics, name) in [(TuneCritics::Fresh, "fresh"), (TuneCritics::Fitted, "fitted")] {
         config.tune_critics = critics;
         assert!(serde_json::to_string(&config).expect("json").contains(&format!(r#""tune_critics":"{name}""#)));
         let (one, zero) = (dir.path().join(format!("{name}-1")), dir.path().join(format!("{name}-0")));
-        tune(&data, &prior, &rewards, &[(lambda("1"), one.clone()), (lambda("0"), zero.clone())], &config, 9)
+        tune(&data, &prior, &rewards, &[(lambda("1"), one.clone()), (lambda("0"), zero.clone())], &config, 9, None)
             .expect(name);
         assert_ne!(read(&one, "critic.bin"), read(&spec, "critic.bin"), "{name}: the critics started elsewhere");
         assert_eq!(read(&zero, "actor.bin"), read(&prior, "actor.bin"), "{name}, λ = 0: π_priori's actor");
@@ -127,4 +127,70 @@ fn monte_carlo_returns_sum_to_the_episode_end() {
     let g = trainer::learn::stages::monte_carlo_returns(&t, &[1.0, 3.0, 2.0, 4.0], 0.5);
     // episode 0 truncated: mean 2 for ever after its last row is 2 / (1 − 0.5) = 4
     assert_eq!(g, [1.0 + 0.5 * (3.0 + 0.5 * 4.0), 3.0 + 0.5 * 4.0, 2.0 + 0.5 * 4.0, 4.0]);
+}
+
+/// The checkpoint bytes and the losses of every epoch (not their clock).
+fn outcome(dir: &Path, logs: &[trainer::learn::td3bc::EpochLog]) -> (Vec<String>, Vec<[f64; 3]>) {
+    let digest = |f: &str| sim_server::commit::FileDigest::of(&std::fs::read(dir.join(f)).expect("weights")).fnv1a64;
+    (
+        vec![digest("actor.bin"), digest("critic.bin")],
+        logs.iter().map(|l| [l.critic_loss, l.actor_loss, l.mean_abs_q]).collect(),
+    )
+}
+
+/// A training stopped after some epochs goes on from its saved state and ends with the
+/// checkpoints and epoch losses of an uninterrupted run, bit for bit — π_priori and a
+/// tuning ensemble; a state of other Q weights, or a damaged one, is not resumed (the
+/// training starts over and still ends where the uninterrupted run does).
+#[test]
+fn a_stopped_training_goes_on_from_its_state_to_the_uninterrupted_result() {
+    use std::time::Duration;
+    use trainer::learn::resume::{self, Resume};
+    let dir = tempfile::tempdir().expect("tmp");
+    let d = dir.path();
+    let (data, mut config, prior) = tuning_setup(d, 7, 4);
+    let every_epoch = |name: &str| Resume { dir: d.join(name), every: Duration::ZERO };
+
+    // π_priori: 4 epochs in one go, against 3 (a stop: the state of epoch 2 is left, the
+    // last epoch's is never written) and then the budget of 4 from that state
+    config.prior_epochs = 4;
+    let whole = train_prior(&data, &config, 3, &d.join("prior-whole"), None).expect("whole");
+    let state = every_epoch("prior-state");
+    config.prior_epochs = 3;
+    train_prior(&data, &config, 3, &d.join("prior-stopped"), Some(&state)).expect("stopped");
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(state.dir.join("state.json")).expect("state")).expect("json");
+    assert_eq!(meta["epochs_done"], 2, "the state of the last epoch before the budget's");
+    config.prior_epochs = 4;
+    let resumed = train_prior(&data, &config, 3, &d.join("prior-resumed"), Some(&state)).expect("resumed");
+    assert_eq!(resumed.epochs.iter().map(|l| l.epoch).collect::<Vec<_>>(), [1, 2, 3, 4]);
+    assert_eq!(outcome(&d.join("prior-resumed"), &resumed.epochs), outcome(&d.join("prior-whole"), &whole.epochs));
+    state.clear().expect("clear");
+    assert!(!state.dir.exists());
+
+    // a tuning ensemble of two λ, the same way
+    let rewards: Vec<f32> = data.transitions.state.iter().map(|s| ((s[0] - 150.0) / 90.0).clamp(-1.0, 1.0)).collect();
+    let members = |name: &str| -> Vec<(Lambda, PathBuf)> {
+        ["0.5", "2.5"].iter().map(|l| (l.parse().expect("λ"), d.join(format!("{name}-{l}")))).collect()
+    };
+    let whole = tune(&data, &prior, &rewards, &members("whole"), &config, 9, None).expect("whole");
+    let state = every_epoch("tune-state");
+    config.tune_epochs = 3;
+    tune(&data, &prior, &rewards, &members("stopped"), &config, 9, Some(&state)).expect("stopped");
+    config.tune_epochs = 4;
+    let resumed = tune(&data, &prior, &rewards, &members("resumed"), &config, 9, Some(&state)).expect("go on");
+    for (k, ((_, w), (_, r))) in members("whole").iter().zip(&members("resumed")).enumerate() {
+        assert_eq!(outcome(r, &resumed[k].epochs), outcome(w, &whole[k].epochs), "member {k}");
+    }
+
+    // the state is the ensemble's: another set of Q weights does not take it …
+    let agents = |n: usize| vec![trainer::learn::fast::FastAgent::new(config.td3bc.clone(), 0); n];
+    let why = resume::load(&state, "any", &mut agents(1), &[1.0], 4).expect_err("another training");
+    assert!(why.contains("another training"), "{why}");
+    // … and a damaged state starts the tuning over, to the same result
+    std::fs::write(state.dir.join("state.bin"), b"torn").expect("damage");
+    let over = tune(&data, &prior, &rewards, &members("over"), &config, 9, Some(&state)).expect("over");
+    for (k, ((_, w), (_, o))) in members("whole").iter().zip(&members("over")).enumerate() {
+        assert_eq!(outcome(o, &over[k].epochs), outcome(w, &whole[k].epochs), "member {k}");
+    }
 }

@@ -87,6 +87,15 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
             assert_ne!(f[tune_s], "0", "{line}");
         }
     }
+    // the training states a stopped job would go on from are gone once its rows are in
+    for sub in ["cache", "trials"] {
+        let names: Vec<String> = std::fs::read_dir(a.join(sub))
+            .expect(sub)
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !n.ends_with(".resume")), "{sub}: {names:?}");
+        assert!(names.iter().any(|n| n.starts_with(if sub == "cache" { "prior-" } else { "" })), "{sub}: {names:?}");
+    }
     // a rerun has nothing left to do
     let o = run_sweep(&file, 2, &a);
     assert!(o.contains("ran 0 trials"), "{o}");

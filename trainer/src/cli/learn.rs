@@ -38,7 +38,7 @@ pub fn train_prior(common: &Common, epochs: Option<usize>, out: &Path) -> Result
     let mut config = config_of(common)?;
     config.prior_epochs = epochs.unwrap_or(config.prior_epochs);
     let data = load_data(&common.data, &common.patient)?;
-    let s = trainer::learn::train_prior(&data, &config, common.seed, out)?;
+    let s = trainer::learn::train_prior(&data, &config, common.seed, out, None)?;
     print_stage(&format!("π_priori for {}", data.transitions.patient), &s);
     Ok(())
 }
@@ -90,7 +90,7 @@ pub fn tune(
     };
     let data = load_data(&common.data, &common.patient)?;
     let rewards = RewardModel::load(reward_model)?.label_all(&data.transitions)?;
-    let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed)?;
+    let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed, None)?;
     for ((lambda, _), s) in members.iter().zip(&summaries) {
         print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), s);
     }

@@ -12,6 +12,7 @@ pub mod nets;
 pub mod nstep;
 pub mod progress;
 pub mod replay;
+pub mod resume;
 pub mod reward_model;
 pub mod stages;
 pub mod stratified;

@@ -80,6 +80,17 @@ impl Replay {
         }
     }
 
+    /// A digest of every number the updates read from the replay: a training stage's
+    /// saved state is only resumed on the same data and targets.
+    pub fn digest(&self) -> sim_server::commit::FileDigest {
+        let mut h = sim_server::commit::Hasher::default();
+        let parts = [&self.inputs.states, &self.inputs.actions, &self.returns, &self.discounts, &self.bootstrap_states];
+        for v in parts.iter().flat_map(|p| p.iter()) {
+            h.update(&v.to_le_bytes());
+        }
+        h.digest()
+    }
+
     /// The rows `idx`.
     pub fn batch(&self, idx: &[usize]) -> Batch {
         let mut b = Batch { n: idx.len(), ..Default::default() };

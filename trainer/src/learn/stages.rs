@@ -6,7 +6,7 @@
 //! give the same numbers on every machine.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -19,6 +19,7 @@ use crate::learn::fast::FastAgent;
 use crate::learn::inputs::{fit, Normalization};
 use crate::learn::progress::{epoch_bar, epoch_line, log_epoch};
 use crate::learn::replay::Replay;
+use crate::learn::resume::{self, Resume};
 use crate::learn::reward_model::RewardModel;
 use crate::learn::td3bc::{train, updates_per_epoch, EpochLog, Networks};
 
@@ -89,6 +90,8 @@ struct Td3Stage<'a> {
     members: Vec<Member>,
     /// Seed of the batch stream (the networks' is already in the agents).
     seed: u64,
+    /// Where the stage keeps its state to go on after a stop, if anywhere.
+    resume: Option<Resume>,
 }
 
 /// Trains `agents` (one per member of `stage`) on `replay` with one batch stream seeded
@@ -117,17 +120,51 @@ fn train_stage(
     let total = stage.epochs.last().copied().unwrap_or(0);
     let mut rng = ChaCha8Rng::seed_from_u64(stage.seed ^ 0x0074_6433_6263); // "td3bc"
     let q_weights: Vec<f64> = stage.members.iter().map(|m| m.q_weight).collect();
+    let mut logs = vec![Vec::new(); agents.len()];
+    let (mut done, mut earlier_s) = (0, 0.0);
+    let fingerprint = stage.resume.as_ref().map(|r| {
+        let config = agents.first().map(|a| a.config().clone()).unwrap_or_default();
+        let fingerprint = resume::fingerprint(&config, stage.seed, &q_weights, replay, &agents);
+        (r, fingerprint)
+    });
+    if let Some((r, fingerprint)) = &fingerprint {
+        let what = if stage.kind == "prior" { "π_priori" } else { "tuning" };
+        if let Some(back) = resume::load_or_start_over(r, fingerprint, &mut agents, &q_weights, what, total) {
+            (done, earlier_s, rng, logs) = (back.epochs_done, back.wall_s, back.rng, back.logs);
+        }
+    }
+    // the epoch logs' clock goes on from the stopped run's
     let start = Instant::now();
+    let since = start.checked_sub(Duration::from_secs_f64(earlier_s)).unwrap_or(start);
     let mut loggers: Vec<_> = stage.members.iter().map(|m| log_epoch(&m.log_name, total)).collect();
     let mut on_epoch = |member: usize, l: &EpochLog| loggers[member](l);
-    let mut logs = vec![Vec::new(); agents.len()];
-    let (mut done, mut wall_s) = (0, 0.0);
+    let mut saved_at = Instant::now();
     for (k, &epochs) in stage.epochs.iter().enumerate() {
-        let more = train(&mut agents, &q_weights, replay, done + 1..=epochs, &mut rng, start, &mut on_epoch);
-        wall_s = start.elapsed().as_secs_f64();
-        done = epochs;
-        for ((member, agent), (logs, more)) in stage.members.iter_mut().zip(&agents).zip(logs.iter_mut().zip(more)) {
-            logs.extend(more);
+        // a resumed state comes after the checkpoints of its epochs were written
+        if epochs <= done {
+            continue;
+        }
+        while done < epochs {
+            // with a state to keep, epoch by epoch (the same numbers: see `train`)
+            let to = if fingerprint.is_some() { done + 1 } else { epochs };
+            let more = train(&mut agents, &q_weights, replay, done + 1..=to, &mut rng, since, &mut on_epoch);
+            logs.iter_mut().zip(more).for_each(|(logs, more)| logs.extend(more));
+            done = to;
+            if let Some((r, fingerprint)) = &fingerprint {
+                if done < total && saved_at.elapsed() >= r.every {
+                    let wall_s = earlier_s + start.elapsed().as_secs_f64();
+                    let at = resume::Position { epochs_done: done, wall_s, rng: &rng, logs: &logs };
+                    if let Err(e) = resume::save(r, fingerprint, &agents, &q_weights, at) {
+                        eprintln!(
+                            "warning: the training state {} could not be saved ({e:#}); training goes on, but a stop now starts it over",
+                            r.dir.display()
+                        );
+                    }
+                    saved_at = Instant::now();
+                }
+            }
+        }
+        for ((member, agent), logs) in stage.members.iter_mut().zip(&agents).zip(&logs) {
             member.training["epochs"] = serde_json::json!(logs);
             let record = PolicyRecord {
                 patient: &data.transitions.patient,
@@ -140,6 +177,7 @@ fn train_stage(
             save_policy(&member.dirs[k], agent, record)?;
         }
     }
+    let wall_s = earlier_s + start.elapsed().as_secs_f64();
     let updates = agents.first().map_or(0, |a| (updates_per_epoch(replay, a.config()) * total) as u64);
     Ok(stage
         .members
@@ -155,9 +193,18 @@ fn train_stage(
         .collect())
 }
 
-/// Trains π_priori on the Magni reward of the dataset and writes its checkpoint.
-pub fn train_prior(data: &PatientData, config: &TrainConfig, seed: u64, out: &Path) -> anyhow::Result<StageSummary> {
-    prior_stage(data, config, seed, vec![(config.prior_epochs, out.to_path_buf())])
+/// Trains π_priori on the Magni reward of the dataset and writes its checkpoint. With
+/// `resume`, its state is kept there as it trains and a state found there is gone on from
+/// (see [`crate::learn::resume`]; the checkpoint equals an uninterrupted run's); the
+/// caller removes it once the checkpoint is safe ([`Resume::clear`]).
+pub fn train_prior(
+    data: &PatientData,
+    config: &TrainConfig,
+    seed: u64,
+    out: &Path,
+    resume: Option<&Resume>,
+) -> anyhow::Result<StageSummary> {
+    prior_stage(data, config, seed, vec![(config.prior_epochs, out.to_path_buf())], resume.cloned())
 }
 
 /// π_priori as [`train_prior`] trains it for `config.prior_epochs`, with a checkpoint in
@@ -176,7 +223,7 @@ pub fn train_prior_snapshots(
     epochs.sort_unstable();
     epochs.dedup();
     let checkpoints: Vec<(usize, PathBuf)> = epochs.iter().map(|&e| (e, out.join(format!("epoch-{e}")))).collect();
-    let summary = prior_stage(data, config, seed, checkpoints.clone())?;
+    let summary = prior_stage(data, config, seed, checkpoints.clone(), None)?;
     Ok((summary, checkpoints))
 }
 
@@ -185,6 +232,7 @@ fn prior_stage(
     config: &TrainConfig,
     seed: u64,
     checkpoints: Vec<(usize, PathBuf)>,
+    resume: Option<Resume>,
 ) -> anyhow::Result<StageSummary> {
     config.validate().map_err(anyhow::Error::msg)?;
     let t = &data.transitions;
@@ -196,7 +244,7 @@ fn prior_stage(
     });
     let (epochs, dirs) = checkpoints.into_iter().unzip();
     let member = Member { log_name: "prior".into(), q_weight: PRIOR_ALPHA, dirs, training };
-    let stage = Td3Stage { kind: "prior", epochs, members: vec![member], seed };
+    let stage = Td3Stage { kind: "prior", epochs, members: vec![member], seed, resume };
     let agent = FastAgent::new(config.td3bc.clone(), seed);
     let mut summaries = run_stage(data, &replay, &norm, stage, vec![agent])?;
     Ok(summaries.remove(0))
@@ -206,6 +254,9 @@ fn prior_stage(
 /// labels of every transition), actor anchored to π_priori with the Q weight λ — for every
 /// `(λ, checkpoint folder)` of `members` at once, as an ensemble on one batch stream (each
 /// member's checkpoint is the one a run of that λ alone writes). One summary per member.
+/// With `resume`, the ensemble's state is kept there as it trains and a state found there
+/// is gone on from (see [`crate::learn::resume`]; the checkpoints equal an uninterrupted
+/// run's); the caller removes it once the checkpoints are safe ([`Resume::clear`]).
 pub fn tune(
     data: &PatientData,
     prior_dir: &Path,
@@ -213,6 +264,7 @@ pub fn tune(
     members: &[(Lambda, PathBuf)],
     config: &TrainConfig,
     seed: u64,
+    resume: Option<&Resume>,
 ) -> anyhow::Result<Vec<StageSummary>> {
     config.validate().map_err(anyhow::Error::msg)?;
     for (k, (lambda, dir)) in members.iter().enumerate() {
@@ -249,7 +301,7 @@ pub fn tune(
         })
         .collect();
     let agents = members.iter().map(|_| FastAgent::from_networks(config.td3bc.clone(), &nets, true)).collect();
-    let stage = Td3Stage { kind: "tuned", epochs: vec![config.tune_epochs], members, seed };
+    let stage = Td3Stage { kind: "tuned", epochs: vec![config.tune_epochs], members, seed, resume: resume.cloned() };
     run_stage(data, &replay, &norm, stage, agents)
 }
 

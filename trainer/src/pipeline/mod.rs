@@ -119,7 +119,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
         eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", req.config.tune_epochs);
         let members: Vec<(Lambda, PathBuf)> =
             req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
-        tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed)
+        tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed, None)
     })?;
     let evaluation = timed(&mut times.evaluation_s, || evaluation_stage(catalog, req, &data, &prior_dir, eval_seed))?;
     let summary = PipelineSummary {
@@ -208,7 +208,7 @@ fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(Pat
                 req.config.prior_epochs,
                 data.transitions.len()
             );
-            let s = train_prior(data, &req.config, req.seed, &dir)?;
+            let s = train_prior(data, &req.config, req.seed, &dir, None)?;
             Ok((dir, Some(s)))
         }
     }

@@ -225,7 +225,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
             "pipeline: π_priori, {} epochs over {h0} transitions (the {:?} profile's {} epochs at {PROFILE_ROWS} transitions, in updates)",
             config.prior_epochs, config.profile, req.config.prior_epochs
         );
-        train_prior(&learnt_data, &config, req.seed, &prior_dir)
+        train_prior(&learnt_data, &config, req.seed, &prior_dir, None)
     })?;
     let (model, rewards, labels_used, labels_in_judged_stretch) = timed(&mut times.reward_model_s, || {
         let (rows, values) = join_to_rows(t, &labels, &req.labels)?;
@@ -261,7 +261,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", config.tune_epochs);
         let members: Vec<(Lambda, PathBuf)> =
             req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
-        tune(&learnt_data, &prior_dir, &rewards[..h0], &members, &config, req.seed)
+        tune(&learnt_data, &prior_dir, &rewards[..h0], &members, &config, req.seed, None)
     })?;
     let mut policies = vec![OfflinePolicy::Data, OfflinePolicy::Basal, OfflinePolicy::Checkpoint(prior_dir.clone())];
     policies.extend(req.lambdas.iter().map(|&l| OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l)))));

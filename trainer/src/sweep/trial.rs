@@ -15,7 +15,9 @@ use crate::data::demonstrator::generate_demonstrator_data;
 use crate::data::load_data;
 use crate::evaluate::{evaluate, evaluation_seed, summarize, EvalPolicy};
 use crate::labels::{label, LabelConfig, LabelFaults, Preference};
-use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, TrainConfig};
+use crate::learn::resume::Resume;
+use crate::learn::stages::{train_prior, tune};
+use crate::learn::{train_reward, Lambda, RewardModel, TrainConfig};
 use crate::sweep::cache::{cached, data_key, hash_of, prior_key, reward_key};
 use crate::sweep::results::{append_line, unix_now_s, ResultRow, RESULTS_FILE, REVISION};
 
@@ -303,7 +305,11 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
         Arm::Pid { target_mg_dl } => vec![EvalPolicy::Pid { target_mg_dl: *target_mg_dl }],
         Arm::Paint(arm) => {
             let prior_dir = cache.join(format!("prior-{}", prior_key(t)));
-            cached(&prior_dir, |dir| train_prior(&data, &t.train, t.seed, dir).map(|_| ()))?;
+            // a paper-profile stage takes hours beside another sweep: a stopped job goes on
+            // from its last saved state (bit for bit the uninterrupted run's checkpoint)
+            let prior_state = Resume::new(prior_dir.with_extension("resume"));
+            cached(&prior_dir, |dir| train_prior(&data, &t.train, t.seed, dir, Some(&prior_state)).map(|_| ()))?;
+            prior_state.clear()?;
             let preference: Preference = arm.preference.parse().map_err(anyhow::Error::msg)?;
             let reward_dir = cache.join(format!("reward-{}", reward_key(t, arm)));
             let clock = Instant::now();
@@ -336,7 +342,9 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
             if !members.is_empty() {
                 let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
                 let clock = Instant::now();
-                tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed)?;
+                let state = Resume::new(t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id)));
+                tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed, Some(&state))?;
+                state.clear()?;
                 wall[1] = clock.elapsed().as_secs_f64() / members.len() as f64;
             }
             policy_dirs.iter().map(|dir| EvalPolicy::checkpoint("paint".into(), dir)).collect::<anyhow::Result<_>>()?

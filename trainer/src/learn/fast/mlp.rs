@@ -180,6 +180,17 @@ impl Adam {
         Self { m: net.zeros_like(), v: net.zeros_like(), time: 0 }
     }
 
+    /// The first and second moments and the step count: what a resumed training needs
+    /// besides the weights.
+    pub fn parts_mut(&mut self) -> (&mut [Dense], &mut [Dense], &mut i32) {
+        (&mut self.m, &mut self.v, &mut self.time)
+    }
+
+    /// The moments and the step count, read-only.
+    pub fn parts(&self) -> (&[Dense], &[Dense], i32) {
+        (&self.m, &self.v, self.time)
+    }
+
     /// One step of `net` along `grads` with learning rate `lr`.
     pub fn step(&mut self, net: &mut Mlp, grads: &[Dense], lr: f32) {
         self.time += 1;

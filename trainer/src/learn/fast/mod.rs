@@ -63,6 +63,33 @@ impl Trained {
     }
 }
 
+impl Trained {
+    /// Online layers, target layers, Adam's first and second moments, in that order.
+    fn state(&self) -> impl Iterator<Item = &Dense> {
+        let (m, v, _) = self.adam.parts();
+        self.net.layers.iter().chain(&self.target.layers).chain(m).chain(v)
+    }
+
+    /// [`Self::state`], to overwrite.
+    fn state_mut(&mut self) -> impl Iterator<Item = &mut Dense> {
+        let (m, v, _) = self.adam.parts_mut();
+        self.net.layers.iter_mut().chain(self.target.layers.iter_mut()).chain(m.iter_mut()).chain(v.iter_mut())
+    }
+}
+
+/// What a learner's next update reads besides the batch (its buffers are overwritten by
+/// every update): a training stage saves it to go on later exactly where it stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnerState {
+    /// The actor's, Q₁'s and Q₂'s online layers, target layers and Adam moments (first,
+    /// then second), network after network.
+    pub layers: Vec<Dense>,
+    /// Adam's step count of the actor, Q₁ and Q₂.
+    pub adam_steps: [i32; 3],
+    /// Critic updates so far (the policy delay counts them).
+    pub updates: u64,
+}
+
 /// `[s | a]`, `n × (F + 1)`: the critics' input.
 fn state_action(states: &[f32], actions: &[f32], out: &mut Vec<f32>) {
     out.clear();
@@ -110,6 +137,38 @@ impl FastAgent {
             x: Vec::new(),
             x_boot: Vec::new(),
         }
+    }
+
+    /// The state a later [`Self::restore`] continues from (π_priori's frozen copy is not in
+    /// it: a resumed agent is built from the same start first).
+    pub fn state(&self) -> LearnerState {
+        let nets = [&self.actor, &self.q1, &self.q2];
+        LearnerState {
+            layers: nets.iter().flat_map(|t| t.state()).cloned().collect(),
+            adam_steps: nets.map(|t| t.adam.parts().2),
+            updates: self.updates,
+        }
+    }
+
+    /// Continues from `state` (of an agent of the same shapes): the next update is the one
+    /// the agent that saved it would have made. An error names the mismatch.
+    pub fn restore(&mut self, state: &LearnerState) -> Result<(), String> {
+        let shapes = |ls: &mut dyn Iterator<Item = &Dense>| ls.map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>();
+        let ours = shapes(&mut [&self.actor, &self.q1, &self.q2].into_iter().flat_map(|t| t.state()));
+        let theirs = shapes(&mut state.layers.iter());
+        if ours != theirs {
+            return Err(format!("its layers {theirs:?} are not this learner's {ours:?}"));
+        }
+        let mut saved = state.layers.iter();
+        for (trained, steps) in [&mut self.actor, &mut self.q1, &mut self.q2].into_iter().zip(state.adam_steps) {
+            for (layer, from) in trained.state_mut().zip(saved.by_ref()) {
+                layer.weight.copy_from_slice(&from.weight);
+                layer.bias.copy_from_slice(&from.bias);
+            }
+            *trained.adam.parts_mut().2 = steps;
+        }
+        self.updates = state.updates;
+        Ok(())
     }
 
     /// Hyperparameters.
