@@ -22,13 +22,16 @@ mkdir -p "$(dirname "$bin")"
 # a copy under a temporary name moved into place: a sweep may be running the old copy
 cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # beside it, one worker each on the same cache (priors, reward models; the cache lock makes
-# one wait for a model the other is training): first the paper's common goals
-# (sweeps/common-goals.toml, rows in results/common-goals-paper/); then issue 16's item 3b
-# at the `medium` profile (80 π_priori and 40 tuning epochs, the paper's reward model):
-# both case studies, the three robustness curves and the nine strategies (rows in
-# results/<name>-medium/); then the table with fresh tuning critics
-# (sweeps/bg-targets-fresh-critics.toml, DECISIONS "The tuning's critics"), then the larger
-# λ (sweeps/bg-targets-high-lambda.toml)
+# one wait for a model the other is training). The main chain: this table, then issue 16's
+# item 4 on SPEC's demonstrator (sweeps/bg-targets-spec.toml and common-goals-spec.toml,
+# adult#003 seed 0; rows in results/bg-targets-spec/ and results/common-goals-spec/), then
+# the table with fresh tuning critics (sweeps/bg-targets-fresh-critics.toml, DECISIONS "The
+# tuning's critics"). The side chain: the paper's common goals (sweeps/common-goals.toml,
+# rows in results/common-goals-paper/); then issue 16's item 3b at the `medium` profile (80
+# π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
+# robustness curves and the nine strategies (rows in results/<name>-medium/); then the
+# larger λ (sweeps/bg-targets-high-lambda.toml). A job in flight at a stop goes on from its
+# training state (README, "trainer sweep").
 side() { # sweep file, folder, saved rows[, profile]
   mkdir -p "$2"
   [ -e "$2/cache" ] || ln -s "$(pwd)/$sweep/cache" "$2/cache"
@@ -41,11 +44,13 @@ medium() { # the item-3b sweeps, one after the other
     side "sweeps/$name.toml" "runs/$name-medium" "results/$name-medium/results.jsonl" medium || return
   done
 }
-RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &
+(RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &&
+  side sweeps/bg-targets-spec.toml runs/bg-targets-spec-paper results/bg-targets-spec/results.jsonl &&
+  side sweeps/common-goals-spec.toml runs/common-goals-spec-paper results/common-goals-spec/results.jsonl &&
+  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl") &
 main_pid=$!
 (side sweeps/common-goals.toml runs/common-goals-paper results/common-goals-paper/results.jsonl &&
   medium &&
-  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl" &&
   side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
 side_pid=$!
 status=0

@@ -27,9 +27,12 @@ report_into() { # sweep folder, results folder: its rows copied there, with a re
 report_into runs/bg-targets-fresh-critics-paper "$here/fresh-critics"
 # the common goals (same cache, same preset)
 report_into runs/common-goals-paper results/common-goals-paper
+# issue 16, item 4: both tables on SPEC's demonstrator (adult#003, seed 0)
+report_into runs/bg-targets-spec-paper results/bg-targets-spec
+report_into runs/common-goals-spec-paper results/common-goals-spec
 # item 3b at the medium profile: one folder per sweep
 . "$here/queue.sh"
 for name in "${medium_sweeps[@]}"; do
   report_into "runs/$name-medium" "results/$name-medium"
 done
-echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 SPEC-critics rows, $(cat "$here"/fresh-critics/results.jsonl 2>/dev/null | wc -l) of 93 fresh-critics rows, $(cat results/common-goals-paper/results.jsonl 2>/dev/null | wc -l) common-goals rows; reports in $here/report/report.md and $here/fresh-critics/report/report.md"
+echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 SPEC-critics rows, $(cat "$here"/fresh-critics/results.jsonl 2>/dev/null | wc -l) of 93 fresh-critics rows, $(cat results/common-goals-paper/results.jsonl 2>/dev/null | wc -l) common-goals rows, $(cat results/bg-targets-spec/results.jsonl results/common-goals-spec/results.jsonl 2>/dev/null | wc -l) of 73 SPEC-demonstrator rows; reports in $here/report/report.md and $here/fresh-critics/report/report.md"

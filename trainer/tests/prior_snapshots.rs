@@ -165,7 +165,7 @@ fn a_stopped_training_goes_on_from_its_state_to_the_uninterrupted_result() {
     let resumed = train_prior(&data, &config, 3, &d.join("prior-resumed"), Some(&state)).expect("resumed");
     assert_eq!(resumed.epochs.iter().map(|l| l.epoch).collect::<Vec<_>>(), [1, 2, 3, 4]);
     assert_eq!(outcome(&d.join("prior-resumed"), &resumed.epochs), outcome(&d.join("prior-whole"), &whole.epochs));
-    state.clear().expect("clear");
+    state.clear();
     assert!(!state.dir.exists());
 
     // a tuning ensemble of two λ, the same way

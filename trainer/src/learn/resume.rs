@@ -14,7 +14,6 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context as _;
 use controller::checkpoint::{layer_bytes, Dense};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -47,13 +46,18 @@ impl Resume {
         Self { dir: dir.into(), every: Duration::from_secs(120) }
     }
 
-    /// Removes the state (after the stage's result is safe); no folder is not an error.
-    pub fn clear(&self) -> anyhow::Result<()> {
+    /// Removes the state (after the stage's result is safe). No folder is fine; a folder
+    /// that cannot be removed is reported and left: the result is safe either way, and a
+    /// later run of the same training that finds it still ends with the same checkpoints.
+    pub fn clear(&self) {
         match std::fs::remove_dir_all(&self.dir) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                Err(e).with_context(|| format!("removing the training state {}", self.dir.display()))
+                eprintln!(
+                    "warning: the training state {} could not be removed ({e}); delete it by hand",
+                    self.dir.display()
+                );
             }
-            _ => Ok(()),
+            _ => {}
         }
     }
 }

@@ -56,6 +56,19 @@ fn the_repository_sweep_files_load() {
     let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
     assert_eq!(keys(&a[1]), keys(&b[0]), "λ = 0.5 of adolescent#006, seed 0, target 100 in both");
     assert_ne!(a[1].compute_id(), b[0].compute_id());
+    // issue 16, item 4: each table once more on SPEC's demonstrator, adult#003 seed 0, the
+    // grid otherwise the paper-demonstrator file's
+    for name in ["bg-targets", "common-goals"] {
+        let load = |f: String| SweepFile::load(&dir.join(f)).expect("load");
+        let (paper, spec) = (load(format!("{name}.toml")), load(format!("{name}-spec.toml")));
+        assert_eq!(spec.sim, SimConfig::default(), "{name}-spec: SPEC's demonstrator");
+        assert_eq!(
+            (spec.grid.patients.as_slice(), spec.grid.seeds.as_slice()),
+            (&["adult#003".to_string()][..], &[0][..])
+        );
+        assert_eq!((spec.grid.preferences, spec.grid.lambdas), (paper.grid.preferences, paper.grid.lambdas), "{name}");
+        assert_eq!(spec.grid.pid_targets, paper.grid.pid_targets, "{name}");
+    }
 }
 
 #[test]

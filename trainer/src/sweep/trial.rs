@@ -309,7 +309,7 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
             // from its last saved state (bit for bit the uninterrupted run's checkpoint)
             let prior_state = Resume::new(prior_dir.with_extension("resume"));
             cached(&prior_dir, |dir| train_prior(&data, &t.train, t.seed, dir, Some(&prior_state)).map(|_| ()))?;
-            prior_state.clear()?;
+            prior_state.clear();
             let preference: Preference = arm.preference.parse().map_err(anyhow::Error::msg)?;
             let reward_dir = cache.join(format!("reward-{}", reward_key(t, arm)));
             let clock = Instant::now();
@@ -344,7 +344,7 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
                 let clock = Instant::now();
                 let state = Resume::new(t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id)));
                 tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed, Some(&state))?;
-                state.clear()?;
+                state.clear();
                 wall[1] = clock.elapsed().as_secs_f64() / members.len() as f64;
             }
             policy_dirs.iter().map(|dir| EvalPolicy::checkpoint("paint".into(), dir)).collect::<anyhow::Result<_>>()?
