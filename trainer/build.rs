@@ -1,6 +1,7 @@
 //! Puts the revision this trainer is built from into `PAINT_REVISION` (the commit, with
 //! `+dirty` when tracked files differed from it; `unknown` outside a git checkout), so
-//! that every sweep row and checkpoint can say which build made it.
+//! that every sweep row and checkpoint can say which build made it, and a digest of the
+//! training code (`src/learn/` and the lock file) into `PAINT_LEARN_DIGEST`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -21,6 +22,35 @@ const SOURCES: [&str; 12] = [
     "controller/Cargo.toml",
     "trainer/Cargo.toml",
 ];
+
+/// FNV-1a over every file under `dir` (sorted by path, each path then its bytes) and `also`:
+/// what the training code is, for `PAINT_LEARN_DIGEST`.
+fn digest_of(dir: &Path, also: &[PathBuf]) -> String {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else { return };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else {
+                out.push(path);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(dir, &mut files);
+    files.sort();
+    files.extend(also.iter().cloned());
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for file in files {
+        let name = file.strip_prefix(dir).unwrap_or(&file).display().to_string();
+        for b in name.bytes().chain(std::fs::read(&file).unwrap_or_default()) {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
 
 fn git(args: &[&str]) -> Option<String> {
     let out = Command::new("git").args(args).output().ok()?;
@@ -66,4 +96,8 @@ fn main() {
         None => "unknown".to_string(),
     };
     println!("cargo:rustc-env=PAINT_REVISION={revision}");
+    // the training code alone (the update, the replay, the stages) and the crates it
+    // links: a saved training state is resumed only by the same (`learn::resume`)
+    let learn = digest_of(&manifest.join("src/learn"), &[root.join("Cargo.lock")]);
+    println!("cargo:rustc-env=PAINT_LEARN_DIGEST={learn}");
 }

@@ -157,13 +157,18 @@ fn a_stopped_training_goes_on_from_its_state_to_the_uninterrupted_result() {
     let whole = train_prior(&data, &config, 3, &d.join("prior-whole"), None).expect("whole");
     let state = every_epoch("prior-state");
     config.prior_epochs = 3;
-    train_prior(&data, &config, 3, &d.join("prior-stopped"), Some(&state)).expect("stopped");
+    let stopped = train_prior(&data, &config, 3, &d.join("prior-stopped"), Some(&state)).expect("stopped");
     let meta: serde_json::Value =
         serde_json::from_slice(&std::fs::read(state.dir.join("state.json")).expect("state")).expect("json");
     assert_eq!(meta["epochs_done"], 2, "the state of the last epoch before the budget's");
     config.prior_epochs = 4;
     let resumed = train_prior(&data, &config, 3, &d.join("prior-resumed"), Some(&state)).expect("resumed");
     assert_eq!(resumed.epochs.iter().map(|l| l.epoch).collect::<Vec<_>>(), [1, 2, 3, 4]);
+    // the first two epochs were read from the state, not trained again: their clock is
+    // the stopped run's, to the bit
+    let clock =
+        |logs: &[trainer::learn::td3bc::EpochLog]| logs[..2].iter().map(|l| l.wall_s.to_bits()).collect::<Vec<_>>();
+    assert_eq!(clock(&resumed.epochs), clock(&stopped.epochs));
     assert_eq!(outcome(&d.join("prior-resumed"), &resumed.epochs), outcome(&d.join("prior-whole"), &whole.epochs));
     state.clear();
     assert!(!state.dir.exists());
@@ -176,21 +181,31 @@ fn a_stopped_training_goes_on_from_its_state_to_the_uninterrupted_result() {
     let whole = tune(&data, &prior, &rewards, &members("whole"), &config, 9, None).expect("whole");
     let state = every_epoch("tune-state");
     config.tune_epochs = 3;
-    tune(&data, &prior, &rewards, &members("stopped"), &config, 9, Some(&state)).expect("stopped");
+    let stopped = tune(&data, &prior, &rewards, &members("stopped"), &config, 9, Some(&state)).expect("stopped");
     config.tune_epochs = 4;
     let resumed = tune(&data, &prior, &rewards, &members("resumed"), &config, 9, Some(&state)).expect("go on");
     for (k, ((_, w), (_, r))) in members("whole").iter().zip(&members("resumed")).enumerate() {
         assert_eq!(outcome(r, &resumed[k].epochs), outcome(w, &whole[k].epochs), "member {k}");
+        assert_eq!(clock(&resumed[k].epochs), clock(&stopped[k].epochs), "member {k} resumed, not retrained");
     }
 
-    // the state is the ensemble's: another set of Q weights does not take it …
-    let agents = |n: usize| vec![trainer::learn::fast::FastAgent::new(config.td3bc.clone(), 0); n];
-    let why = resume::load(&state, "any", &mut agents(1), &[1.0], 4).expect_err("another training");
-    assert!(why.contains("another training"), "{why}");
-    // … and a damaged state starts the tuning over, to the same result
+    // a damaged state starts the tuning over, to the same result …
     std::fs::write(state.dir.join("state.bin"), b"torn").expect("damage");
     let over = tune(&data, &prior, &rewards, &members("over"), &config, 9, Some(&state)).expect("over");
     for (k, ((_, w), (_, o))) in members("whole").iter().zip(&members("over")).enumerate() {
         assert_eq!(outcome(o, &over[k].epochs), outcome(w, &whole[k].epochs), "member {k}");
+        assert_ne!(clock(&over[k].epochs), clock(&resumed[k].epochs), "member {k} trained again");
     }
+    // … and the state is the ensemble's: another set of Q weights does not take it (λ = 2.5's
+    // networks would otherwise go on as λ = 1's)
+    let other: Vec<(Lambda, PathBuf)> =
+        ["0.5", "1"].iter().map(|l| (l.parse().expect("λ"), d.join(format!("other-{l}")))).collect();
+    let alone = d.join("alone-1");
+    let single = tune(&data, &prior, &rewards, &[(other[1].0, alone.clone())], &config, 9, None).expect("alone");
+    let both = tune(&data, &prior, &rewards, &other, &config, 9, Some(&state)).expect("other λ");
+    assert_eq!(outcome(&other[1].1, &both[1].epochs), outcome(&alone, &single[0].epochs));
+    assert_ne!(clock(&both[1].epochs), clock(&resumed[1].epochs), "trained, not read from λ = 2.5's state");
+    let agents = vec![trainer::learn::fast::FastAgent::new(config.td3bc.clone(), 0)];
+    let why = resume::load(&state, "not its fingerprint", &mut agents.clone(), &[1.0], 4).expect_err("foreign");
+    assert!(why.contains("another training"), "{why}");
 }

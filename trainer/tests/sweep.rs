@@ -94,7 +94,8 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
             .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
             .collect();
         assert!(names.iter().all(|n| !n.ends_with(".resume")), "{sub}: {names:?}");
-        assert!(names.iter().any(|n| n.starts_with(if sub == "cache" { "prior-" } else { "" })), "{sub}: {names:?}");
+        let made = if sub == "cache" { "prior-" } else { "-tuned" };
+        assert!(names.iter().any(|n| n.starts_with(made) || n.ends_with(made)), "{sub}: {names:?}");
     }
     // a rerun has nothing left to do
     let o = run_sweep(&file, 2, &a);

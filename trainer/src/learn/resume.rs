@@ -8,8 +8,8 @@
 //! last as the commit point: `sim_server::commit`). A state is resumed only by the training
 //! it came from: the same update hyperparameters, seed, Q weights, replay and starting
 //! networks (its fingerprint); the epoch budget is not part of it, so a longer budget goes
-//! on from a shorter run's state. Anything else — no folder, a damaged or foreign state —
-//! starts the training over, and says so.
+//! on from a shorter run's state. Without a folder the training starts from the beginning;
+//! a damaged or foreign state is reported and the training starts over.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -24,6 +24,9 @@ use crate::learn::replay::Replay;
 use crate::learn::td3bc::{EpochLog, Td3BcConfig};
 
 const FORMAT: &str = "paint-rs-td3bc-resume";
+/// The training code this trainer was built from (`build.rs`): a state of other code is
+/// not resumed, since its arithmetic may differ.
+const LEARN_DIGEST: &str = env!("PAINT_LEARN_DIGEST");
 const FORMAT_VERSION: u32 = 1;
 const META_FILE: &str = "state.json";
 const LAYERS_FILE: &str = "state.bin";
@@ -46,10 +49,13 @@ impl Resume {
         Self { dir: dir.into(), every: Duration::from_secs(120) }
     }
 
-    /// Removes the state (after the stage's result is safe). No folder is fine; a folder
-    /// that cannot be removed is reported and left: the result is safe either way, and a
-    /// later run of the same training that finds it still ends with the same checkpoints.
+    /// Removes the state (after the stage's result is safe), its commit point first, so
+    /// that a stop halfway leaves no state rather than a damaged one. No folder is fine; a
+    /// folder that cannot be removed is reported and left: the result is safe either way,
+    /// and a later run of the same training that finds it still ends with the same
+    /// checkpoints.
     pub fn clear(&self) {
+        let _ = std::fs::remove_file(self.dir.join(META_FILE));
         match std::fs::remove_dir_all(&self.dir) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
                 eprintln!(
@@ -135,7 +141,6 @@ struct StateMeta {
     members: Vec<MemberCounters>,
     /// Each member's epoch logs so far.
     logs: Vec<Vec<LogBits>>,
-    #[serde(default)]
     files: std::collections::BTreeMap<String, FileDigest>,
 }
 
@@ -153,8 +158,9 @@ pub struct Resumed {
 }
 
 /// The digest of what makes two trainings the same from their first update on: the
-/// update's hyperparameters, the stream's seed, the Q weights, the replay and every
-/// member's starting networks (the epoch budget is not in it).
+/// training code (`PAINT_LEARN_DIGEST`), the update's hyperparameters, the stream's seed,
+/// the Q weights (as bits), the replay and every member's starting networks, which also
+/// hold the anchor (π_priori's actor in tuning mode). The epoch budget is not in it.
 pub fn fingerprint(
     config: &Td3BcConfig,
     seed: u64,
@@ -163,6 +169,7 @@ pub fn fingerprint(
     agents: &[FastAgent],
 ) -> String {
     let mut h = Hasher::default();
+    h.update(LEARN_DIGEST.as_bytes());
     h.update(serde_json::to_string(config).unwrap_or_default().as_bytes());
     h.update(&seed.to_le_bytes());
     for w in q_weights {
@@ -222,6 +229,16 @@ pub fn save(
     Ok(())
 }
 
+/// [`save`], a failure reported and not passed on: the training goes on without a state.
+pub fn save_or_warn(resume: &Resume, fingerprint: &str, agents: &[FastAgent], q_weights: &[f64], at: Position<'_>) {
+    if let Err(e) = save(resume, fingerprint, agents, q_weights, at) {
+        eprintln!(
+            "warning: the training state {} could not be saved ({e:#}); training goes on, but a stop now starts it over",
+            resume.dir.display()
+        );
+    }
+}
+
 /// Reads the state into `agents` (built from the stage's start), if there is one of this
 /// training (`fingerprint`, `q_weights`) before the end of its budget of `total` epochs:
 /// `Ok(None)` when there is none, `Err` (saying why) when one is there but cannot be
@@ -250,11 +267,18 @@ pub fn load(
         ));
     }
     let weights: Vec<f64> = meta.members.iter().map(|m| m.q_weight).collect();
-    if meta.fingerprint != fingerprint || weights != q_weights || meta.logs.len() != agents.len() {
+    let members_ok = weights.len() == q_weights.len() && meta.logs.len() == agents.len();
+    if meta.fingerprint != fingerprint || !members_ok {
         return Err(format!(
-            "{} is the state of another training (other data, seed, Q weights {weights:?} or hyperparameters)",
+            "{} is the state of another training (other training code, data, seed, Q weights {weights:?} or hyperparameters)",
             meta_path.display()
         ));
+    }
+    if meta.logs.iter().any(|l| l.len() != meta.epochs_done) {
+        return Err(format!("{}: its epoch logs do not cover its {} epochs", meta_path.display(), meta.epochs_done));
+    }
+    if !(meta.wall_s.is_finite() && meta.wall_s >= 0.0) {
+        return Err(format!("{}: its training time {} is not a duration", meta_path.display(), meta.wall_s));
     }
     if meta.epochs_done >= total {
         return Err(format!(

@@ -135,7 +135,7 @@ fn train_stage(
     }
     // the epoch logs' clock goes on from the stopped run's
     let start = Instant::now();
-    let since = start.checked_sub(Duration::from_secs_f64(earlier_s)).unwrap_or(start);
+    let since = Duration::try_from_secs_f64(earlier_s).ok().and_then(|d| start.checked_sub(d)).unwrap_or(start);
     let mut loggers: Vec<_> = stage.members.iter().map(|m| log_epoch(&m.log_name, total)).collect();
     let mut on_epoch = |member: usize, l: &EpochLog| loggers[member](l);
     let mut saved_at = Instant::now();
@@ -154,28 +154,12 @@ fn train_stage(
                 if done < total && saved_at.elapsed() >= r.every {
                     let wall_s = earlier_s + start.elapsed().as_secs_f64();
                     let at = resume::Position { epochs_done: done, wall_s, rng: &rng, logs: &logs };
-                    if let Err(e) = resume::save(r, fingerprint, &agents, &q_weights, at) {
-                        eprintln!(
-                            "warning: the training state {} could not be saved ({e:#}); training goes on, but a stop now starts it over",
-                            r.dir.display()
-                        );
-                    }
+                    resume::save_or_warn(r, fingerprint, &agents, &q_weights, at);
                     saved_at = Instant::now();
                 }
             }
         }
-        for ((member, agent), logs) in stage.members.iter_mut().zip(&agents).zip(&logs) {
-            member.training["epochs"] = serde_json::json!(logs);
-            let record = PolicyRecord {
-                patient: &data.transitions.patient,
-                kind: stage.kind,
-                q_weight: member.q_weight,
-                normalization: norm,
-                action: data.action,
-                training: member.training.clone(),
-            };
-            save_policy(&member.dirs[k], agent, record)?;
-        }
+        write_checkpoints(data, norm, stage.kind, &mut stage.members, &agents, &logs, k)?;
     }
     let wall_s = earlier_s + start.elapsed().as_secs_f64();
     let updates = agents.first().map_or(0, |a| (updates_per_epoch(replay, a.config()) * total) as u64);
@@ -191,6 +175,31 @@ fn train_stage(
             updates_per_s: updates as f64 / wall_s,
         })
         .collect())
+}
+
+/// Writes each member's `k`-th checkpoint, its training record with the epoch logs so far.
+fn write_checkpoints(
+    data: &PatientData,
+    norm: &Normalization,
+    kind: &str,
+    members: &mut [Member],
+    agents: &[FastAgent],
+    logs: &[Vec<EpochLog>],
+    k: usize,
+) -> anyhow::Result<()> {
+    for ((member, agent), logs) in members.iter_mut().zip(agents).zip(logs) {
+        member.training["epochs"] = serde_json::json!(logs);
+        let record = PolicyRecord {
+            patient: &data.transitions.patient,
+            kind,
+            q_weight: member.q_weight,
+            normalization: norm,
+            action: data.action,
+            training: member.training.clone(),
+        };
+        save_policy(&member.dirs[k], agent, record)?;
+    }
+    Ok(())
 }
 
 /// Trains π_priori on the Magni reward of the dataset and writes its checkpoint. With

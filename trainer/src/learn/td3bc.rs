@@ -334,7 +334,7 @@ impl Agent {
 }
 
 /// One epoch's log line.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EpochLog {
     /// Epoch, from 1.
     pub epoch: usize,

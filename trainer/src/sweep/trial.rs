@@ -301,6 +301,8 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
     let data = load_data(&data_dir, &t.patient)?;
     let eval_seed = evaluation_seed(t.seed, data.data_seed)?;
     let mut wall = [0.0; 3];
+    // the tuning ensemble's state, kept until every row of the job is in
+    let tuning_state = Resume::new(t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id)));
     let policies: Vec<EvalPolicy> = match &t.arm {
         Arm::Pid { target_mg_dl } => vec![EvalPolicy::Pid { target_mg_dl: *target_mg_dl }],
         Arm::Paint(arm) => {
@@ -342,9 +344,7 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
             if !members.is_empty() {
                 let rewards = RewardModel::load(&reward_dir)?.label_all(&data.transitions)?;
                 let clock = Instant::now();
-                let state = Resume::new(t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id)));
-                tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed, Some(&state))?;
-                state.clear();
+                tune(&data, &prior_dir, &rewards, &members, &t.train, t.seed, Some(&tuning_state))?;
                 wall[1] = clock.elapsed().as_secs_f64() / members.len() as f64;
             }
             policy_dirs.iter().map(|dir| EvalPolicy::checkpoint("paint".into(), dir)).collect::<anyhow::Result<_>>()?
@@ -371,5 +371,6 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
         append_line(&trial.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
         rows.push(row);
     }
+    tuning_state.clear();
     Ok(rows)
 }

@@ -77,8 +77,9 @@ impl Trained {
     }
 }
 
-/// What a learner's next update reads besides the batch (its buffers are overwritten by
-/// every update): a training stage saves it to go on later exactly where it stopped.
+/// What a learner's next update reads besides the batch, its config and (in tuning mode)
+/// the frozen π_priori it was built with; its buffers are overwritten by every update. A
+/// training stage saves it to go on later exactly where it stopped.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LearnerState {
     /// The actor's, Q₁'s and Q₂'s online layers, target layers and Adam moments (first,
