@@ -76,24 +76,30 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
     Ok(script)
 }
 
-/// The order the local pool starts `jobs` (positions in `trials`) in: the jobs of each
-/// π_priori in turn — the first job of every prior, then the second of every prior, … —
-/// with the PID jobs (seconds each) taking turns as one more group, so that the workers
-/// train different priors side by side instead of one worker waiting on the cache lock of
-/// the prior another is training (the grid lists a patient's jobs together, and a
-/// paper-profile π_priori is a third of an hour on one thread). Within a group the grid's
-/// order is kept; the results do not depend on the order.
+/// The order the local pool starts `jobs` (positions in `trials`) in: the PID jobs first
+/// (seconds each: every report's baselines are in within minutes of a start), then the
+/// jobs of each π_priori in turn — the first job of every prior, then the second of every
+/// prior, … — so that the workers train different priors side by side instead of one
+/// worker waiting on the cache lock of the prior another is training (the grid lists a
+/// patient's jobs together, and a paper-profile π_priori is a third of an hour on one
+/// thread). Within a group the grid's order is kept; the results do not depend on the
+/// order.
 pub fn schedule(trials: &[Trial], jobs: impl IntoIterator<Item = Vec<usize>>) -> Vec<Vec<usize>> {
+    let mut pid = Vec::new();
     let mut groups: Vec<(String, std::collections::VecDeque<Vec<usize>>)> = Vec::new();
     for job in jobs {
         let t = &trials[job[0]];
-        let key = if t.paint().is_some() { prior_key(t) } else { "pid".to_string() };
+        if t.paint().is_none() {
+            pid.push(job);
+            continue;
+        }
+        let key = prior_key(t);
         match groups.iter_mut().find(|(k, _)| *k == key) {
             Some((_, q)) => q.push_back(job),
             None => groups.push((key, [job].into())),
         }
     }
-    let mut out = Vec::new();
+    let mut out = pid;
     while groups.iter().any(|(_, q)| !q.is_empty()) {
         for (_, q) in &mut groups {
             out.extend(q.pop_front());

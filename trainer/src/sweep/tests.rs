@@ -244,8 +244,8 @@ fn a_restricted_sweep_keeps_the_grids_ids() {
     assert!(e.contains("child#099"), "{e}");
 }
 
-/// The local pool takes each π_priori's jobs in turn (PID jobs as one more group), so that
-/// two workers never start two jobs of one untrained prior while another prior waits.
+/// The local pool runs the PID jobs first, then takes each π_priori's jobs in turn, so
+/// that two workers never start two jobs of one untrained prior while another prior waits.
 #[test]
 fn the_pool_interleaves_the_priors() {
     let s = sweep(GRID).expect("sweep");
@@ -261,12 +261,10 @@ fn the_pool_interleaves_the_priors() {
             "pid".into()
         }
     };
-    let first: Vec<String> = jobs[..5].iter().map(key).collect();
-    assert_eq!(
-        first.iter().collect::<BTreeSet<_>>().len(),
-        5,
-        "the first five jobs are four priors and a PID: {first:?}"
-    );
+    let keys: Vec<String> = jobs.iter().map(key).collect();
+    assert!(keys[..8].iter().all(|k| k == "pid"), "the PID jobs first: {keys:?}");
+    let priors = keys[8..12].iter().collect::<BTreeSet<_>>();
+    assert!(priors.len() == 4 && !priors.contains(&"pid".to_string()), "then four priors: {keys:?}");
     let mut all: Vec<usize> = jobs.iter().flatten().copied().collect();
     all.sort_unstable();
     assert_eq!(all, (0..trials.len()).collect::<Vec<_>>(), "every trial once");
