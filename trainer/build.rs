@@ -23,9 +23,10 @@ const SOURCES: [&str; 12] = [
     "trainer/Cargo.toml",
 ];
 
-/// FNV-1a over every file under `dir` (sorted by path, each path then its bytes) and `also`:
-/// what the training code is, for `PAINT_LEARN_DIGEST`.
-fn digest_of(dir: &Path, also: &[PathBuf]) -> String {
+/// FNV-1a over every file under `dir` (sorted by path, each path then its bytes) and the
+/// files `also` (named relative to `root`): what the training code is, for
+/// `PAINT_LEARN_DIGEST` — the same in every checkout of the same sources.
+fn digest_of(dir: &Path, root: &Path, also: &[PathBuf]) -> String {
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
         let Ok(entries) = std::fs::read_dir(dir) else { return };
         for e in entries.flatten() {
@@ -43,7 +44,7 @@ fn digest_of(dir: &Path, also: &[PathBuf]) -> String {
     files.extend(also.iter().cloned());
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for file in files {
-        let name = file.strip_prefix(dir).unwrap_or(&file).display().to_string();
+        let name = file.strip_prefix(dir).or_else(|_| file.strip_prefix(root)).unwrap_or(&file).display().to_string();
         for b in name.bytes().chain(std::fs::read(&file).unwrap_or_default()) {
             h ^= u64::from(b);
             h = h.wrapping_mul(0x0000_0100_0000_01b3);
@@ -98,6 +99,6 @@ fn main() {
     println!("cargo:rustc-env=PAINT_REVISION={revision}");
     // the training code alone (the update, the replay, the stages) and the crates it
     // links: a saved training state is resumed only by the same (`learn::resume`)
-    let learn = digest_of(&manifest.join("src/learn"), &[root.join("Cargo.lock")]);
+    let learn = digest_of(&manifest.join("src/learn"), &root, &[root.join("Cargo.lock")]);
     println!("cargo:rustc-env=PAINT_LEARN_DIGEST={learn}");
 }

@@ -14,7 +14,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use controller::checkpoint::{layer_bytes, Dense};
+use controller::checkpoint::{layer_bytes, read_layers_verified, Dense};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim_server::commit::{FileDigest, Hasher};
@@ -287,30 +287,20 @@ pub fn load(
             meta.epochs_done
         ));
     }
+    // every member's layers, in the agents' own shapes, through the checkpoints' reader
+    // (its size, digest and finiteness checks)
     let layers_path = resume.dir.join(LAYERS_FILE);
-    let bytes = sim_server::commit::read_verified(&layers_path, meta.files.get(LAYERS_FILE))
-        .map_err(|problem| format!("{}: {problem}", layers_path.display()))?;
-    let expected: usize = agents
+    let shapes: Vec<[usize; 2]> = agents
         .iter()
-        .map(|a| a.state().layers.iter().map(|l| (l.weight.len() + l.bias.len()) * 4).sum::<usize>())
-        .sum();
-    if bytes.len() != expected {
-        return Err(format!("{}: {} bytes, the members' layers need {expected}", layers_path.display(), bytes.len()));
-    }
-    let mut floats = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        .flat_map(|a| a.state().layers.iter().map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>())
+        .collect();
+    let mut layers = read_layers_verified(&layers_path, &shapes, meta.files.get(LAYERS_FILE))
+        .map_err(|e| e.to_string())?
+        .into_iter();
     let mut restored = agents.to_vec();
     for (agent, counters) in restored.iter_mut().zip(&meta.members) {
-        let layers = agent
-            .state()
-            .layers
-            .iter()
-            .map(|l| Dense {
-                inputs: l.inputs,
-                outputs: l.outputs,
-                weight: floats.by_ref().take(l.weight.len()).collect(),
-                bias: floats.by_ref().take(l.bias.len()).collect(),
-            })
-            .collect();
+        let per_member = agent.state().layers.len();
+        let layers = layers.by_ref().take(per_member).collect();
         let state = LearnerState { layers, adam_steps: counters.adam_steps, updates: counters.updates };
         agent.restore(&state).map_err(|e| format!("{}: {e}", layers_path.display()))?;
     }

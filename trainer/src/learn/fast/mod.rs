@@ -61,9 +61,7 @@ impl Trained {
         self.adam.step(&mut self.net, &self.grads, lr);
         (mse / n as f64, abs / n as f64)
     }
-}
 
-impl Trained {
     /// Online layers, target layers, Adam's first and second moments, in that order.
     fn state(&self) -> impl Iterator<Item = &Dense> {
         let (m, v, _) = self.adam.parts();
