@@ -54,6 +54,15 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("pipeline.json")).expect("json")).expect("parse");
     assert_eq!(summary["prior"]["updates"], 16);
+    // the printed total covers the stages, run one after the other
+    let t = &summary["stage_times"];
+    let stages: f64 = ["data_s", "prior_s", "reward_model_s", "tuning_s", "evaluation_s"]
+        .iter()
+        .map(|k| t[k].as_f64().expect(k))
+        .sum();
+    let total = t["total_s"].as_f64().expect("total_s");
+    assert!(total >= stages, "total {total} s against the stages' {stages} s");
+    assert!(stdout.contains(&format!("{total:.1} s in all")), "{stdout}");
 
     // λ = 0 returns π_priori: the tuned actor is π_priori's, bit for bit
     let prior = std::fs::read(out.join("prior/actor.bin")).expect("prior");

@@ -160,14 +160,15 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
     let t = &s.stage_times;
     let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({}), evaluation {:.1} s",
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({}), evaluation {:.1} s; {:.1} s in all",
         t.data_s,
         t.prior_s,
         t.reward_model_s,
         s.reward_model_updates_per_s,
         t.tuning_s,
         tuning_rate(&s.tuned),
-        t.evaluation_s
+        t.evaluation_s,
+        t.total_s
     );
     println!("wrote {} (checkpoints, labels, reward model, evaluation.csv/md, pipeline.json)", request.out.display());
     Ok(())

@@ -68,6 +68,8 @@ pub struct StageTimes {
     pub tuning_s: f64,
     /// Closed-loop evaluation.
     pub evaluation_s: f64,
+    /// The whole chain, data to evaluation table.
+    pub total_s: f64,
 }
 
 /// What the pipeline produced.
@@ -109,6 +111,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
     req.config.validate().map_err(anyhow::Error::msg)?;
     req.labels.validate().map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    let start = Instant::now();
     let mut times = StageTimes::default();
     let data = timed(&mut times.data_s, || data_stage(catalog, req))?;
     let eval_seed = evaluation_seed(req.seed, data.data_seed)?;
@@ -122,6 +125,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
         tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed, None)
     })?;
     let evaluation = timed(&mut times.evaluation_s, || evaluation_stage(catalog, req, &data, &prior_dir, eval_seed))?;
+    times.total_s = start.elapsed().as_secs_f64();
     let summary = PipelineSummary {
         data: data.dir.clone(),
         prior,
