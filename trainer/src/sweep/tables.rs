@@ -130,6 +130,16 @@ fn pid_table(rows: &[ResultRow]) -> String {
     s
 }
 
+/// A row's patient and seed.
+fn patient_seed(r: &ResultRow) -> (String, u64) {
+    (r.trial.patient.clone(), r.trial.seed)
+}
+
+/// The patients and seeds `rows` cover.
+fn patients_and_seeds(rows: &[&ResultRow]) -> std::collections::BTreeSet<(String, u64)> {
+    rows.iter().map(|r| patient_seed(r)).collect()
+}
+
 /// The paper's BG-target table, λ chosen as the paper does (empty without both sides): a
 /// row per target, PAINT tuned (λ > 0) on `target<T>` labels against the PID with its
 /// target at T, and the "none" row, π_priori (λ = 0, the same policy under every
@@ -167,11 +177,9 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
         };
         // like with like: only the patients and seeds both sides cover (mid-sweep one side
         // has run for patients whose other side has not finished)
-        let key = |r: &&ResultRow| (r.trial.patient.clone(), r.trial.seed);
-        let on_pid: std::collections::BTreeSet<(String, u64)> = pid.iter().map(key).collect();
-        let on_paint: std::collections::BTreeSet<(String, u64)> = paint.iter().map(key).collect();
-        let pid: Vec<&ResultRow> = pid.into_iter().filter(|r| on_paint.contains(&key(r))).collect();
-        let paint: Vec<&ResultRow> = paint.into_iter().filter(|r| on_pid.contains(&key(r))).collect();
+        let (on_pid, on_paint) = (patients_and_seeds(&pid), patients_and_seeds(&paint));
+        let pid: Vec<&ResultRow> = pid.into_iter().filter(|r| on_paint.contains(&patient_seed(r))).collect();
+        let paint: Vec<&ResultRow> = paint.into_iter().filter(|r| on_pid.contains(&patient_seed(r))).collect();
         if pid.is_empty() || paint.is_empty() {
             continue;
         }
@@ -356,7 +364,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
     if prefs.is_empty() || targets.len() < 2 {
         return String::new();
     }
-    let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000, over the patients and seeds of the preference's PAINT rows. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for p in prefs {
         let goal = &p[..3];
         let (metric, higher): (fn(&ResultRow) -> f64, bool) = match goal {
@@ -365,26 +373,36 @@ fn goals_table(rows: &[ResultRow]) -> String {
             _ => (|r| r.summary.metrics.cov_pct, false),
         };
         let better = |a: f64, b: f64| if higher { a > b } else { a < b };
+        // like with like: the PID target search over the patients and seeds the
+        // preference's PAINT rows cover (mid-sweep the PID rows cover more)
+        let on_pid = patients_and_seeds(&rows.iter().filter(|r| r.trial.pid_target().is_some()).collect::<Vec<_>>());
+        let paint_rows: Vec<&ResultRow> = rows
+            .iter()
+            .filter(|r| r.trial.preference() == Some(p.as_str()) && on_pid.contains(&patient_seed(r)))
+            .collect();
+        let covered = patients_and_seeds(&paint_rows);
         let pid = targets
             .iter()
             .filter_map(|&t| {
-                let sel: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(t)).collect();
+                let sel: Vec<&ResultRow> = rows
+                    .iter()
+                    .filter(|r| r.trial.pid_target() == Some(t) && covered.contains(&patient_seed(r)))
+                    .collect();
+                if sel.is_empty() {
+                    return None;
+                }
                 let reward = median(sel.iter().map(|r| r.summary.reward_median).collect());
                 (reward > -35_000.0).then(|| (t, median(sel.iter().map(|r| metric(r)).collect()), reward))
             })
             .reduce(|a, b| if better(b.1, a.1) { b } else { a });
         let Some((pid_t, pid_m, pid_r)) = pid else { continue };
-        let mut lambdas: Vec<f64> =
-            rows.iter().filter(|r| r.trial.preference() == Some(p.as_str())).filter_map(|r| r.trial.lambda()).collect();
+        let mut lambdas: Vec<f64> = paint_rows.iter().filter_map(|r| r.trial.lambda()).collect();
         lambdas.sort_by(f64::total_cmp);
         lambdas.dedup();
         let per: Vec<(f64, f64, f64)> = lambdas
             .iter()
             .map(|&l| {
-                let sel: Vec<&ResultRow> = rows
-                    .iter()
-                    .filter(|r| r.trial.preference() == Some(p.as_str()) && r.trial.lambda() == Some(l))
-                    .collect();
+                let sel: Vec<&ResultRow> = paint_rows.iter().copied().filter(|r| r.trial.lambda() == Some(l)).collect();
                 (
                     l,
                     median(sel.iter().map(|r| metric(r)).collect()),

@@ -158,6 +158,37 @@ fn the_bg_target_table_counts_wins_and_targets() {
     assert!(md.find("| 140 |") < md.find("| none |"), "{md}");
 }
 
+/// The common-goals table compares like with like: mid-sweep the PID target search has run
+/// for every patient and the PAINT rows for one, and the PID side is that patient's.
+#[test]
+fn the_goal_table_takes_the_pid_of_the_patients_paint_covers() {
+    let file: SweepFile = toml::from_str(
+        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"tir2\"]\nlambdas = [0, 1]\npid_targets = [100, 140]\n",
+    )
+    .expect("toml");
+    let rows: Vec<ResultRow> = file
+        .expand(Path::new("/x"), Profile::Quick)
+        .iter()
+        .filter(|t| t.pid_target().is_some() || t.patient == "adult#003")
+        .map(|t| {
+            let child = t.patient == "child#004";
+            let tir = match (t.pid_target(), t.lambda()) {
+                (Some(100.0), _) => 80.0 - if child { 20.0 } else { 0.0 },
+                (Some(_), _) => 85.0 - if child { 20.0 } else { 0.0 },
+                (None, Some(0.0)) => 78.0,
+                _ => 82.0,
+            };
+            let mut row = row_of(t, -20_000.0, 140.0);
+            row.summary.metrics.tir_pct = tir;
+            row
+        })
+        .collect();
+    let md = crate::sweep::tables::markdown_report(&rows);
+    // adult#003's own best PID (85 % at 140), not the two patients' median (75 %), which
+    // λ = 1's 82 % would have beaten
+    assert!(md.contains("| tir2 | tir % | 140 | 85.0 | -20000 | 1 | 82.0 (not beyond PID) |"), "{md}");
+}
+
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
 #[test]
 fn report_tables_and_figures_from_rows() {
