@@ -364,6 +364,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
     if prefs.is_empty() || targets.len() < 2 {
         return String::new();
     }
+    let on_pid = patients_and_seeds(&rows.iter().filter(|r| r.trial.pid_target().is_some()).collect::<Vec<_>>());
     let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000, over the patients and seeds of the preference's PAINT rows. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for p in prefs {
         let goal = &p[..3];
@@ -375,7 +376,6 @@ fn goals_table(rows: &[ResultRow]) -> String {
         let better = |a: f64, b: f64| if higher { a > b } else { a < b };
         // like with like: the PID target search over the patients and seeds the
         // preference's PAINT rows cover (mid-sweep the PID rows cover more)
-        let on_pid = patients_and_seeds(&rows.iter().filter(|r| r.trial.pid_target().is_some()).collect::<Vec<_>>());
         let paint_rows: Vec<&ResultRow> = rows
             .iter()
             .filter(|r| r.trial.preference() == Some(p.as_str()) && on_pid.contains(&patient_seed(r)))

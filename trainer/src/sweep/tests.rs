@@ -113,17 +113,21 @@ fn row_of(t: &Trial, reward: f64, mean_cgm: f64) -> ResultRow {
     }
 }
 
+/// The trials of a sweep file named "t" whose `[grid]` table is `grid`, expanded at the
+/// quick profile.
+fn grid_trials(grid: &str) -> Vec<Trial> {
+    let file: SweepFile = toml::from_str(&format!("format_version = 1\nname = \"t\"\n[grid]\n{grid}")).expect("toml");
+    file.expand(Path::new("/x"), Profile::Quick)
+}
+
 /// The BG-target table: λ > 0 per target, the "none" row from π_priori (one per patient
 /// and seed) against the PID at 144, and the counts of rows won and targets achieved.
 #[test]
 fn the_bg_target_table_counts_wins_and_targets() {
-    let file: SweepFile = toml::from_str(
-        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"target100\", \"target140\"]\nlambdas = [0, 1, 2.5]\npid_targets = [100, 140, 144]\n",
+    let rows: Vec<ResultRow> = grid_trials(
+        "patients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"target100\", \"target140\"]\nlambdas = [0, 1, 2.5]\npid_targets = [100, 140, 144]\n",
     )
-    .expect("toml");
-    let rows: Vec<ResultRow> = file
-        .expand(Path::new("/x"), Profile::Quick)
-        .iter()
+    .iter()
         .map(|t| match (t.pid_target(), t.preference(), t.lambda()) {
             (Some(target), _, _) => row_of(t, -20_000.0, target),
             (None, _, Some(0.0)) => row_of(t, -20_500.0, 150.0),
@@ -162,13 +166,10 @@ fn the_bg_target_table_counts_wins_and_targets() {
 /// for every patient and the PAINT rows for one, and the PID side is that patient's.
 #[test]
 fn the_goal_table_takes_the_pid_of_the_patients_paint_covers() {
-    let file: SweepFile = toml::from_str(
-        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"tir2\"]\nlambdas = [0, 1]\npid_targets = [100, 140]\n",
+    let rows: Vec<ResultRow> = grid_trials(
+        "patients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"tir2\"]\nlambdas = [0, 1]\npid_targets = [100, 140]\n",
     )
-    .expect("toml");
-    let rows: Vec<ResultRow> = file
-        .expand(Path::new("/x"), Profile::Quick)
-        .iter()
+    .iter()
         .filter(|t| t.pid_target().is_some() || t.patient == "adult#003")
         .map(|t| {
             let child = t.patient == "child#004";
