@@ -51,10 +51,12 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
     let mut summary = ServiceSummary { policy: policy.name(), ..Default::default() };
     let mut doses = vec![0.0; n];
     let mut observations = Vec::with_capacity(n);
+    // the tick of the batch waited for (the spin probes on the simulator's ticks)
+    let mut tick = 0u64;
     loop {
         let mut skipped = 0u64;
         let waiting_since = Instant::now();
-        let sample = wait_for(&ready, spin.next(), waiting_since + idle, || {
+        let sample = wait_for(&ready, spin.next(tick), waiting_since + idle, || {
             // Answer only the newest batch: older ones are past their deadline.
             let mut newest = None;
             loop {
@@ -82,6 +84,7 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
             );
         };
         let h: BatchHeader = *sample.user_header();
+        tick = h.tick + 1;
         match ipc_types::check_batch(&h, sample.payload(), n) {
             Ok(Batch::EndOfRun { .. }) => return Ok(summary),
             Ok(Batch::Data { .. }) => {}

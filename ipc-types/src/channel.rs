@@ -332,11 +332,29 @@ pub fn receive<P: core::fmt::Debug + ZeroCopySend>(
 /// budget. A peer that answers in microseconds is caught spinning (low latency); one that
 /// takes longer than the budget (a large cohort stepping) is waited for blocking, so the
 /// spinning does not take the CPU the peer needs on a two-core machine.
+///
+/// A blocked wait also pays the wake-up of both processes, so once both block, each
+/// one's wait can stay above the budget although neither peer computes for that long: a
+/// VM's slow spell of wake-ups (≈ 200 µs each) once left a whole collection at 430 µs a
+/// tick against ≈ 40 (DECISIONS, "Three processes"). So on two ticks of every
+/// [`SPIN_PROBE_EVERY`] both peers spin [`SPIN_PROBE_FACTOR`] × the budget whatever their
+/// last wait (the simulator waiting for that tick's doses, the controller for that tick's
+/// observations): the first probe catches the blocked peer's answer without a wake-up of
+/// its own, the second the answer of a peer that is spinning too, and two fast peers spin
+/// again from there.
 #[derive(Debug, Clone, Copy)]
 pub struct AdaptiveSpin {
     budget: Duration,
     last_wait: Duration,
 }
+
+/// The period, in ticks, of [`AdaptiveSpin`]'s probes: against a peer that really is slow
+/// (a large cohort stepping), they cost the spinner 2 × [`SPIN_PROBE_FACTOR`] × the budget
+/// per 64 ticks.
+pub const SPIN_PROBE_EVERY: u64 = 64;
+
+/// How many budgets a probe spins: long enough for a blocked peer's wake-up and answer.
+pub const SPIN_PROBE_FACTOR: u32 = 5;
 
 impl AdaptiveSpin {
     /// A budget of `budget` (0 = always block).
@@ -344,9 +362,11 @@ impl AdaptiveSpin {
         Self { budget, last_wait: Duration::ZERO }
     }
 
-    /// The spin for the next wait.
-    pub fn next(&self) -> Duration {
-        if self.last_wait <= self.budget {
+    /// The spin for the wait for the batch of `tick`.
+    pub fn next(&self, tick: u64) -> Duration {
+        if tick % SPIN_PROBE_EVERY < 2 {
+            self.budget * SPIN_PROBE_FACTOR
+        } else if self.last_wait <= self.budget {
             self.budget
         } else {
             Duration::ZERO
@@ -406,14 +426,65 @@ mod tests {
 
     #[test]
     fn adaptive_spin_stops_spinning_for_slow_peers() {
-        let mut s = AdaptiveSpin::new(Duration::from_micros(200));
-        assert_eq!(s.next(), Duration::from_micros(200));
+        let budget = Duration::from_micros(200);
+        let mut s = AdaptiveSpin::new(budget);
+        assert_eq!(s.next(5), budget);
         s.record(Duration::from_micros(30));
-        assert_eq!(s.next(), Duration::from_micros(200));
+        assert_eq!(s.next(6), budget);
         s.record(Duration::from_micros(900));
-        assert_eq!(s.next(), Duration::ZERO);
+        assert_eq!(s.next(7), Duration::ZERO);
+        // blocked, except on the probe ticks
+        assert_eq!(s.next(SPIN_PROBE_EVERY), budget * SPIN_PROBE_FACTOR);
+        assert_eq!(s.next(SPIN_PROBE_EVERY + 1), budget * SPIN_PROBE_FACTOR);
+        assert_eq!(s.next(SPIN_PROBE_EVERY + 2), Duration::ZERO);
         s.record(Duration::from_micros(50));
-        assert_eq!(s.next(), Duration::from_micros(200));
-        assert_eq!(AdaptiveSpin::new(Duration::ZERO).next(), Duration::ZERO);
+        assert_eq!(s.next(8), budget);
+        assert_eq!(AdaptiveSpin::new(Duration::ZERO).next(0), Duration::ZERO);
+    }
+
+    /// A model of the two peers: each answers `work` µs after the other's message, and a
+    /// peer that does not catch the message spinning pays `wake` µs to be woken. Returns
+    /// the simulator's mean µs per tick over `ticks` ticks from a start where both block;
+    /// `probe_ticks` false numbers the ticks so that none is a probe tick.
+    fn mean_tick_us(ticks: u64, wake: u64, work: u64, probe_ticks: bool) -> f64 {
+        let budget = Duration::from_micros(200);
+        // (wait, woken) of a peer that spins `spin` for a message arriving after `arrival`
+        let wait = |spin: Duration, arrival: u64| {
+            if Duration::from_micros(arrival) <= spin {
+                (arrival, false)
+            } else {
+                (arrival + wake, true)
+            }
+        };
+        let (mut sim, mut ctl) = (AdaptiveSpin::new(budget), AdaptiveSpin::new(budget));
+        sim.record(Duration::from_millis(1));
+        ctl.record(Duration::from_millis(1));
+        let number = |t: u64| if probe_ticks { t } else { 2 + t % (SPIN_PROBE_EVERY - 2) };
+        let (mut sim_woken, mut total) = (true, 0);
+        for tick in (0..ticks).map(number) {
+            // the observations come after the simulator's wake-up (if it blocked for the
+            // last doses) and its step
+            let (ctl_wait, ctl_woken) = wait(ctl.next(tick), if sim_woken { wake } else { 0 } + work);
+            ctl.record(Duration::from_micros(ctl_wait));
+            // the doses come after the controller's wake-up and its answer
+            let (sim_wait, woken) = wait(sim.next(tick), if ctl_woken { wake } else { 0 } + work);
+            sim.record(Duration::from_micros(sim_wait));
+            sim_woken = woken;
+            total += sim_wait + work;
+        }
+        total as f64 / ticks as f64
+    }
+
+    #[test]
+    fn both_peers_spin_again_after_a_slow_spell() {
+        // 20 µs of work a side and 195 µs a wake-up: blocked, every wait is over the budget
+        // (the 430 µs a tick of the slow collection)
+        let trapped = mean_tick_us(6_400, 195, 20, false);
+        assert!((trapped - 430.0).abs() < 1.0, "the model's trap: {trapped} µs a tick");
+        let probed = mean_tick_us(6_400, 195, 20, true);
+        assert!(probed < 50.0, "with probes both spin again: {probed} µs a tick");
+        // a slow peer stays waited for blocking: the probes take CPU, not time
+        let (slow, slow_unprobed) = (mean_tick_us(6_400, 15, 2_000, true), mean_tick_us(6_400, 15, 2_000, false));
+        assert!((slow - slow_unprobed).abs() < 1.0, "{slow} against {slow_unprobed} µs a tick");
     }
 }

@@ -160,7 +160,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
     for tick in 0..run.ticks {
         // 2. doses, or the scheduled basal past the deadline
         let waiting = Instant::now();
-        let doses = wait_for(&dose_ready, spin.next(), sent_at + deadline, || loop {
+        let doses = wait_for(&dose_ready, spin.next(tick), sent_at + deadline, || loop {
             match receive(&ch, &dose_sub) {
                 Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
                     DoseBatch::Valid(d) => break Some(d),

@@ -290,16 +290,13 @@ pub fn load(
     // every member's layers, in the agents' own shapes, through the checkpoints' reader
     // (its size, digest and finiteness checks)
     let layers_path = resume.dir.join(LAYERS_FILE);
-    let shapes: Vec<[usize; 2]> = agents
-        .iter()
-        .flat_map(|a| a.state().layers.iter().map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>())
-        .collect();
+    let shapes: Vec<[usize; 2]> = agents.iter().flat_map(FastAgent::layer_shapes).collect();
     let mut layers = read_layers_verified(&layers_path, &shapes, meta.files.get(LAYERS_FILE))
         .map_err(|e| e.to_string())?
         .into_iter();
     let mut restored = agents.to_vec();
     for (agent, counters) in restored.iter_mut().zip(&meta.members) {
-        let per_member = agent.state().layers.len();
+        let per_member = agent.layer_shapes().len();
         let layers = layers.by_ref().take(per_member).collect();
         let state = LearnerState { layers, adam_steps: counters.adam_steps, updates: counters.updates };
         agent.restore(&state).map_err(|e| format!("{}: {e}", layers_path.display()))?;

@@ -149,12 +149,17 @@ impl FastAgent {
         }
     }
 
+    /// The `[inputs, outputs]` of every layer of [`Self::state`], in its order, without
+    /// copying the weights.
+    pub fn layer_shapes(&self) -> Vec<[usize; 2]> {
+        [&self.actor, &self.q1, &self.q2].into_iter().flat_map(|t| t.state()).map(|l| [l.inputs, l.outputs]).collect()
+    }
+
     /// Continues from `state` (of an agent of the same shapes): the next update is the one
     /// the agent that saved it would have made. An error names the mismatch.
     pub fn restore(&mut self, state: &LearnerState) -> Result<(), String> {
-        let shapes = |ls: &mut dyn Iterator<Item = &Dense>| ls.map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>();
-        let ours = shapes(&mut [&self.actor, &self.q1, &self.q2].into_iter().flat_map(|t| t.state()));
-        let theirs = shapes(&mut state.layers.iter());
+        let ours = self.layer_shapes();
+        let theirs: Vec<[usize; 2]> = state.layers.iter().map(|l| [l.inputs, l.outputs]).collect();
         if ours != theirs {
             return Err(format!("its layers {theirs:?} are not this learner's {ours:?}"));
         }
