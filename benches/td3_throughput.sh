@@ -24,7 +24,7 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/
   python3 -m venv "$venv"
   "$venv/bin/pip" install -q torch numpy
 fi
-cargo build --release -q -p trainer
+cargo build --release -q --bin trainer  # --bin: features resolved over the workspace, as `cargo build --release` does
 bin="${CARGO_TARGET_DIR:-target}/release/trainer"
 out="$(mktemp)"
 trap 'rm -f "$out"' EXIT

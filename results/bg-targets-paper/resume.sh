@@ -12,8 +12,16 @@ here=results/bg-targets-paper
 sweep=runs/bg-targets-paper
 mkdir -p "$sweep/cache"
 [ -f "$sweep/results.jsonl" ] || cp "$here/results.jsonl" "$sweep/results.jsonl"
-for p in "$here"/priors/prior-*; do
+for p in "$here"/priors/prior-* "$here"/inflight/cache/*; do
   [ -e "$p" ] && [ ! -e "$sweep/cache/$(basename "$p")" ] && cp -r "$p" "$sweep/cache/"
+done
+# the training states of the jobs that were in flight when a session stopped
+# (save-inflight.sh), for a checkout without runs/
+for s in "$here"/inflight/trials/*/*-tune.resume; do
+  [ -e "$s" ] || continue
+  trials="runs/$(basename "$(dirname "$s")")/trials"
+  mkdir -p "$trials"
+  [ -e "$trials/$(basename "$s")" ] || cp -r "$s" "$trials/"
 done
 cargo build --release
 rev="$(git rev-parse --short=12 HEAD)$(git diff --quiet HEAD -- ipc-types sim-server controller trainer Cargo.toml Cargo.lock || echo +dirty)"

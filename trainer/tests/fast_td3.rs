@@ -5,12 +5,14 @@
 //!
 //! Training in f32 amplifies rounding: burn started from its own weights perturbed by half
 //! an ulp (6e-8 relative, at random) ends 200 updates about 6e-4 away from itself in
-//! relative L2 (docs/DECISIONS.md, "The TD3+BC engine"). No second implementation can be
-//! closer to burn than that, so the tests pin the fast update to burn at 1e-4 where the
-//! rounding has not yet grown (every loss over the first 100 updates, every weight tensor
-//! after 100), and after 200 updates to within 3× burn's own distance from its perturbed
-//! twin. A wrong term (a factor, a bias correction, a missing anchor) is off by far more
-//! than 1e-4 within a few updates.
+//! relative L2 on an AVX-512 CPU, 1.1e-3 on an AVX2 one (docs/DECISIONS.md, "The TD3+BC
+//! engine"). No second implementation can be closer to burn than that, so the tests pin
+//! the fast update to burn at 1e-4 where the rounding has not yet grown (every loss over
+//! the first 100 updates), every weight tensor after 100 updates to 1e-4 or, where burn's
+//! own spread has already passed that (1.8e-4 in tuning mode on the AVX2 CPU), to within
+//! 3× that spread, and after 200 updates to within 3× burn's own distance from its
+//! perturbed twin. A wrong term (a factor, a bias correction, a missing anchor) is off by
+//! far more than 1e-4 within a few updates.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -96,7 +98,12 @@ fn compare(start: &Networks, batches: &[Batch], tune: bool, q_weight: f64) {
         }
         if k + 1 == CLOSE {
             let d = distance(&fast.networks(), &burn.networks());
-            assert!(d < 1e-4, "after {CLOSE} updates the weights are {d:e} apart (relative L2)");
+            let own = distance(&twin.networks(), &burn.networks());
+            eprintln!("after {CLOSE} updates: fast vs burn {d:e}, burn vs its half-ulp twin {own:e}");
+            assert!(
+                d < 1e-4f64.max(3.0 * own),
+                "after {CLOSE} updates the weights are {d:e} apart (relative L2), burn's own rounding spread {own:e}"
+            );
         }
     }
     let (nf, nb) = (fast.networks(), burn.networks());

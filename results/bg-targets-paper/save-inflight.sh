@@ -1,0 +1,35 @@
+#!/bin/bash
+# Keeps the jobs in flight for the next session: runs/ is not committed, and a session may
+# start on a fresh checkout. Copies every sweep's training states (runs/*/trials/*-tune.resume
+# and runs/*/cache/prior-*.resume, saved every two minutes of training) and the shared
+# cache's finished reward models into inflight/, which resume.sh puts back. A state is
+# taken up only where its fingerprint (training code, data, reward model, starting
+# networks) matches, so a stale one means a retrained job, never a wrong one. The sweeps'
+# trial processes are paused while the states are copied (a state written halfway through a
+# copy would not pass its digest check).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+out=results/bg-targets-paper/inflight
+pids="$(pgrep -f 'paint-rs-bin/trainer-.* trial' || true)"
+if [ -n "$pids" ]; then
+  # shellcheck disable=SC2086
+  kill -STOP $pids
+  # shellcheck disable=SC2086
+  trap 'kill -CONT $pids' EXIT
+fi
+rm -rf "$out.new"
+mkdir -p "$out.new/cache"
+for s in runs/*/trials/*-tune.resume; do
+  [ -d "$s" ] || continue
+  dir="$out.new/trials/$(basename "$(dirname "$(dirname "$s")")")"
+  mkdir -p "$dir"
+  cp -r "$s" "$dir/"
+done
+for r in runs/bg-targets-paper/cache/reward-* runs/bg-targets-paper/cache/prior-*.resume; do
+  [ -d "$r" ] || continue
+  case "$r" in *.resume) ;; *) [ -e "$r/.done" ] || continue ;; esac
+  cp -r "$r" "$out.new/cache/"
+done
+rm -rf "$out"
+mv "$out.new" "$out"
+echo "$(find "$out/trials" -maxdepth 2 -name '*-tune.resume' 2>/dev/null | wc -l) tuning states, $(find "$out/cache" -maxdepth 1 -name 'reward-*' | wc -l) reward models, $(find "$out/cache" -maxdepth 1 -name 'prior-*.resume' | wc -l) π_priori states in $out ($(du -sh "$out" | cut -f1))"
