@@ -74,6 +74,12 @@ fn real_batches(config: &Td3BcConfig, count: usize, seed: u64) -> Vec<Batch> {
         .collect()
 }
 
+/// How far the fast update may be from burn, given burn's distance `own` from its half-ulp
+/// twin at the same update: 3× that spread, and never less than 1e-4.
+fn spread_bound(own: f64) -> f64 {
+    (3.0 * own).max(1e-4)
+}
+
 fn compare(start: &Networks, batches: &[Batch], tune: bool, q_weight: f64) {
     let config = Td3BcConfig::default();
     let mut fast = Engine::Fast.learner(config.clone(), start, tune);
@@ -101,7 +107,7 @@ fn compare(start: &Networks, batches: &[Batch], tune: bool, q_weight: f64) {
             let own = distance(&twin.networks(), &burn.networks());
             eprintln!("after {CLOSE} updates: fast vs burn {d:e}, burn vs its half-ulp twin {own:e}");
             assert!(
-                d < 1e-4f64.max(3.0 * own),
+                d < spread_bound(own),
                 "after {CLOSE} updates the weights are {d:e} apart (relative L2), burn's own rounding spread {own:e}"
             );
         }
@@ -110,10 +116,7 @@ fn compare(start: &Networks, batches: &[Batch], tune: bool, q_weight: f64) {
     assert_ne!(nf, *start, "training moved the weights");
     let (d, own) = (distance(&nf, &nb), distance(&twin.networks(), &nb));
     eprintln!("after {UPDATES} updates: fast vs burn {d:e}, burn vs its half-ulp twin {own:e}");
-    assert!(
-        d <= (3.0 * own).max(1e-4),
-        "after {UPDATES} updates: fast vs burn {d:e}, burn's own rounding spread {own:e}"
-    );
+    assert!(d <= spread_bound(own), "after {UPDATES} updates: fast vs burn {d:e}, burn's own rounding spread {own:e}");
 }
 
 #[test]
