@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 
 use crate::sweep::cache::prior_key;
 use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
-use crate::sweep::trial::{group_jobs, Trial};
+use crate::sweep::trial::{group_jobs, tuning_state_dir, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
 /// time, measured in docs/DECISIONS.md ("Sweep jobs"), and every stage of a job but
@@ -82,15 +82,26 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
 /// prior, … — so that the workers train different priors side by side instead of one
 /// worker waiting on the cache lock of the prior another is training (the grid lists a
 /// patient's jobs together, and a paper-profile π_priori is a third of an hour on one
-/// thread). Within a group the grid's order is kept; the results do not depend on the
-/// order.
-pub fn schedule(trials: &[Trial], jobs: impl IntoIterator<Item = Vec<usize>>) -> Vec<Vec<usize>> {
+/// thread). Before those, the jobs a stopped run left half-trained (`resumed`: a saved
+/// tuning state): they go on from where they stopped, and hours of training no longer wait
+/// on disk behind jobs that start from nothing. Within a group the grid's order is kept;
+/// the results do not depend on the order.
+pub fn schedule(
+    trials: &[Trial],
+    jobs: impl IntoIterator<Item = Vec<usize>>,
+    resumed: impl Fn(&Trial) -> bool,
+) -> Vec<Vec<usize>> {
     let mut pid = Vec::new();
+    let mut half_trained = Vec::new();
     let mut groups: Vec<(String, std::collections::VecDeque<Vec<usize>>)> = Vec::new();
     for job in jobs {
         let t = &trials[job[0]];
         if t.paint().is_none() {
             pid.push(job);
+            continue;
+        }
+        if resumed(t) {
+            half_trained.push(job);
             continue;
         }
         let key = prior_key(t);
@@ -100,6 +111,7 @@ pub fn schedule(trials: &[Trial], jobs: impl IntoIterator<Item = Vec<usize>>) ->
         }
     }
     let mut out = pid;
+    out.append(&mut half_trained);
     while groups.iter().any(|(_, q)| !q.is_empty()) {
         for (_, q) in &mut groups {
             out.extend(q.pop_front());
@@ -136,6 +148,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let jobs: Vec<Vec<usize>> = schedule(
         trials,
         group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
+        |t| tuning_state_dir(t).exists(),
     );
     let total = trials.len();
     let workers = workers.max(1);

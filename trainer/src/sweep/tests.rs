@@ -282,7 +282,7 @@ fn a_restricted_sweep_keeps_the_grids_ids() {
 fn the_pool_interleaves_the_priors() {
     let s = sweep(GRID).expect("sweep");
     let trials = s.expand(Path::new("/x"), Profile::Quick);
-    let jobs = crate::sweep::pool::schedule(&trials, crate::sweep::group_jobs(&trials));
+    let jobs = crate::sweep::pool::schedule(&trials, crate::sweep::group_jobs(&trials), |_| false);
     // 2 patients × 2 seeds = 4 priors, 4 jobs each (2 preferences × 2 label counts), 8 PIDs
     assert_eq!(jobs.len(), 4 * 4 + 8);
     let key = |job: &Vec<usize>| {
@@ -300,6 +300,24 @@ fn the_pool_interleaves_the_priors() {
     let mut all: Vec<usize> = jobs.iter().flatten().copied().collect();
     all.sort_unstable();
     assert_eq!(all, (0..trials.len()).collect::<Vec<_>>(), "every trial once");
+}
+
+/// A job a stopped run left half-trained (a saved tuning state) starts right after the PID
+/// jobs, before every job that starts from nothing, whatever its place in the grid.
+#[test]
+fn the_pool_finishes_half_trained_jobs_first() {
+    let s = sweep(GRID).expect("sweep");
+    let trials = s.expand(Path::new("/x"), Profile::Quick);
+    let plain = crate::sweep::pool::schedule(&trials, crate::sweep::group_jobs(&trials), |_| false);
+    // the last PAINT job of the plain order is the one a stopped run left half-trained
+    let saved = trials[plain.last().expect("jobs")[0]].id.clone();
+    let jobs = crate::sweep::pool::schedule(&trials, crate::sweep::group_jobs(&trials), |t| t.id == saved);
+    assert_eq!(jobs.len(), plain.len());
+    assert!(jobs[..8].iter().all(|job| trials[job[0]].paint().is_none()), "the PID jobs still first");
+    assert_eq!(trials[jobs[8][0]].id, saved, "then the half-trained job");
+    // the rest in the plain order
+    let rest: Vec<&Vec<usize>> = plain.iter().filter(|job| trials[job[0]].id != saved).collect();
+    assert_eq!(jobs.iter().filter(|job| trials[job[0]].id != saved).collect::<Vec<_>>(), rest);
 }
 
 #[test]

@@ -270,6 +270,12 @@ pub fn group_jobs<'a>(trials: impl IntoIterator<Item = &'a Trial>) -> Vec<Vec<us
     jobs.into_iter().map(|(_, members)| members).collect()
 }
 
+/// Where the job whose first unfinished trial is `t` keeps its tuning ensemble's training
+/// state between sessions ([`Resume`]): `trials/<id>-tune.resume` in the sweep's folder.
+pub fn tuning_state_dir(t: &Trial) -> PathBuf {
+    t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id))
+}
+
 /// Runs one trial and appends its row to the sweep's results file.
 pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     Ok(run_job(std::slice::from_ref(t))?.remove(0))
@@ -302,7 +308,7 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
     let eval_seed = evaluation_seed(t.seed, data.data_seed)?;
     let mut wall = [0.0; 3];
     // the tuning ensemble's state, kept until every row of the job is in
-    let tuning_state = Resume::new(t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id)));
+    let tuning_state = Resume::new(tuning_state_dir(t));
     let policies: Vec<EvalPolicy> = match &t.arm {
         Arm::Pid { target_mg_dl } => vec![EvalPolicy::Pid { target_mg_dl: *target_mg_dl }],
         Arm::Paint(arm) => {
