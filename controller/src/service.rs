@@ -84,7 +84,8 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
             );
         };
         let h: BatchHeader = *sample.user_header();
-        tick = h.tick + 1;
+        // (wrapping: the header is checked only below, and a corrupt tick must be refused there)
+        tick = h.tick.wrapping_add(1);
         match ipc_types::check_batch(&h, sample.payload(), n) {
             Ok(Batch::EndOfRun { .. }) => return Ok(summary),
             Ok(Batch::Data { .. }) => {}

@@ -11,7 +11,9 @@ cd "$(dirname "$0")/../.."
 here=results/bg-targets-paper
 sweep=runs/bg-targets-paper
 mkdir -p "$sweep/cache"
-[ -f "$sweep/results.jsonl" ] || cp "$here/results.jsonl" "$sweep/results.jsonl"
+. "$here/rows.sh"
+# the committed rows the sweep folder lacks (all of them on a fresh checkout): not rerun
+add_missing_rows "$here/results.jsonl" "$sweep/results.jsonl"
 for p in "$here"/priors/prior-* "$here"/inflight/cache/*; do
   [ -e "$p" ] && [ ! -e "$sweep/cache/$(basename "$p")" ] && cp -r "$p" "$sweep/cache/"
 done
@@ -43,7 +45,7 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 side() { # sweep file, folder, saved rows[, profile]
   mkdir -p "$2"
   [ -e "$2/cache" ] || ln -s "$(pwd)/$sweep/cache" "$2/cache"
-  [ -f "$2/results.jsonl" ] || [ ! -f "$3" ] || cp "$3" "$2/results.jsonl"
+  add_missing_rows "$3" "$2/results.jsonl"
   RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep "$1" --profile "${4:-paper}" --seeds 0 --workers 1 --out "$2"
 }
 . "$here/queue.sh"

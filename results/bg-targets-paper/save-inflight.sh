@@ -12,10 +12,12 @@ cd "$(dirname "$0")/../.."
 out=results/bg-targets-paper/inflight
 pids="$(pgrep -f 'paint-rs-bin/trainer-.* trial' || true)"
 if [ -n "$pids" ]; then
+  # the trap first: a trial that ends between pgrep and kill makes kill fail, and the
+  # others must not stay stopped
   # shellcheck disable=SC2086
-  kill -STOP $pids
+  trap 'kill -CONT $pids 2>/dev/null || true' EXIT
   # shellcheck disable=SC2086
-  trap 'kill -CONT $pids' EXIT
+  kill -STOP $pids 2>/dev/null || true
 fi
 rm -rf "$out.new"
 mkdir -p "$out.new/cache"
@@ -25,11 +27,17 @@ for s in runs/*/trials/*-tune.resume; do
   mkdir -p "$dir"
   cp -r "$s" "$dir/"
 done
-for r in runs/bg-targets-paper/cache/reward-* runs/bg-targets-paper/cache/prior-*.resume; do
+# finished reward models, π_priori states, and finished priors that sync.sh has not yet
+# copied to priors/ (without them a fresh checkout trains the prior again first)
+for r in runs/bg-targets-paper/cache/reward-* runs/bg-targets-paper/cache/prior-*; do
   [ -d "$r" ] || continue
-  case "$r" in *.resume) ;; *) [ -e "$r/.done" ] || continue ;; esac
+  case "$r" in
+    *.resume) ;;
+    */prior-*) [ -e "$r/.done" ] && [ ! -e "results/bg-targets-paper/priors/$(basename "$r")" ] || continue ;;
+    *) [ -e "$r/.done" ] || continue ;;
+  esac
   cp -r "$r" "$out.new/cache/"
 done
 rm -rf "$out"
 mv "$out.new" "$out"
-echo "$(find "$out/trials" -maxdepth 2 -name '*-tune.resume' 2>/dev/null | wc -l) tuning states, $(find "$out/cache" -maxdepth 1 -name 'reward-*' | wc -l) reward models, $(find "$out/cache" -maxdepth 1 -name 'prior-*.resume' | wc -l) π_priori states in $out ($(du -sh "$out" | cut -f1))"
+echo "$(find "$out/trials" -maxdepth 2 -name '*-tune.resume' 2>/dev/null | wc -l) tuning states, $(find "$out/cache" -maxdepth 1 -name 'reward-*' | wc -l) reward models, $(find "$out/cache" -maxdepth 1 -name 'prior-*.resume' | wc -l) π_priori states, $(find "$out/cache" -maxdepth 1 -name 'prior-*' ! -name '*.resume' | wc -l) priors in $out ($(du -sh "$out" | cut -f1))"

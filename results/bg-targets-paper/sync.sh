@@ -5,7 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 here=results/bg-targets-paper
 sweep=runs/bg-targets-paper
-cp "$sweep/results.jsonl" "$here/results.jsonl"
+. "$here/rows.sh"
+keep_rows "$sweep/results.jsonl" "$here/results.jsonl"
 mkdir -p "$here/priors"
 for p in "$sweep"/cache/prior-*; do
   [ -d "$p" ] && [ -e "$p/.done" ] && rm -rf "$here/priors/$(basename "$p")" && cp -r "$p" "$here/priors/"
@@ -13,14 +14,14 @@ done
 dirs=("$here")
 if [ -f runs/bg-targets-high-lambda-paper/results.jsonl ]; then
   mkdir -p "$here/high-lambda"
-  cp runs/bg-targets-high-lambda-paper/results.jsonl "$here/high-lambda/results.jsonl"
+  keep_rows runs/bg-targets-high-lambda-paper/results.jsonl "$here/high-lambda/results.jsonl"
 fi
 [ -f "$here/high-lambda/results.jsonl" ] && dirs+=("$here/high-lambda")
 "${TRAINER:-target/release/trainer}" sweep-report "${dirs[@]}" --out "$here/report" > /dev/null
 report_into() { # sweep folder, results folder: its rows copied there, with a report of their own
   [ -f "$1/results.jsonl" ] || return 0
   mkdir -p "$2"
-  cp "$1/results.jsonl" "$2/results.jsonl"
+  keep_rows "$1/results.jsonl" "$2/results.jsonl"
   "${TRAINER:-target/release/trainer}" sweep-report "$2" --out "$2/report" > /dev/null
 }
 # the fresh-critics table apart: its λ rows are another tuning's

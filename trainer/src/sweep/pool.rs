@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 
 use crate::sweep::cache::prior_key;
 use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
-use crate::sweep::trial::{group_jobs, tuning_state_dir, Trial};
+use crate::sweep::trial::{group_jobs, has_tuning_state, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
 /// time, measured in docs/DECISIONS.md ("Sweep jobs"), and every stage of a job but
@@ -148,7 +148,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let jobs: Vec<Vec<usize>> = schedule(
         trials,
         group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
-        |t| tuning_state_dir(t).exists(),
+        has_tuning_state,
     );
     let total = trials.len();
     let workers = workers.max(1);

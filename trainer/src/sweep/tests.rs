@@ -320,6 +320,22 @@ fn the_pool_finishes_half_trained_jobs_first() {
     assert_eq!(jobs.iter().filter(|job| trials[job[0]].id != saved).collect::<Vec<_>>(), rest);
 }
 
+/// A saved tuning state counts once its commit point is written: a folder a first save
+/// left without `state.json` (or one being removed) does not move its job forward.
+#[test]
+fn a_tuning_state_counts_from_its_commit_point() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let s = sweep(GRID).expect("sweep");
+    let t = s.expand(dir.path(), Profile::Quick).into_iter().find(|t| t.paint().is_some()).expect("a PAINT trial");
+    assert!(!crate::sweep::trial::has_tuning_state(&t));
+    let state = crate::sweep::trial::tuning_state_dir(&t);
+    std::fs::create_dir_all(&state).expect("mkdir");
+    std::fs::write(state.join("state.bin"), b"staged").expect("write");
+    assert!(!crate::sweep::trial::has_tuning_state(&t), "no commit point yet");
+    std::fs::write(state.join("state.json"), b"{}").expect("write");
+    assert!(crate::sweep::trial::has_tuning_state(&t));
+}
+
 #[test]
 fn cache_keys_change_when_and_only_when_a_relevant_value_does() {
     let s = sweep(GRID).expect("sweep");

@@ -276,6 +276,12 @@ pub fn tuning_state_dir(t: &Trial) -> PathBuf {
     t.sweep_dir.join("trials").join(format!("{}-tune.resume", t.id))
 }
 
+/// Whether a tuning state of that job is saved: its commit point, `state.json`, is there
+/// (a folder without it is a first save cut short, or one being removed).
+pub fn has_tuning_state(t: &Trial) -> bool {
+    tuning_state_dir(t).join("state.json").is_file()
+}
+
 /// Runs one trial and appends its row to the sweep's results file.
 pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     Ok(run_job(std::slice::from_ref(t))?.remove(0))

@@ -1,0 +1,31 @@
+# Sourced by resume.sh and sync.sh: result rows (results.jsonl, one JSON row a line, each
+# starting with its trial's id) merged by trial, so that neither a stale runs/ folder nor a
+# stale commit loses a row.
+
+# the lines of file $1 whose trial has no row in file $2 (all of $1 when $2 is missing)
+rows_not_in() {
+  [ -f "$1" ] || return 0
+  if [ -f "$2" ]; then
+    grep -v -F -f <(sed -n 's/^\({"trial":{"id":"[0-9a-f]*"\).*/\1/p' "$2") "$1" || true
+  else
+    cat "$1"
+  fi
+}
+
+# the committed rows $2 become the sweep's rows $1 and every committed row the sweep lacks
+# (a runs/ folder older than the commit, or one restarted without its rows)
+keep_rows() {
+  [ -f "$1" ] || return 0
+  local stale
+  stale="$(rows_not_in "$2" "$1" | wc -l)"
+  [ "$stale" -eq 0 ] || echo "$1 lacks $stale committed rows; they stay in $2" >&2
+  { cat "$1"; rows_not_in "$2" "$1"; } > "$2.new.$$"
+  mv "$2.new.$$" "$2"
+}
+
+# appends to the sweep's rows $2 every committed row of $1 it lacks (before the sweep starts)
+add_missing_rows() {
+  local missing
+  missing="$(rows_not_in "$1" "$2")"
+  [ -z "$missing" ] || printf '%s\n' "$missing" >> "$2"
+}
