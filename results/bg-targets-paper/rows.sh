@@ -16,10 +16,10 @@ rows_not_in() {
 # (a runs/ folder older than the commit, or one restarted without its rows)
 keep_rows() {
   [ -f "$1" ] || return 0
-  local stale
-  stale="$(rows_not_in "$2" "$1" | wc -l)"
-  [ "$stale" -eq 0 ] || echo "$1 lacks $stale committed rows; they stay in $2" >&2
-  { cat "$1"; rows_not_in "$2" "$1"; } > "$2.new.$$"
+  cp "$1" "$2.new.$$"
+  add_missing_rows "$2" "$2.new.$$"
+  local kept=$(($(wc -l < "$2.new.$$") - $(wc -l < "$1")))
+  [ "$kept" -eq 0 ] || echo "$1 lacks $kept committed rows; they stay in $2" >&2
   mv "$2.new.$$" "$2"
 }
 

@@ -39,11 +39,19 @@ fn t(v: View<'_>) -> View<'_> {
 
 type Product = fn(&mut [f32], View<'_>, View<'_>);
 
-// SAFETY (all three): `dst` is a row-major rows × cols buffer of exactly that length
-// (checked by the caller), the views are built by `row_major`/`t` over slices that hold
-// every element they name, and the inner dimensions agree (checked by the caller).
+/// `(m, k, n)` of `dst = a · b`, after checking that the inner dimensions agree and that
+/// `dst` holds exactly the m × n product.
+fn dims(dst: &[f32], a: View<'_>, b: View<'_>) -> (usize, usize, usize) {
+    assert_eq!(a.cols, b.rows, "inner dimensions differ");
+    assert_eq!(dst.len(), a.rows * b.cols, "the product is {} x {}", a.rows, b.cols);
+    (a.rows, a.cols, b.cols)
+}
+
+// SAFETY (all three): `dims` checked the shapes and that `dst` is the row-major m × n
+// buffer, and the views are built by `row_major`/`t` over slices that hold every element
+// they name.
 fn by_gemm(dst: &mut [f32], a: View<'_>, b: View<'_>) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (m, k, n) = dims(dst, a, b);
     unsafe {
         gemm::gemm(
             m,
@@ -70,7 +78,7 @@ fn by_gemm(dst: &mut [f32], a: View<'_>, b: View<'_>) {
 }
 
 fn by_faer(dst: &mut [f32], a: View<'_>, b: View<'_>) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (m, k, n) = dims(dst, a, b);
     let lhs = unsafe { faer::MatRef::from_raw_parts(a.d.as_ptr(), m, k, a.rs, a.cs) };
     let rhs = unsafe { faer::MatRef::from_raw_parts(b.d.as_ptr(), k, n, b.rs, b.cs) };
     let out = faer::MatMut::from_row_major_slice_mut(dst, m, n);
@@ -78,7 +86,7 @@ fn by_faer(dst: &mut [f32], a: View<'_>, b: View<'_>) {
 }
 
 fn by_matrixmultiply(dst: &mut [f32], a: View<'_>, b: View<'_>) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (m, k, n) = dims(dst, a, b);
     unsafe {
         matrixmultiply::sgemm(
             m,
@@ -204,7 +212,6 @@ fn main() {
     let mut best_us = 0.0f64;
     let mut flop_per_update = 0.0f64;
     for (name, a, b, per_update) in &shapes {
-        assert_eq!(a.cols, b.rows);
         let flop = 2.0 * (a.rows * a.cols * b.cols) as f64;
         flop_per_update += flop * per_update;
         let reps = ((1e8 / flop) as usize).max(20);

@@ -334,6 +334,9 @@ fn a_tuning_state_counts_from_its_commit_point() {
     assert!(!crate::sweep::trial::has_tuning_state(&t), "no commit point yet");
     std::fs::write(state.join("state.json"), b"{}").expect("write");
     assert!(crate::sweep::trial::has_tuning_state(&t));
+    // and what the trial does once its rows are in
+    crate::learn::resume::Resume::new(&state).clear();
+    assert!(!crate::sweep::trial::has_tuning_state(&t), "a cleared state does not count");
 }
 
 #[test]
