@@ -204,6 +204,8 @@ fn the_pool_starts_the_next_job_when_any_job_ends() {
     for r in &rows {
         let id = r["trial"]["id"].as_str().expect("id");
         assert!(dir.join("logs").join(format!("{id}.log")).is_file(), "a log for trial {id}");
+        // which vector kernels made the row's numbers
+        assert_eq!(r["simd"], trainer::sweep::results::simd_level(), "{r}");
     }
 }
 

@@ -34,11 +34,36 @@ pub struct ResultRow {
     /// The trainer build that wrote the row ([`REVISION`]; empty in rows of older builds).
     #[serde(default)]
     pub trainer_revision: String,
+    /// The vector instructions the trained numbers came from ([`simd_level`]; empty in rows
+    /// of older builds). Two CPUs with the same level give the same bits.
+    #[serde(default)]
+    pub simd: String,
 }
 
 /// The revision this trainer was built from: the commit, `+dirty` when tracked files
 /// differed from it, `unknown` outside a git checkout (`trainer/build.rs`).
 pub const REVISION: &str = env!("PAINT_REVISION");
+
+/// The widest vector instructions this CPU offers the kernels that choose theirs at run time
+/// (gemm's and pulp's): `x86-64-v4` (AVX-512), `x86-64-v3` (AVX2 and FMA) or the target's
+/// baseline. Kernels of another width sum in another order, so a build's trained numbers
+/// follow this level, not the CPU model (DECISIONS, "An AVX2 CPU").
+pub fn simd_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if pulp::x86::V4::try_new().is_some() {
+            return "x86-64-v4";
+        }
+        if pulp::x86::V3::try_new().is_some() {
+            return "x86-64-v3";
+        }
+        "x86-64"
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH
+    }
+}
 
 /// Seconds since the Unix epoch, now.
 pub fn unix_now_s() -> f64 {

@@ -110,6 +110,7 @@ fn row_of(t: &Trial, reward: f64, mean_cgm: f64) -> ResultRow {
         started_unix_s: 0.0,
         finished_unix_s: 0.0,
         trainer_revision: String::new(),
+        simd: String::new(),
     }
 }
 
@@ -230,10 +231,13 @@ fn report_tables_and_figures_from_rows() {
         assert_eq!(&std::fs::read(out.join(f)).expect("png")[1..4], b"PNG");
     }
     assert!(!out.join("robustness-noise.png").exists(), "no curve where nothing varies");
-    // rows of an earlier build (no case metrics, mean CGM named mean_bg_mg_dl) still read
+    // rows of an earlier build (no case metrics, mean CGM named mean_bg_mg_dl, no simd) still read
     let old = text.lines().next().expect("row").replace(",\"meals\":2", "").replace("mean_cgm_mg_dl", "mean_bg_mg_dl");
+    assert!(old.contains(",\"simd\":\"\""), "{old}");
+    let old = old.replace(",\"simd\":\"\"", "");
     let old: ResultRow = serde_json::from_str(&old).expect("older row");
     assert_eq!((old.summary.case.meals, old.summary.metrics.mean_cgm_mg_dl), (0, 140.0));
+    assert_eq!(old.simd, "", "rows of builds before the field read with it empty");
 }
 
 #[test]

@@ -19,7 +19,7 @@ use crate::learn::resume::Resume;
 use crate::learn::stages::{train_prior, tune};
 use crate::learn::{train_reward, Lambda, RewardModel, TrainConfig};
 use crate::sweep::cache::{cached, data_key, hash_of, prior_key, reward_key};
-use crate::sweep::results::{append_line, unix_now_s, ResultRow, RESULTS_FILE, REVISION};
+use crate::sweep::results::{append_line, simd_level, unix_now_s, ResultRow, RESULTS_FILE, REVISION};
 
 /// What a PAINT trial varies.
 #[derive(Debug, Clone, PartialEq)]
@@ -379,6 +379,7 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
             started_unix_s,
             finished_unix_s: unix_now_s(),
             trainer_revision: REVISION.to_string(),
+            simd: simd_level().to_string(),
         };
         append_line(&trial.sweep_dir.join(RESULTS_FILE), &serde_json::to_string(&row)?)?;
         rows.push(row);
