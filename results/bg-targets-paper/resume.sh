@@ -39,7 +39,7 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # tuning's critics"). The side chain: the paper's common goals (sweeps/common-goals.toml,
 # rows in results/common-goals-paper/); then issue 16's item 3b at the `medium` profile (80
 # π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
-# robustness curves and the nine strategies (rows in results/<name>-medium/); then the
+# robustness curves (both case studies again at λ = 25 and 100 after the second) and the nine strategies (rows in results/<name>-medium/); then the
 # larger λ (sweeps/bg-targets-high-lambda.toml). A job in flight at a stop goes on from its
 # training state (README, "trainer sweep").
 side() { # sweep file, folder, saved rows[, profile]

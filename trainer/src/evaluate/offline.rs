@@ -24,6 +24,7 @@ use crate::data::{PatientData, Transitions};
 use crate::learn::fast::Fqe;
 use crate::learn::inputs::fit;
 use crate::learn::replay::{Replay, ReturnSpec};
+use crate::learn::td3bc::RewardNorm;
 use crate::learn::td3bc::Td3BcConfig;
 use controller::checkpoint::Checkpoint;
 
@@ -211,7 +212,7 @@ pub fn judge(
     let (basal_at_state, basal_at_next) = scheduled_basal(data, &hold);
     let scale = (hold_rewards.iter().map(|r| f64::from(r.abs())).sum::<f64>() / hold_rewards.len() as f64).max(1e-9);
     let norm = fit(&hold.state);
-    let returns = ReturnSpec { n_step: 1, gamma: config.gamma, reward_scale: scale };
+    let returns = ReturnSpec { n_step: 1, gamma: config.gamma, reward_scale: scale, norm: RewardNorm::None };
     let replay = Replay::build(&hold, hold_rewards, &norm, data.action, returns);
     let load = |dir: &Path| -> anyhow::Result<Checkpoint> {
         let c = Checkpoint::load(dir).with_context(|| format!("loading the policy {}", dir.display()))?;

@@ -201,4 +201,28 @@ mod tests {
         assert_eq!(toml::from_str::<TrainConfig>(&text).expect("toml"), medium);
         assert_eq!(<Profile as clap::ValueEnum>::from_str("medium", false), Ok(Profile::Medium));
     }
+
+    #[test]
+    fn standardised_rewards_have_mean_zero_and_sd_one_and_the_default_is_not_written() {
+        use crate::learn::td3bc::RewardNorm;
+        let r = [-12.0f32, -3.0, -7.5, -40.0, -1.0];
+        assert_eq!(RewardNorm::None.apply(&r), r.to_vec());
+        let z = RewardNorm::Standardise.apply(&r);
+        let mean = z.iter().map(|&v| f64::from(v)).sum::<f64>() / 5.0;
+        let sd = (z.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / 5.0).sqrt();
+        assert!(mean.abs() < 1e-6 && (sd - 1.0).abs() < 1e-6, "mean {mean}, sd {sd}");
+        // the order is kept: the worst reward stays the worst
+        assert_eq!(z.iter().copied().fold(f32::INFINITY, f32::min), z[3]);
+        // a constant reward centres to zeros (no division by a zero SD)
+        assert_eq!(RewardNorm::Standardise.apply(&[0.5; 3]), vec![0.0; 3]);
+        // SPEC's default is left out of the JSON (cache keys and checkpoints stay); the other is
+        // written and read back from a config file
+        let default = TrainConfig::default();
+        assert!(!serde_json::to_string(&default).expect("json").contains("reward_norm"));
+        let text = "[td3bc]\nreward_norm = \"standardise\"\n";
+        let c: TrainConfig = toml::from_str(text).expect("toml");
+        assert_eq!(c.td3bc.reward_norm, RewardNorm::Standardise);
+        assert!(serde_json::to_string(&c).expect("json").contains("\"reward_norm\":\"standardise\""));
+        assert!(toml::from_str::<TrainConfig>("[td3bc]\nreward_norm = \"centre\"\n").is_err());
+    }
 }

@@ -49,8 +49,10 @@ pub struct ReturnSpec {
     pub n_step: usize,
     /// Discount.
     pub gamma: f64,
-    /// Rewards are divided by this.
+    /// Rewards are divided by this,
     pub reward_scale: f64,
+    /// after this rule.
+    pub norm: crate::learn::td3bc::RewardNorm,
 }
 
 impl Replay {
@@ -63,7 +65,13 @@ impl Replay {
         returns: ReturnSpec,
     ) -> Self {
         assert_eq!(rewards.len(), t.len(), "one reward per transition");
-        let scaled: Vec<f32> = rewards.iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect();
+        let scaled: Vec<f32> = match returns.norm {
+            // kept apart so that the default's bits are those of earlier builds
+            crate::learn::td3bc::RewardNorm::None => {
+                rewards.iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect()
+            }
+            norm => norm.apply(rewards).iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect(),
+        };
         // after a termination every step costs the data's worst reward (see `nstep`)
         let worst = scaled.iter().copied().fold(0.0f32, f32::min);
         let ns = n_step(&scaled, &t.terminated, &t.truncated, returns.n_step, returns.gamma, worst);

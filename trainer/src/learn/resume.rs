@@ -49,6 +49,12 @@ impl Resume {
         Self { dir: dir.into(), every: Duration::from_secs(120) }
     }
 
+    /// Whether a state is saved here (its commit point is written last, so a folder without
+    /// it is an unfinished write, not a state).
+    pub fn is_saved(&self) -> bool {
+        self.dir.join(META_FILE).is_file()
+    }
+
     /// Removes the state (after the stage's result is safe), its commit point first, so
     /// that a stop halfway leaves no state rather than a damaged one. No folder is fine; a
     /// folder that cannot be removed is reported and left: the result is safe either way,

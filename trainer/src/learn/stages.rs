@@ -350,10 +350,17 @@ fn fit_critics(
 ) -> (Vec<controller::checkpoint::Dense>, Vec<controller::checkpoint::Dense>) {
     let t = &data.transitions;
     let td3 = &config.td3bc;
-    let returns = monte_carlo_returns(t, rewards, td3.gamma);
+    // the return of the rewards the tuning's critics will see (standardised first where
+    // the config says so; the division by the reward scale is linear and comes after)
+    let returns = monte_carlo_returns(t, &td3.reward_norm.apply(rewards), td3.gamma);
     // the return of a row is its whole future: a one-step target with γ = 0 never
     // bootstraps (and, unlike marking every row terminal, adds no absorbing-state term)
-    let spec = crate::learn::replay::ReturnSpec { n_step: 1, gamma: 0.0, reward_scale: td3.reward_scale };
+    let spec = crate::learn::replay::ReturnSpec {
+        n_step: 1,
+        gamma: 0.0,
+        reward_scale: td3.reward_scale,
+        norm: crate::learn::td3bc::RewardNorm::None,
+    };
     let replay = Replay::build(t, &returns, norm, data.action, spec);
     let mut agents = vec![FastAgent::from_networks(td3.clone(), nets, true)];
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ FIT_CRITICS_SEED);

@@ -58,6 +58,45 @@ pub struct Td3BcConfig {
     /// reward (Magni: −1…−100; labels: −1…1), where Adam at 3e-4 learns it quickly. The
     /// actor's Q term is divided by mean|Q|, so this does not change the actor's trade-off.
     pub reward_scale: f64,
+    /// What happens to the rewards before that division: nothing (ours, the default, not
+    /// written into a config's JSON so that cache keys stay) or standardised over the
+    /// dataset (the authors' `reward_scale · (r − mean)/sd`; DECISIONS "The reward's
+    /// offset").
+    #[serde(skip_serializing_if = "RewardNorm::is_none")]
+    pub reward_norm: RewardNorm,
+}
+
+/// How rewards are put on the critics' scale before the division by `reward_scale`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardNorm {
+    /// The rewards as they are (Magni, or the labels in [−1, 1]): a critic's value carries
+    /// the reward's mean as an offset, which sets mean|Q| and so λ's strength.
+    #[default]
+    None,
+    /// (r − mean)/sd over the dataset's rewards (sd 0 counts as 1): every reward has mean 0
+    /// and SD 1 before the division, Magni's and the labels' alike.
+    Standardise,
+}
+
+impl RewardNorm {
+    fn is_none(&self) -> bool {
+        *self == Self::None
+    }
+
+    /// `rewards` under this rule (before the division by the reward scale).
+    pub fn apply(self, rewards: &[f32]) -> Vec<f32> {
+        match self {
+            Self::None => rewards.to_vec(),
+            Self::Standardise => {
+                let n = rewards.len().max(1) as f64;
+                let mean = rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
+                let var = rewards.iter().map(|&r| (f64::from(r) - mean).powi(2)).sum::<f64>() / n;
+                let sd = if var > 0.0 { var.sqrt() } else { 1.0 };
+                rewards.iter().map(|&r| ((f64::from(r) - mean) / sd) as f32).collect()
+            }
+        }
+    }
 }
 
 impl Default for Td3BcConfig {
@@ -74,6 +113,7 @@ impl Default for Td3BcConfig {
             gamma: 0.999,
             n_step: 10,
             reward_scale: 1000.0,
+            reward_norm: RewardNorm::None,
         }
     }
 }
@@ -107,7 +147,7 @@ impl Td3BcConfig {
 
     /// How the replay turns rewards into n-step targets.
     pub fn returns(&self) -> ReturnSpec {
-        ReturnSpec { n_step: self.n_step, gamma: self.gamma, reward_scale: self.reward_scale }
+        ReturnSpec { n_step: self.n_step, gamma: self.gamma, reward_scale: self.reward_scale, norm: self.reward_norm }
     }
 
     /// The target-policy smoothing noise of one batch of `n` rows: ε ~ N(0, σ²) clipped to

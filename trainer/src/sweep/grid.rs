@@ -131,6 +131,11 @@ pub struct SweepFile {
     /// reward models do not depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub tune_critics: Option<TuneCritics>,
+    /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
+    /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`; DECISIONS "The
+    /// reward's offset"). It changes π_priori too, so such a sweep trains its own priors.
+    #[serde(default)]
+    pub reward_norm: Option<crate::learn::td3bc::RewardNorm>,
     /// The simulation preset the `[sim]` table starts from (`spec`, the default, or
     /// `paper`: the demonstrator the paper's numbers came from).
     #[serde(default)]
@@ -248,6 +253,9 @@ impl SweepFile {
         let mut train = self.train.clone().unwrap_or_else(|| TrainConfig::for_profile(profile));
         if let Some(critics) = self.tune_critics {
             train.tune_critics = critics;
+        }
+        if let Some(norm) = self.reward_norm {
+            train.td3bc.reward_norm = norm;
         }
         let catalog = Catalog::embedded();
         let patients: Vec<String> = g

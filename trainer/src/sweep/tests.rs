@@ -69,6 +69,18 @@ fn the_repository_sweep_files_load() {
         assert_eq!((spec.grid.preferences, spec.grid.lambdas), (paper.grid.preferences, paper.grid.lambdas), "{name}");
         assert_eq!(spec.grid.pid_targets, paper.grid.pid_targets, "{name}");
     }
+    // the case studies at the larger λ: the same priors and reward models as at λ ≤ 5
+    for name in ["case-meal", "case-compression"] {
+        let load = |f: String| SweepFile::load(&dir.join(f)).expect("load");
+        let (base, high) = (load(format!("{name}.toml")), load(format!("{name}-high-lambda.toml")));
+        let (a, b) = (base.expand(Path::new("."), Profile::Medium), high.expand(Path::new("."), Profile::Medium));
+        assert_eq!(high.grid.lambdas.iter().map(|l| l.get()).collect::<Vec<_>>(), [0.0, 25.0, 100.0]);
+        assert_eq!(
+            (a[0].sim.clone(), keys(&a[0])),
+            (b[0].sim.clone(), keys(&b[0])),
+            "{name}: λ = 0 of the first patient"
+        );
+    }
 }
 
 #[test]
@@ -378,6 +390,12 @@ fn cache_keys_change_when_and_only_when_a_relevant_value_does() {
     assert_ne!(hash_of(&lows), hash_of(&t));
     // the default config is left out of the trial file, so earlier sweeps keep their ids
     assert!(!serde_json::to_string(&t).expect("json").contains("compression_lows"));
+    // standardised rewards change what π_priori learns, not the data or the reward model
+    let mut standardised = t.clone();
+    standardised.train.td3bc.reward_norm = crate::learn::td3bc::RewardNorm::Standardise;
+    assert_ne!(prior_key(&standardised), prior_key(&t));
+    assert_eq!(reward_key(&standardised), reward_key(&t));
+    assert!(!serde_json::to_string(&t).expect("json").contains("reward_norm"));
 }
 
 #[test]

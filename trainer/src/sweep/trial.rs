@@ -279,7 +279,7 @@ pub fn tuning_state_dir(t: &Trial) -> PathBuf {
 /// Whether a tuning state of that job is saved: its commit point, `state.json`, is there
 /// (a folder without it is a first save cut short, or one being removed).
 pub fn has_tuning_state(t: &Trial) -> bool {
-    tuning_state_dir(t).join("state.json").is_file()
+    Resume::new(tuning_state_dir(t)).is_saved()
 }
 
 /// Runs one trial and appends its row to the sweep's results file.
