@@ -1,7 +1,7 @@
 #!/bin/bash
 # run.sh at the paper profile (300 π_priori, 150 tuning epochs) with standardised rewards:
-# adult#003, the paper preset's seed-0 data, the BG-target sweep's target-100 and target-180
-# reward models, the sweep's λ = 0.5, 1, 2.5, 5. The same trainings with our rewards are
+# adult#003, the paper preset's seed-0 data, the target-100 and target-180 reward
+# models, the sweep's λ = 0.5, 1, 2.5, 5. The same trainings with our rewards are
 # the BG-target sweep's rows (results/bg-targets-paper/results.jsonl), evaluated on the same
 # seed and episodes.
 set -euo pipefail
@@ -16,12 +16,19 @@ run() { # folder, command...
   [ -e $d/done ] && return
   RAYON_NUM_THREADS=1 "$bin" "$@" --out $d 2> $d.log && touch $d/done
 }
+# the paper preset's target-100 and target-180 reward models, as the sweep trains them (10,000
+# labels, seed 0, the paper's reward-model config): trained here, not looked up in the cache,
+# which holds SPEC's demonstrator's models for adult#003 as well
+for t in 100 180; do
+  [ -e $out/labels-target$t.csv ] || "$bin" label --data $data --patient adult#003 --preference target$t --out $out/labels-target$t.csv > /dev/null
+  run $out/rm-target$t train-reward --data $data --patient adult#003 --profile paper --labels $out/labels-target$t.csv
+done
 run $out/paper-prior-standardise train-prior --data $data --patient adult#003 --config $out/paper-standardise.toml
 p=()
-for t in 100:reward-f4a8f36d7b62f789 180:reward-bec1e9d919d2d43b; do
-  run $out/paper-standardise${t%%:*} tune --data $data --patient adult#003 --config $out/paper-standardise.toml \
-    --prior $out/paper-prior-standardise --reward-model $c/${t#*:} --lambda 0.5,1,2.5,5
-  for l in 0.5 1 2.5 5; do p+=(--policy checkpoint:$out/paper-standardise${t%%:*}/tuned-lambda-$l); done
+for t in 100 180; do
+  run $out/paper-standardise$t tune --data $data --patient adult#003 --config $out/paper-standardise.toml \
+    --prior $out/paper-prior-standardise --reward-model $out/rm-target$t --lambda 0.5,1,2.5,5
+  for l in 0.5 1 2.5 5; do p+=(--policy checkpoint:$out/paper-standardise$t/tuned-lambda-$l); done
 done
 "$bin" evaluate --data $data --patient adult#003 --policy pid:100 --policy pid:144 --policy pid:180 \
   --policy checkpoint:$prior --policy checkpoint:$out/paper-prior-standardise "${p[@]}" --episodes 5 --out $out/eval2

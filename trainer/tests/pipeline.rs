@@ -77,8 +77,21 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     ));
     assert!(o.contains("best held-out MSE"), "{o}");
     let tune = format!("tune {common} --prior {d}/run/prior --reward-model {d}/rm");
-    let o = ok(&cmd("trainer", &format!("{tune} --lambda 1 --epochs 1 --config {d}/train.toml --out {d}/tuned")));
+    let run_tune = cmd("trainer", &format!("{tune} --lambda 1 --epochs 1 --config {d}/train.toml --out {d}/tuned"));
+    let o = ok(&run_tune);
     assert!(o.contains("8 updates"), "{o}");
+    assert!(!String::from_utf8_lossy(&run_tune.stderr).contains("another dataset"), "the reward model's own data");
+    // a reward model of another dataset of the same patient is named, with the fix
+    ok(&cmd("sim-server", &format!("generate --patients adult#003 --samples 600 --seed 7 --out {d}/other-seed")));
+    let other = cmd(
+        "trainer",
+        &format!(
+            "tune --data {d}/other-seed --patient adult#003 --prior {d}/run/prior --reward-model {d}/rm --lambda 1 --epochs 1 --config {d}/train.toml --out {d}/x-seed"
+        ),
+    );
+    ok(&other);
+    let e = String::from_utf8_lossy(&other.stderr);
+    assert!(e.contains("trained on another dataset") && e.contains("trainer train-reward"), "{e}");
     let o = ok(&cmd(
         "trainer",
         &format!(

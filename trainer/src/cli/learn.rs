@@ -89,7 +89,11 @@ pub fn tune(
         _ => lambdas.iter().map(|&l| (l, out.join(trainer::pipeline::tuned_dir_name(l)))).collect(),
     };
     let data = load_data(&common.data, &common.patient)?;
-    let rewards = RewardModel::load(reward_model)?.label_all(&data.transitions)?;
+    let model = RewardModel::load(reward_model)?;
+    if let Some(problem) = model.other_data(&data.transitions) {
+        eprintln!("warning: {}: {problem}", reward_model.display());
+    }
+    let rewards = model.label_all(&data.transitions)?;
     let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed, None)?;
     for ((lambda, _), s) in members.iter().zip(&summaries) {
         print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), s);

@@ -285,6 +285,29 @@ impl RewardModel {
         Ok(predict_raw(&self.net, &x, &self.dev).into_iter().map(|v| v.clamp(-1.0, 1.0)).collect())
     }
 
+    /// Whether the model was trained on another dataset than `t`: its state statistics (fitted
+    /// on its training data) against `t`'s, which for one dataset are the same numbers. A
+    /// reward model of another dataset (another demonstrator, seed or stretch of records) labels
+    /// states it has not seen; the message names both mean CGMs and the fix.
+    pub fn other_data(&self, t: &Transitions) -> Option<String> {
+        if t.is_empty() {
+            return None;
+        }
+        let here = crate::learn::inputs::fit(&t.state);
+        let mine = &self.meta.normalization;
+        let close = |a: &[f32], b: &[f32]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4 * x.abs().max(y.abs()).max(1e-3))
+        };
+        if close(&here.mean, &mine.mean) && close(&here.std, &mine.std) {
+            return None;
+        }
+        Some(format!(
+            "the reward model was trained on another dataset than this one (its states' mean CGM {:.1} mg/dL, this dataset's {:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)",
+            mine.mean.first().copied().unwrap_or(f32::NAN),
+            here.mean.first().copied().unwrap_or(f32::NAN),
+        ))
+    }
+
     /// Writes the folder.
     pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
         let weights = layer_bytes(&self.net.to_dense());

@@ -1,0 +1,31 @@
+#!/bin/bash
+# How much of each case study's labels the reward model can explain, against a BG target's:
+# the variance of the simulated labels (`trainer label`, 10,000 labels, seed 0, the sweeps'
+# segments) and the held-out MSE of the reward model trained on them (`trainer train-reward
+# --profile paper`, seed 0: the sweeps' model), so R² = 1 − MSE / variance; and the share of
+# labels above the floor (−1 after the min–max scaling). Reads the datasets of
+# runs/bg-targets-paper/cache (the BG-target sweep's); ≈ 10 min on one core.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin=${TRAINER:-target/release/trainer}
+c=runs/bg-targets-paper/cache
+out=${TMPDIR:-/tmp}/paint-rs-case-labels; mkdir -p "$out"
+echo "| patient | labels | variance | reward model's held-out MSE | R² | labels above −0.99 |"
+echo "|---|---|---|---|---|---|"
+for p in "adolescent#006 683c0bb411a13d1d 62573fd97dc1fd6b" "adult#003 548712b884b52b6a 4796efcd8dddb2aa" "child#004 4170af92da6b22c5 89d3aa8a694fcbe3"; do
+  set -- $p
+  for pref in target100 meal compression; do
+    data=$c/data-$2; [ $pref = compression ] && data=$c/data-$3 # the compression-lows data
+    "$bin" label --data $data --patient $1 --preference $pref --out "$out/$pref-$1.csv" > /dev/null
+    [ -e "$out/rm-$pref-$1/reward_model.json" ] ||
+      "$bin" train-reward --data $data --patient $1 --profile paper --labels "$out/$pref-$1.csv" --out "$out/rm-$pref-$1" > /dev/null 2>&1
+    python3 - "$out/$pref-$1.csv" "$out/rm-$pref-$1/reward_model.json" "$1" "$pref" <<'PY'
+import csv, json, statistics, sys
+labels, model, patient, pref = sys.argv[1:]
+v = [float(r["reward"]) for r in csv.DictReader(open(labels))]
+mse = json.load(open(model))["training"]["best_holdout_mse"]
+var = statistics.pvariance(v)
+print(f"| {patient} | {pref} | {var:.5f} | {mse:.2e} | {1 - mse / var:.3f} | {sum(x > -0.99 for x in v) / len(v):.1%} |")
+PY
+  done
+done
