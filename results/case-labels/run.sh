@@ -17,8 +17,8 @@ for p in "adolescent#006 683c0bb411a13d1d 62573fd97dc1fd6b" "adult#003 548712b88
   for pref in target100 meal compression; do
     data=$c/data-$2; [ $pref = compression ] && data=$c/data-$3 # the compression-lows data
     "$bin" label --data $data --patient $1 --preference $pref --out "$out/$pref-$1.csv" > /dev/null
-    [ -e "$out/rm-$pref-$1/reward_model.json" ] ||
-      "$bin" train-reward --data $data --patient $1 --profile paper --labels "$out/$pref-$1.csv" --out "$out/rm-$pref-$1" > /dev/null 2>&1
+    rm -rf "$out/rm-$pref-$1" # trained afresh on the labels just written
+    "$bin" train-reward --data $data --patient $1 --profile paper --labels "$out/$pref-$1.csv" --out "$out/rm-$pref-$1" > /dev/null 2>&1
     python3 - "$out/$pref-$1.csv" "$out/rm-$pref-$1/reward_model.json" "$1" "$pref" <<'PY'
 import csv, json, statistics, sys
 labels, model, patient, pref = sys.argv[1:]

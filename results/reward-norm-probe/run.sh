@@ -12,7 +12,7 @@ data=$c/data-548712b884b52b6a; prior=$c/prior-0196d9dc08758ed3 # the medium swee
 out=runs/reward-norm-probe; mkdir -p $out
 printf 'profile = "medium"\nprior_epochs = 80\ntune_epochs = 40\n[td3bc]\nreward_norm = "%s"\n' standardise > $out/standardise.toml
 printf 'profile = "medium"\nprior_epochs = 80\ntune_epochs = 40\n' > $out/none.toml
-run() { # folder, command...
+run() { # folder, command... (a folder with `done` is not run again: delete it after changing the inputs)
   local d=$1; shift
   [ -e $d/done ] && return
   RAYON_NUM_THREADS=1 "$bin" "$@" --out $d 2> $d.log && touch $d/done
@@ -21,7 +21,9 @@ run() { # folder, command...
 # labels, seed 0, the paper's reward-model config): trained here, not looked up in the cache,
 # which holds SPEC's demonstrator's models for adult#003 as well
 for t in 100 180; do
-  [ -e $out/labels-target$t.csv ] || "$bin" label --data $data --patient adult#003 --preference target$t --out $out/labels-target$t.csv > /dev/null
+  # written under another name and moved into place, so an interrupted run leaves no half file
+  [ -e $out/labels-target$t.csv ] || { "$bin" label --data $data --patient adult#003 --preference target$t \
+    --out $out/labels-target$t.csv.part > /dev/null && mv $out/labels-target$t.csv.part $out/labels-target$t.csv; }
   run $out/rm-target$t train-reward --data $data --patient adult#003 --profile paper --labels $out/labels-target$t.csv
 done
 run $out/prior-standardise train-prior --data $data --patient adult#003 --config $out/standardise.toml
