@@ -65,13 +65,10 @@ impl Replay {
         returns: ReturnSpec,
     ) -> Self {
         assert_eq!(rewards.len(), t.len(), "one reward per transition");
-        let scaled: Vec<f32> = match returns.norm {
-            // kept apart so that the default's bits are those of earlier builds
-            crate::learn::td3bc::RewardNorm::None => {
-                rewards.iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect()
-            }
-            norm => norm.apply(rewards).iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect(),
-        };
+        // `RewardNorm::None` copies the rewards as they are, so the default's bits are those
+        // of earlier builds
+        let scaled: Vec<f32> =
+            returns.norm.apply(rewards).iter().map(|&r| (f64::from(r) / returns.reward_scale) as f32).collect();
         // after a termination every step costs the data's worst reward (see `nstep`)
         let worst = scaled.iter().copied().fold(0.0f32, f32::min);
         let ns = n_step(&scaled, &t.terminated, &t.truncated, returns.n_step, returns.gamma, worst);
