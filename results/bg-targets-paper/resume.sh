@@ -40,13 +40,16 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # rows in results/common-goals-paper/); then issue 16's item 3b at the `medium` profile (80
 # π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
 # robustness curves (both case studies again at λ = 25 and 100 after the second) and the nine strategies (rows in results/<name>-medium/); then the
-# larger λ (sweeps/bg-targets-high-lambda.toml). A job in flight at a stop goes on from its
+# larger λ (sweeps/bg-targets-high-lambda.toml). Then seeds 1–2 (issue 16, item 3c) of the
+# BG-target table (main chain) and the common goals (side chain), in folders of their own
+# (rows in $here/seeds-1-2/ and results/common-goals-paper/seeds-1-2/), so the seed-0
+# reports stay seed 0's until all three seeds are in. A job in flight at a stop goes on from its
 # training state (README, "trainer sweep").
-side() { # sweep file, folder, saved rows[, profile]
+side() { # sweep file, folder, saved rows[, profile[, seeds]]
   mkdir -p "$2"
   [ -e "$2/cache" ] || ln -s "$(pwd)/$sweep/cache" "$2/cache"
   add_missing_rows "$3" "$2/results.jsonl"
-  RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep "$1" --profile "${4:-paper}" --seeds 0 --workers 1 --out "$2"
+  RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep "$1" --profile "${4:-paper}" --seeds "${5:-0}" --workers 1 --out "$2"
 }
 . "$here/queue.sh"
 medium() { # the item-3b sweeps, one after the other
@@ -57,11 +60,13 @@ medium() { # the item-3b sweeps, one after the other
 (RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &&
   side sweeps/bg-targets-spec.toml runs/bg-targets-spec-paper results/bg-targets-spec/results.jsonl &&
   side sweeps/common-goals-spec.toml runs/common-goals-spec-paper results/common-goals-spec/results.jsonl &&
-  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl") &
+  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl" &&
+  side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2) &
 main_pid=$!
 (side sweeps/common-goals.toml runs/common-goals-paper results/common-goals-paper/results.jsonl &&
   medium &&
-  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
+  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl" &&
+  side sweeps/common-goals.toml runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2/results.jsonl paper 1,2) &
 side_pid=$!
 status=0
 wait "$main_pid" || status=$?

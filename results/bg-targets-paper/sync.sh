@@ -28,6 +28,9 @@ report_into() { # sweep folder, results folder: its rows copied there, with a re
 report_into runs/bg-targets-fresh-critics-paper "$here/fresh-critics"
 # the common goals (same cache, same preset)
 report_into runs/common-goals-paper results/common-goals-paper
+# seeds 1–2 of both tables (issue 16, item 3c), apart from seed 0's
+report_into runs/bg-targets-paper-seeds12 "$here/seeds-1-2"
+report_into runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2
 # issue 16, item 4: both tables on SPEC's demonstrator (adult#003, seed 0)
 report_into runs/bg-targets-spec-paper results/bg-targets-spec
 report_into runs/common-goals-spec-paper results/common-goals-spec

@@ -5,8 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 critics=fresh
 . results/critics-probe/common.sh
-tune reward-97dd5d55ba61a243 1,2.5 $out/fresh100
-tune reward-00b85572dcd87e01 1,2.5,5 $out/fresh120
+tune $out/rm-target100 1,2.5 $out/fresh100
+tune $out/rm-target120 1,2.5,5 $out/fresh120
 nice -n 5 $bin evaluate --data $data --patient adult#003 --policy pid:100 --policy pid:120 \
   --policy checkpoint:$out/fresh100/tuned-lambda-1 --policy checkpoint:$out/fresh100/tuned-lambda-2.5 \
   --policy checkpoint:$out/fresh120/tuned-lambda-1 --policy checkpoint:$out/fresh120/tuned-lambda-2.5 \

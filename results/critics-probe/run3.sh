@@ -6,8 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 critics=fitted
 . results/critics-probe/common.sh
-tune reward-97dd5d55ba61a243 1,2.5,5 $out/fitted100
-tune reward-00b85572dcd87e01 1,2.5,5 $out/fitted120
+tune $out/rm-target100 1,2.5,5 $out/fitted100
+tune $out/rm-target120 1,2.5,5 $out/fitted120
 p=(); for d in fitted100 fitted120; do for l in 1 2.5 5; do p+=(--policy checkpoint:$out/$d/tuned-lambda-$l); done; done
 nice -n 5 $bin evaluate --data $data --patient adult#003 --policy pid:100 --policy pid:120 "${p[@]}" \
   --episodes 5 --out $out/eval3

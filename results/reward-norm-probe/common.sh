@@ -1,9 +1,9 @@
-# Sourced by run.sh and run2.sh: adult#003 on the paper preset's seed-0 data (the BG-target
+# Sourced by run.sh, run2.sh and run3.sh: adult#003 on the paper preset's seed-0 data (the BG-target
 # sweep's cache), `run FOLDER COMMAND...` (skipped where FOLDER/done exists: delete the folder
 # after changing its inputs), and the target-100 and target-180 reward models in
 # $out/rm-target100 and $out/rm-target180, as the sweep trains them (10,000 labels, seed 0,
-# the paper's reward-model config): trained here, not looked up in the cache, which holds
-# SPEC's demonstrator's models for adult#003 as well.
+# the paper's reward-model config): trained here (results/probe-models.sh), not looked up in
+# the cache, which holds SPEC's demonstrator's models for adult#003 as well.
 bin=${TRAINER:-target/release/trainer}
 c=runs/bg-targets-paper/cache
 data=$c/data-548712b884b52b6a
@@ -13,9 +13,7 @@ run() { # folder, command...
   [ -e $d/done ] && return
   RAYON_NUM_THREADS=1 "$bin" "$@" --out $d 2> $d.log && touch $d/done
 }
+. results/probe-models.sh
 for t in 100 180; do
-  # written under another name and moved into place, so an interrupted run leaves no half file
-  [ -e $out/labels-target$t.csv ] || { "$bin" label --data $data --patient adult#003 --preference target$t \
-    --out $out/labels-target$t.csv.part > /dev/null && mv $out/labels-target$t.csv.part $out/labels-target$t.csv; }
-  run $out/rm-target$t train-reward --data $data --patient adult#003 --profile paper --labels $out/labels-target$t.csv
+  probe_reward_model $out/rm-target$t $t
 done

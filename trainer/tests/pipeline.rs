@@ -80,8 +80,8 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     let run_tune = cmd("trainer", &format!("{tune} --lambda 1 --epochs 1 --config {d}/train.toml --out {d}/tuned"));
     let o = ok(&run_tune);
     assert!(o.contains("8 updates"), "{o}");
-    assert!(!String::from_utf8_lossy(&run_tune.stderr).contains("another dataset"), "the reward model's own data");
-    // a reward model of another dataset of the same patient is named, with the fix
+    assert!(!String::from_utf8_lossy(&run_tune.stderr).contains("another dataset"), "the models' own data");
+    // a reward model and a π_priori of another dataset of the same patient are named, with the fix
     ok(&cmd("sim-server", &format!("generate --patients adult#003 --samples 600 --seed 7 --out {d}/other-seed")));
     let other = cmd(
         "trainer",
@@ -91,7 +91,8 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     );
     ok(&other);
     let e = String::from_utf8_lossy(&other.stderr);
-    assert!(e.contains("trained on another dataset") && e.contains("trainer train-reward"), "{e}");
+    assert!(e.contains("reward model was trained on another dataset") && e.contains("trainer train-reward"), "{e}");
+    assert!(e.contains("policy was trained on another dataset") && e.contains("trainer train-prior"), "{e}");
     let o = ok(&cmd(
         "trainer",
         &format!(

@@ -37,6 +37,26 @@ pub fn fit(states: &[[f32; N_FEATURES]]) -> Normalization {
     }
 }
 
+/// Whether `norm` was fitted on another dataset than `t`: for one dataset both are the same
+/// numbers (to rounding), so a difference means the network saved with `norm` was trained on
+/// other states (another demonstrator, seed or stretch of records). Gives the mean CGM
+/// (the first feature) under `norm` and in `t`, for the message; `None` where they agree or
+/// `t` is empty.
+pub fn fitted_elsewhere(norm: &Normalization, t: &Transitions) -> Option<(f32, f32)> {
+    if t.is_empty() {
+        return None;
+    }
+    let here = fit(&t.state);
+    let close = |a: &[f32], b: &[f32]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4 * x.abs().max(y.abs()).max(1e-3))
+    };
+    if close(&here.mean, &norm.mean) && close(&here.std, &norm.std) {
+        return None;
+    }
+    let cgm = |n: &Normalization| n.mean.first().copied().unwrap_or(f32::NAN);
+    Some((cgm(norm), cgm(&here)))
+}
+
 /// A basal action (U/min) in the networks' units: its range mapped onto [−1, 1], clipped.
 pub fn normalized_action(range: ActionRange, action_u_per_min: f32) -> f32 {
     range.normalize(f64::from(action_u_per_min)).clamp(-1.0, 1.0) as f32
@@ -96,6 +116,26 @@ mod tests {
         let z = n.apply(&a);
         assert_eq!(z[0], -1.0);
         assert_eq!(z[19], 0.0);
+    }
+
+    #[test]
+    fn statistics_of_other_states_are_told_apart_from_a_refit() {
+        let mut t = Transitions::default();
+        let mut s = [1.0f32; N_FEATURES];
+        for g in [120.0, 150.0, 180.0] {
+            s[0] = g;
+            t.state.push(s);
+            t.action.push(0.02);
+        }
+        let own = fit(&t.state);
+        assert_eq!(fitted_elsewhere(&own, &t), None, "the dataset's own statistics");
+        assert_eq!(fitted_elsewhere(&own, &Transitions::default()), None, "nothing to compare");
+        let mut other = own.clone();
+        other.std[0] *= 1.01;
+        assert_eq!(fitted_elsewhere(&other, &t), Some((150.0, 150.0)), "one feature's spread differs");
+        other = own.clone();
+        other.mean[0] = 160.0;
+        assert_eq!(fitted_elsewhere(&other, &t), Some((160.0, 150.0)));
     }
 
     #[test]

@@ -290,21 +290,9 @@ impl RewardModel {
     /// reward model of another dataset (another demonstrator, seed or stretch of records) labels
     /// states it has not seen; the message names both mean CGMs and the fix.
     pub fn other_data(&self, t: &Transitions) -> Option<String> {
-        if t.is_empty() {
-            return None;
-        }
-        let here = crate::learn::inputs::fit(&t.state);
-        let mine = &self.meta.normalization;
-        let close = |a: &[f32], b: &[f32]| {
-            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4 * x.abs().max(y.abs()).max(1e-3))
-        };
-        if close(&here.mean, &mine.mean) && close(&here.std, &mine.std) {
-            return None;
-        }
+        let (mine, here) = crate::learn::inputs::fitted_elsewhere(&self.meta.normalization, t)?;
         Some(format!(
-            "the reward model was trained on another dataset than this one (its states' mean CGM {:.1} mg/dL, this dataset's {:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)",
-            mine.mean.first().copied().unwrap_or(f32::NAN),
-            here.mean.first().copied().unwrap_or(f32::NAN),
+            "the reward model was trained on another dataset than this one (its states' mean CGM {mine:.1} mg/dL, this dataset's {here:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)"
         ))
     }
 

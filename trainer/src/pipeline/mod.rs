@@ -17,7 +17,7 @@ use sim_server::Catalog;
 use crate::data::{load_data, PatientData};
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
 use crate::labels::{join_to_rows, label, read_labels, write_labels, LabelConfig, Preference};
-use crate::learn::checkpoint_io::{check_same_patient, load_networks};
+use crate::learn::checkpoint_io::{check_same_patient, load_networks, other_data};
 use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, StageSummary, TrainConfig};
 
 /// Everything one pipeline run needs.
@@ -202,6 +202,9 @@ fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(Pat
         Some(dir) => {
             let (checkpoint, _) = load_networks(dir)?;
             check_same_patient(&checkpoint, dir, data)?;
+            if let Some(problem) = other_data(&checkpoint, dir, data) {
+                eprintln!("warning: {problem}");
+            }
             eprintln!("pipeline: reusing π_priori {}", dir.display());
             Ok((dir.clone(), None))
         }
