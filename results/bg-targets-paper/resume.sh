@@ -36,14 +36,15 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # item 4 on SPEC's demonstrator (sweeps/bg-targets-spec.toml and common-goals-spec.toml,
 # adult#003 seed 0; rows in results/bg-targets-spec/ and results/common-goals-spec/), then
 # the table with fresh tuning critics (sweeps/bg-targets-fresh-critics.toml, DECISIONS "The
-# tuning's critics"). The side chain: the paper's common goals (sweeps/common-goals.toml,
+# tuning's critics"), which since 2026-12-21 waits behind seeds 1–2 of this table (issue 16,
+# item 3c: the paper's protocol is three seeds). The side chain: the paper's common goals (sweeps/common-goals.toml,
 # rows in results/common-goals-paper/); then issue 16's item 3b at the `medium` profile (80
 # π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
 # robustness curves (both case studies again at λ = 25 and 100 after the second) and the nine strategies (rows in results/<name>-medium/); then the
-# larger λ (sweeps/bg-targets-high-lambda.toml). Then seeds 1–2 (issue 16, item 3c) of the
-# BG-target table (main chain) and the common goals (side chain), in folders of their own
-# (rows in $here/seeds-1-2/ and results/common-goals-paper/seeds-1-2/), so the seed-0
-# reports stay seed 0's until all three seeds are in. A job in flight at a stop goes on from its
+# larger λ (sweeps/bg-targets-high-lambda.toml), which waits behind seeds 1–2 of the common
+# goals. Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
+# and results/common-goals-paper/seeds-1-2/), so the seed-0 reports stay seed 0's until all
+# three seeds are in. A job in flight at a stop goes on from its
 # training state (README, "trainer sweep").
 side() { # sweep file, folder, saved rows[, profile[, seeds]]
   mkdir -p "$2"
@@ -60,13 +61,13 @@ medium() { # the item-3b sweeps, one after the other
 (RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &&
   side sweeps/bg-targets-spec.toml runs/bg-targets-spec-paper results/bg-targets-spec/results.jsonl &&
   side sweeps/common-goals-spec.toml runs/common-goals-spec-paper results/common-goals-spec/results.jsonl &&
-  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl" &&
-  side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2) &
+  side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2 &&
+  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl") &
 main_pid=$!
 (side sweeps/common-goals.toml runs/common-goals-paper results/common-goals-paper/results.jsonl &&
   medium &&
-  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl" &&
-  side sweeps/common-goals.toml runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2/results.jsonl paper 1,2) &
+  side sweeps/common-goals.toml runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2/results.jsonl paper 1,2 &&
+  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
 side_pid=$!
 status=0
 wait "$main_pid" || status=$?
