@@ -92,6 +92,7 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     ok(&other);
     let e = String::from_utf8_lossy(&other.stderr);
     assert!(e.contains("reward model was trained on another dataset") && e.contains("trainer train-reward"), "{e}");
+    assert!(e.contains("run/data/adult_003.csv"), "the model names the data it was trained on: {e}");
     assert!(e.contains("policy was trained on another dataset") && e.contains("trainer train-prior"), "{e}");
     let o = ok(&cmd(
         "trainer",

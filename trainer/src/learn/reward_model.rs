@@ -115,6 +115,11 @@ pub struct RewardModelMeta {
     pub training: RewardTraining,
     /// Where the labels came from.
     pub labels: String,
+    /// The transitions file it was trained on, as given (in a sweep's cache it names the
+    /// data's cache entry, whose `dataset.json` says which demonstrator made it). Absent in
+    /// models written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<String>,
     /// Length and digest of the weights file: this file commits the folder
     /// (`sim_server::commit`). Empty in folders written before digests were recorded.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
@@ -261,6 +266,7 @@ impl RewardModel {
                 wall_s: start.elapsed().as_secs_f64(),
             },
             labels: labels_source.to_string(),
+            data: Some(t.file.display().to_string()),
             files: Default::default(),
         };
         Ok(Self { meta, net, dev })
@@ -291,8 +297,9 @@ impl RewardModel {
     /// states it has not seen; the message names both mean CGMs and the fix.
     pub fn other_data(&self, t: &Transitions) -> Option<String> {
         let (mine, here) = crate::learn::inputs::fitted_elsewhere(&self.meta.normalization, t)?;
+        let from = self.meta.data.as_ref().map(|d| format!(", {d}")).unwrap_or_default();
         Some(format!(
-            "the reward model was trained on another dataset than this one (its states' mean CGM {mine:.1} mg/dL, this dataset's {here:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)"
+            "the reward model was trained on another dataset than this one (its states' mean CGM {mine:.1} mg/dL{from}; this dataset's {here:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)"
         ))
     }
 
