@@ -42,9 +42,15 @@ fn table(report: &Path) -> Vec<String> {
     text.lines().map(|l| l.split(',').take(30).collect::<Vec<_>>().join(",")).collect()
 }
 
+/// trials.csv without the wall-time columns, and report.md without its section "The run"
+/// (start times, job time and builds, which differ between two runs of one sweep).
 fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
     ok(&Command::new(trainer()).arg("sweep-report").arg(dir).arg("--out").arg(out).output().expect("report"));
-    (table(out), std::fs::read_to_string(out.join("report.md")).expect("report.md"))
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    let at = md.find("## The run\n").unwrap_or_else(|| panic!("no run section:\n{md}"));
+    let end = md[at + 1..].find("\n## ").map_or(md.len(), |k| at + 2 + k);
+    assert!(md[at..end].contains("`trainer sweep FILE --profile quick --seeds 0"), "{}", &md[at..end]);
+    (table(out), format!("{}{}", &md[..at], &md[end..]))
 }
 
 /// `trainer sweep FILE --workers N --out DIR`, which must succeed; its stdout.

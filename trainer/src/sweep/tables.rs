@@ -55,6 +55,75 @@ pub fn markdown_report(rows: &[ResultRow]) -> String {
     s.push_str(&goals_table(rows));
     s.push_str(&case_tables(rows));
     s.push_str(&bg_target_table(rows));
+    s.push_str(&run_table(rows));
+    s
+}
+
+/// How the rows were made, per sweep and profile: the seeds and patients, the rows and the
+/// jobs that wrote them (a job's rows share their start), the summed job time, the first
+/// start and last finish, the trainer builds, and the command that runs it again.
+fn run_table(rows: &[ResultRow]) -> String {
+    let mut groups: Vec<(String, String)> =
+        rows.iter().map(|r| (r.trial.sweep.clone(), format!("{:?}", r.trial.train.profile).to_lowercase())).collect();
+    groups.sort();
+    groups.dedup();
+    if groups.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("## The run\n\nJob time sums each job's span (its rows share a start; rows written before start times were recorded are left out of it); the builds are the trainer revisions that wrote the rows.\n\n| sweep | profile | seeds | patients | rows | jobs | job time, h | first start → last finish (UTC) | builds |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut commands = Vec::new();
+    for (sweep, profile) in groups {
+        let sel: Vec<&ResultRow> = rows
+            .iter()
+            .filter(|r| r.trial.sweep == sweep && format!("{:?}", r.trial.train.profile).to_lowercase() == profile)
+            .collect();
+        let distinct = |f: &dyn Fn(&ResultRow) -> String| {
+            let mut v: Vec<String> = sel.iter().map(|r| f(r)).collect();
+            v.sort();
+            v.dedup();
+            v
+        };
+        let mut seeds: Vec<u64> = sel.iter().map(|r| r.trial.seed).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
+        let seeds = seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(",");
+        let patients = distinct(&|r| r.trial.patient.clone());
+        let builds =
+            distinct(&|r| if r.trainer_revision.is_empty() { "unrecorded".into() } else { r.trainer_revision.clone() });
+        // jobs: rows with a recorded start, grouped by it; a job's span ends at its last row
+        let mut jobs: Vec<(u64, f64)> = Vec::new();
+        for r in sel.iter().filter(|r| r.started_unix_s > 0.0) {
+            match jobs.iter_mut().find(|(start, _)| *start == r.started_unix_s.to_bits()) {
+                Some((_, end)) => *end = end.max(r.finished_unix_s),
+                None => jobs.push((r.started_unix_s.to_bits(), r.finished_unix_s)),
+            }
+        }
+        let job_h: f64 = jobs.iter().map(|&(start, end)| (end - f64::from_bits(start)).max(0.0)).sum::<f64>() / 3600.0;
+        let span = {
+            let first = jobs.iter().map(|&(start, _)| f64::from_bits(start)).fold(f64::INFINITY, f64::min);
+            let last = jobs.iter().map(|&(_, end)| end).fold(f64::NEG_INFINITY, f64::max);
+            let utc = |t: f64| crate::data::nightscout::format_iso_utc((t * 1000.0) as i64);
+            if jobs.is_empty() {
+                "not recorded".to_string()
+            } else {
+                format!("{} → {}", utc(first), utc(last))
+            }
+        };
+        let _ = writeln!(
+            s,
+            "| {sweep} | {profile} | {seeds} | {} | {} | {} | {job_h:.2} | {span} | {} |",
+            patients.join(", "),
+            sel.len(),
+            jobs.len(),
+            builds.join(", ")
+        );
+        commands.push(format!("`trainer sweep FILE --profile {profile} --seeds {seeds} --out DIR` for each sweep file with `name = \"{sweep}\"`"));
+    }
+    let _ = writeln!(
+        s,
+        "\nTo run it again (a folder DIR resumes from its rows; the files are in this repository's `sweeps/`, several may share a name to share a table): {}.\n",
+        commands.join("; ")
+    );
     s
 }
 

@@ -413,3 +413,34 @@ fn bad_sweep_files_are_errors_before_any_work() {
     let e = format!("{:#}", sweep(&GRID.replace("child#004", "child#099")).unwrap_err());
     assert!(e.contains("child#099"), "{e}");
 }
+
+/// The run table: a job's rows share their start, its span ends at its last row, rows
+/// without a recorded start count as rows but not as job time, and every build is named.
+#[test]
+fn the_run_table_sums_each_jobs_span_once() {
+    let trials =
+        grid_trials("patients = [\"adult#003\"]\nseeds = [0, 2]\npreferences = [\"tir2\"]\nlambdas = [0, 1]\n");
+    assert_eq!(trials.len(), 4);
+    let timed = [(1_000.0, 1_600.0, "abc"), (1_000.0, 1_800.0, "abc"), (2_000.0, 2_360.0, "def"), (0.0, 0.0, "")];
+    let rows: Vec<ResultRow> = trials
+        .iter()
+        .zip(timed)
+        .map(|(t, (start, end, rev))| {
+            let mut r = row_of(t, -20_000.0, 150.0);
+            (r.started_unix_s, r.finished_unix_s, r.trainer_revision) = (start, end, rev.into());
+            r
+        })
+        .collect();
+    let md = crate::sweep::tables::markdown_report(&rows);
+    // (1,800 − 1,000) + (2,360 − 2,000) = 1,160 s = 0.32 h over 2 jobs
+    assert!(
+        md.contains("| t | quick | 0,2 | adult#003 | 4 | 2 | 0.32 | 1970-01-01T00:16:40Z → 1970-01-01T00:39:20Z | abc, def, unrecorded |"),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "`trainer sweep FILE --profile quick --seeds 0,2 --out DIR` for each sweep file with `name = \"t\"`"
+        ),
+        "{md}"
+    );
+}
