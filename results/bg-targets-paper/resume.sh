@@ -1,7 +1,8 @@
 #!/bin/bash
 # Runs (or resumes) the paper's BG-target table at the paper profile (300 π_priori epochs,
 # 150 tuning epochs, λ ∈ {0, 0.5, 1, 2.5, 5}) for seed 0 of the three median patients, on
-# the paper's demonstrator (sweeps/bg-targets.toml). The sweep folder is runs/bg-targets-paper;
+# the paper's demonstrator (sweeps/bg-targets.toml), and the sweeps queued after it (below;
+# seeds 1–2 among them). The sweep folder is runs/bg-targets-paper;
 # this folder keeps what a later session needs to go on: the rows (results.jsonl) and the
 # trained priors (priors/, 0.9 MB each), which seed the sweep's cache. `sync.sh` copies
 # them back here with the report. Runs under nice, from a copy of the release binary (a

@@ -94,6 +94,17 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     assert!(e.contains("reward model was trained on another dataset") && e.contains("trainer train-reward"), "{e}");
     assert!(e.contains("run/data/adult_003.csv"), "the model names the data it was trained on: {e}");
     assert!(e.contains("policy was trained on another dataset") && e.contains("trainer train-prior"), "{e}");
+    assert!(e.contains("state mean cgm_mg_dl"), "the first statistic that differs: {e}");
+    // `pipeline --prior` warns the same way
+    let o = cmd(
+        "trainer",
+        &format!(
+            "pipeline --data {d}/other-seed --patient adult#003 --prior {d}/run/prior --labels 300 --lambda 1 --episodes 1 --days 1 --config {d}/train.toml --out {d}/x-pipe"
+        ),
+    );
+    ok(&o);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("policy was trained on another dataset") && e.contains("reusing π_priori"), "{e}");
     let o = ok(&cmd(
         "trainer",
         &format!(

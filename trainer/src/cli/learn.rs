@@ -94,6 +94,8 @@ pub fn tune(
         eprintln!("warning: {}: {problem}", reward_model.display());
     }
     let (checkpoint, _) = trainer::learn::checkpoint_io::load_networks(prior)?;
+    // another patient's π_priori is an error, named before any warning about its data
+    trainer::learn::checkpoint_io::check_same_patient(&checkpoint, prior, &data)?;
     if let Some(problem) = trainer::learn::checkpoint_io::other_data(&checkpoint, prior, &data) {
         eprintln!("warning: {problem}");
     }

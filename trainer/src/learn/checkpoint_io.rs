@@ -73,11 +73,11 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
 /// Whether a checkpoint (from `dir`) was trained on another dataset than `data` (its saved
 /// state statistics differ from the dataset's): a warning for the user, not an error, since
 /// starting from a π_priori of other records of the same patient may be meant. The message
-/// names both mean CGMs and the fix.
+/// names the first statistic that differs and the fix.
 pub fn other_data(checkpoint: &Checkpoint, dir: &Path, data: &PatientData) -> Option<String> {
-    let (mine, here) = crate::learn::inputs::fitted_elsewhere(&checkpoint.meta.normalization, &data.transitions)?;
+    let diff = crate::learn::inputs::fitted_elsewhere(&checkpoint.meta.normalization, &data.transitions)?;
     Some(format!(
-        "{}: the policy was trained on another dataset than {} (its states' mean CGM {mine:.1} mg/dL, this dataset's {here:.1}); its critics and its anchor come from those records, not these — train π_priori on this dataset (`trainer train-prior` with this --data) unless that is meant",
+        "{}: the policy was trained on another dataset than {} (state {diff}); its critics and its anchor come from those records, not these — train π_priori on this dataset (`trainer train-prior` with this --data) unless that is meant",
         dir.display(),
         data.transitions.file.display()
     ))

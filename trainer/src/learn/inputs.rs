@@ -39,22 +39,24 @@ pub fn fit(states: &[[f32; N_FEATURES]]) -> Normalization {
 
 /// Whether `norm` was fitted on another dataset than `t`: for one dataset both are the same
 /// numbers (to rounding), so a difference means the network saved with `norm` was trained on
-/// other states (another demonstrator, seed or stretch of records). Gives the mean CGM
-/// (the first feature) under `norm` and in `t`, for the message; `None` where they agree or
-/// `t` is empty.
-pub fn fitted_elsewhere(norm: &Normalization, t: &Transitions) -> Option<(f32, f32)> {
-    if t.is_empty() {
+/// other states (another demonstrator, seed or stretch of records). Names the first
+/// statistic that differs, e.g. "mean cgm_mg_dl 160.0 there, 150.0 here", for the message;
+/// `None` where they agree, or where `t` is empty or the feature counts differ (the
+/// loaders refuse those).
+pub fn fitted_elsewhere(norm: &Normalization, t: &Transitions) -> Option<String> {
+    if t.is_empty() || norm.mean.len() != N_FEATURES || norm.std.len() != N_FEATURES {
         return None;
     }
     let here = fit(&t.state);
-    let close = |a: &[f32], b: &[f32]| {
-        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4 * x.abs().max(y.abs()).max(1e-3))
-    };
-    if close(&here.mean, &norm.mean) && close(&here.std, &norm.std) {
-        return None;
-    }
-    let cgm = |n: &Normalization| n.mean.first().copied().unwrap_or(f32::NAN);
-    Some((cgm(norm), cgm(&here)))
+    let names = sim_server::features::feature_names();
+    let differs = |a: f32, b: f32| (a - b).abs() > 1e-4 * a.abs().max(b.abs()).max(1e-3);
+    let stats = [("mean", &norm.mean, &here.mean), ("sd", &norm.std, &here.std)];
+    let first = stats.into_iter().find_map(|(stat, theirs, ours)| {
+        (0..N_FEATURES)
+            .find(|&k| differs(theirs[k], ours[k]))
+            .map(|k| format!("{stat} {} {:.4} there, {:.4} here", names[k], theirs[k], ours[k]))
+    });
+    first
 }
 
 /// A basal action (U/min) in the networks' units: its range mapped onto [−1, 1], clipped.
@@ -132,10 +134,11 @@ mod tests {
         assert_eq!(fitted_elsewhere(&own, &Transitions::default()), None, "nothing to compare");
         let mut other = own.clone();
         other.std[0] *= 1.01;
-        assert_eq!(fitted_elsewhere(&other, &t), Some((150.0, 150.0)), "one feature's spread differs");
+        let sd = fitted_elsewhere(&other, &t).expect("one feature's spread differs");
+        assert!(sd.starts_with("sd cgm_mg_dl 24.7") && sd.ends_with(", 24.4949 here"), "{sd}");
         other = own.clone();
         other.mean[0] = 160.0;
-        assert_eq!(fitted_elsewhere(&other, &t), Some((160.0, 150.0)));
+        assert_eq!(fitted_elsewhere(&other, &t).as_deref(), Some("mean cgm_mg_dl 160.0000 there, 150.0000 here"));
     }
 
     #[test]

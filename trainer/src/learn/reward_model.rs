@@ -294,12 +294,13 @@ impl RewardModel {
     /// Whether the model was trained on another dataset than `t`: its state statistics (fitted
     /// on its training data) against `t`'s, which for one dataset are the same numbers. A
     /// reward model of another dataset (another demonstrator, seed or stretch of records) labels
-    /// states it has not seen; the message names both mean CGMs and the fix.
+    /// states it has not seen; the message names the data it was trained on (where recorded),
+    /// the first statistic that differs, and the fix.
     pub fn other_data(&self, t: &Transitions) -> Option<String> {
-        let (mine, here) = crate::learn::inputs::fitted_elsewhere(&self.meta.normalization, t)?;
-        let from = self.meta.data.as_ref().map(|d| format!(", {d}")).unwrap_or_default();
+        let diff = crate::learn::inputs::fitted_elsewhere(&self.meta.normalization, t)?;
+        let from = self.meta.data.as_ref().map(|d| format!("trained on {d}; ")).unwrap_or_default();
         Some(format!(
-            "the reward model was trained on another dataset than this one (its states' mean CGM {mine:.1} mg/dL{from}; this dataset's {here:.1}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)"
+            "the reward model was trained on another dataset than this one ({from}state {diff}): its labels here extrapolate; train one on this dataset's labels (`trainer label` and `trainer train-reward` with this --data)"
         ))
     }
 

@@ -70,7 +70,7 @@ fn run_table(rows: &[ResultRow]) -> String {
     if groups.is_empty() {
         return String::new();
     }
-    let mut s = String::from("## The run\n\nJob time sums each job's span (its rows share a start; rows written before start times were recorded are left out of it); the builds are the trainer revisions that wrote the rows.\n\n| sweep | profile | seeds | patients | rows | jobs | job time, h | first start → last finish (UTC) | builds |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("## The run\n\nJob time sums each job's span (its rows share a start; rows written before start times were recorded are left out of it; a job resumed after a stop counts from its resumption, and as a second job where some of its rows came before the stop); the builds are the trainer revisions that wrote the rows.\n\n| sweep | profile | seeds | patients | rows | jobs | job time, h | first start → last finish (UTC) | builds |\n|---|---|---|---|---|---|---|---|---|\n");
     let mut commands = Vec::new();
     for (sweep, profile) in groups {
         let sel: Vec<&ResultRow> = rows
