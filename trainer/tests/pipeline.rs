@@ -83,27 +83,21 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     assert!(!String::from_utf8_lossy(&run_tune.stderr).contains("another dataset"), "the models' own data");
     // a reward model and a π_priori of another dataset of the same patient are named, with the fix
     ok(&cmd("sim-server", &format!("generate --patients adult#003 --samples 600 --seed 7 --out {d}/other-seed")));
-    let other = cmd(
-        "trainer",
-        &format!(
-            "tune --data {d}/other-seed --patient adult#003 --prior {d}/run/prior --reward-model {d}/rm --lambda 1 --epochs 1 --config {d}/train.toml --out {d}/x-seed"
-        ),
-    );
-    ok(&other);
-    let e = String::from_utf8_lossy(&other.stderr);
+    // on the other seed's data: a run that succeeds, and its warnings
+    let warnings = |line: String| {
+        let o = cmd("trainer", &line);
+        ok(&o);
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let other =
+        format!("--data {d}/other-seed --patient adult#003 --prior {d}/run/prior --config {d}/train.toml --lambda 1");
+    let e = warnings(format!("tune {other} --reward-model {d}/rm --epochs 1 --out {d}/x-seed"));
     assert!(e.contains("reward model was trained on another dataset") && e.contains("trainer train-reward"), "{e}");
     assert!(e.contains("run/data/adult_003.csv"), "the model names the data it was trained on: {e}");
     assert!(e.contains("policy was trained on another dataset") && e.contains("trainer train-prior"), "{e}");
     assert!(e.contains("state mean cgm_mg_dl"), "the first statistic that differs: {e}");
     // `pipeline --prior` warns the same way
-    let o = cmd(
-        "trainer",
-        &format!(
-            "pipeline --data {d}/other-seed --patient adult#003 --prior {d}/run/prior --labels 300 --lambda 1 --episodes 1 --days 1 --config {d}/train.toml --out {d}/x-pipe"
-        ),
-    );
-    ok(&o);
-    let e = String::from_utf8_lossy(&o.stderr);
+    let e = warnings(format!("pipeline {other} --labels 300 --episodes 1 --days 1 --out {d}/x-pipe"));
     assert!(e.contains("policy was trained on another dataset") && e.contains("reusing π_priori"), "{e}");
     let o = ok(&cmd(
         "trainer",
