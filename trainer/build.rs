@@ -1,7 +1,8 @@
 //! Puts the revision this trainer is built from into `PAINT_REVISION` (the commit, with
 //! `+dirty` when tracked files differed from it; `unknown` outside a git checkout), so
 //! that every sweep row and checkpoint can say which build made it, and a digest of the
-//! training code (`src/learn/` and the lock file) into `PAINT_LEARN_DIGEST`.
+//! training code (`src/learn/` but the files of [`NOT_IN_LEARN_DIGEST`], and the lock file)
+//! into `PAINT_LEARN_DIGEST`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,10 +24,22 @@ const SOURCES: [&str; 12] = [
     "trainer/Cargo.toml",
 ];
 
-/// FNV-1a over every file under `dir` (sorted by path, each path then its bytes) and the
-/// files `also` (named relative to `root`): what the training code is, for
-/// `PAINT_LEARN_DIGEST` — the same in every checkout of the same sources.
-fn digest_of(dir: &Path, root: &Path, also: &[PathBuf]) -> String {
+/// Files of `src/learn/` left out of `PAINT_LEARN_DIGEST`: none of them takes part in a
+/// TD3+BC update once its inputs are fixed, and those inputs are in a training state's
+/// fingerprint besides the digest (the replay's every number, the starting networks, the
+/// hyperparameters, the seed: `learn::resume::fingerprint`). The reward model makes the
+/// labels, which reach the update only through the replay; the checkpoint reader and
+/// writer load the starting networks and save the result; `inputs.rs` builds the
+/// normalised numbers the replay holds; the rest log, benchmark or sample the reward
+/// model's batches. Every other file, and any file added later, is in the digest, so an
+/// edit to these does not make a stopped sweep job train over.
+const NOT_IN_LEARN_DIGEST: [&str; 6] =
+    ["reward_model.rs", "checkpoint_io.rs", "inputs.rs", "progress.rs", "bench.rs", "stratified.rs"];
+
+/// FNV-1a over every file under `dir` but the `skip` ones (sorted by path, each path then
+/// its bytes) and the files `also` (named relative to `root`): what the training code is,
+/// for `PAINT_LEARN_DIGEST` — the same in every checkout of the same sources.
+fn digest_of(dir: &Path, root: &Path, skip: &[&str], also: &[PathBuf]) -> String {
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
         let Ok(entries) = std::fs::read_dir(dir) else { return };
         for e in entries.flatten() {
@@ -40,6 +53,7 @@ fn digest_of(dir: &Path, root: &Path, also: &[PathBuf]) -> String {
     }
     let mut files = Vec::new();
     walk(dir, &mut files);
+    files.retain(|f| !f.strip_prefix(dir).is_ok_and(|rel| skip.iter().any(|s| rel == Path::new(s))));
     files.sort();
     files.extend(also.iter().cloned());
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -99,6 +113,13 @@ fn main() {
     println!("cargo:rustc-env=PAINT_REVISION={revision}");
     // the training code alone (the update, the replay, the stages) and the crates it
     // links: a saved training state is resumed only by the same (`learn::resume`)
-    let learn = digest_of(&manifest.join("src/learn"), &root, &[root.join("Cargo.lock")]);
+    for f in NOT_IN_LEARN_DIGEST {
+        // a renamed or removed file must leave the list, or the list no longer says what it skips
+        assert!(
+            manifest.join("src/learn").join(f).is_file(),
+            "build.rs: NOT_IN_LEARN_DIGEST names {f}, which src/learn/ lacks"
+        );
+    }
+    let learn = digest_of(&manifest.join("src/learn"), &root, &NOT_IN_LEARN_DIGEST, &[root.join("Cargo.lock")]);
     println!("cargo:rustc-env=PAINT_LEARN_DIGEST={learn}");
 }
