@@ -14,6 +14,11 @@ for t in 100 180; do
     --prior $out/paper-prior-standardise --reward-model $out/rm-target$t --lambda 3,3.5,4,4.5
   for l in 3 3.5 4 4.5; do p+=(--policy checkpoint:$out/paper-standardise-fine$t/tuned-lambda-$l); done
 done
+# run2's target-180 λ = 2.5 and 5 once more with this reward model (run2's used the sweep
+# cache's, trained on the AVX2 CPU), so the finer grid's target-180 column has one model
+run $out/paper-standardise180-here tune --data $data --patient adult#003 --config $out/paper-standardise.toml \
+  --prior $out/paper-prior-standardise --reward-model $out/rm-target180 --lambda 2.5,5
+for l in 2.5 5; do p+=(--policy checkpoint:$out/paper-standardise180-here/tuned-lambda-$l); done
 "$bin" evaluate --data $data --patient adult#003 --policy pid:100 --policy pid:180 \
   --policy checkpoint:$out/paper-prior-standardise "${p[@]}" --episodes 5 --out $out/eval3
 cp $out/eval3/evaluation.md results/reward-norm-probe/evaluation-run3.md
