@@ -93,12 +93,7 @@ pub fn tune(
     if let Some(problem) = model.other_data(&data.transitions) {
         eprintln!("warning: {}: {problem}", reward_model.display());
     }
-    let (checkpoint, _) = trainer::learn::checkpoint_io::load_networks(prior)?;
-    // another patient's π_priori is an error, named before any warning about its data
-    trainer::learn::checkpoint_io::check_same_patient(&checkpoint, prior, &data)?;
-    if let Some(problem) = trainer::learn::checkpoint_io::other_data(&checkpoint, prior, &data) {
-        eprintln!("warning: {problem}");
-    }
+    trainer::learn::checkpoint_io::check_prior(prior, &data)?;
     let rewards = model.label_all(&data.transitions)?;
     let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed, None)?;
     for ((lambda, _), s) in members.iter().zip(&summaries) {

@@ -70,11 +70,23 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
     Ok((checkpoint, nets))
 }
 
+/// Checks the π_priori in `dir` before a tuning starts from it: one without critics, or
+/// trained for another patient or action range, is an error; one trained on another
+/// dataset of this patient is a warning on stderr (see [`other_data`]).
+pub fn check_prior(dir: &Path, data: &PatientData) -> anyhow::Result<()> {
+    let (checkpoint, _) = load_networks(dir)?;
+    check_same_patient(&checkpoint, dir, data)?;
+    if let Some(problem) = other_data(&checkpoint, dir, data) {
+        eprintln!("warning: {problem}");
+    }
+    Ok(())
+}
+
 /// Whether a checkpoint (from `dir`) was trained on another dataset than `data` (its saved
 /// state statistics differ from the dataset's): a warning for the user, not an error, since
 /// starting from a π_priori of other records of the same patient may be meant. The message
 /// names the first statistic that differs and the fix.
-pub fn other_data(checkpoint: &Checkpoint, dir: &Path, data: &PatientData) -> Option<String> {
+fn other_data(checkpoint: &Checkpoint, dir: &Path, data: &PatientData) -> Option<String> {
     let diff = crate::learn::inputs::fitted_elsewhere(&checkpoint.meta.normalization, &data.transitions)?;
     Some(format!(
         "{}: the policy was trained on another dataset than {} (state {diff}); its critics and its anchor come from those records, not these — train π_priori on this dataset (`trainer train-prior` with this --data) unless that is meant",

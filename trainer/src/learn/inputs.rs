@@ -50,13 +50,12 @@ pub fn fitted_elsewhere(norm: &Normalization, t: &Transitions) -> Option<String>
     let here = fit(&t.state);
     let names = sim_server::features::feature_names();
     let differs = |a: f32, b: f32| (a - b).abs() > 1e-4 * a.abs().max(b.abs()).max(1e-3);
-    let stats = [("mean", &norm.mean, &here.mean), ("sd", &norm.std, &here.std)];
-    let first = stats.into_iter().find_map(|(stat, theirs, ours)| {
-        (0..N_FEATURES)
-            .find(|&k| differs(theirs[k], ours[k]))
-            .map(|k| format!("{stat} {} {:.4} there, {:.4} here", names[k], theirs[k], ours[k]))
-    });
-    first
+    for (stat, theirs, ours) in [("mean", &norm.mean, &here.mean), ("sd", &norm.std, &here.std)] {
+        if let Some(k) = (0..N_FEATURES).find(|&k| differs(theirs[k], ours[k])) {
+            return Some(format!("{stat} {} {:.4} there, {:.4} here", names[k], theirs[k], ours[k]));
+        }
+    }
+    None
 }
 
 /// A basal action (U/min) in the networks' units: its range mapped onto [−1, 1], clipped.

@@ -17,7 +17,7 @@ use sim_server::Catalog;
 use crate::data::{load_data, PatientData};
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
 use crate::labels::{join_to_rows, label, read_labels, write_labels, LabelConfig, Preference};
-use crate::learn::checkpoint_io::{check_same_patient, load_networks, other_data};
+use crate::learn::checkpoint_io::check_prior;
 use crate::learn::{train_prior, train_reward, tune, Lambda, RewardModel, StageSummary, TrainConfig};
 
 /// Everything one pipeline run needs.
@@ -200,11 +200,7 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
 fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(PathBuf, Option<StageSummary>)> {
     match &req.prior {
         Some(dir) => {
-            let (checkpoint, _) = load_networks(dir)?;
-            check_same_patient(&checkpoint, dir, data)?;
-            if let Some(problem) = other_data(&checkpoint, dir, data) {
-                eprintln!("warning: {problem}");
-            }
+            check_prior(dir, data)?;
             eprintln!("pipeline: reusing π_priori {}", dir.display());
             Ok((dir.clone(), None))
         }

@@ -63,8 +63,8 @@ pub fn markdown_report(rows: &[ResultRow]) -> String {
 /// jobs that wrote them (a job's rows share their start), the summed job time, the first
 /// start and last finish, the trainer builds, and the command that runs it again.
 fn run_table(rows: &[ResultRow]) -> String {
-    let mut groups: Vec<(String, String)> =
-        rows.iter().map(|r| (r.trial.sweep.clone(), format!("{:?}", r.trial.train.profile).to_lowercase())).collect();
+    let key = |r: &ResultRow| (r.trial.sweep.clone(), format!("{:?}", r.trial.train.profile).to_lowercase());
+    let mut groups: Vec<(String, String)> = rows.iter().map(key).collect();
     groups.sort();
     groups.dedup();
     if groups.is_empty() {
@@ -72,11 +72,9 @@ fn run_table(rows: &[ResultRow]) -> String {
     }
     let mut s = String::from("## The run\n\nJob time sums each job's span (its rows share a start; rows written before start times were recorded are left out of it; a job resumed after a stop counts from its resumption, and as a second job where some of its rows came before the stop); the builds are the trainer revisions that wrote the rows.\n\n| sweep | profile | seeds | patients | rows | jobs | job time, h | first start → last finish (UTC) | builds |\n|---|---|---|---|---|---|---|---|---|\n");
     let mut commands = Vec::new();
-    for (sweep, profile) in groups {
-        let sel: Vec<&ResultRow> = rows
-            .iter()
-            .filter(|r| r.trial.sweep == sweep && format!("{:?}", r.trial.train.profile).to_lowercase() == profile)
-            .collect();
+    for group in groups {
+        let sel: Vec<&ResultRow> = rows.iter().filter(|r| key(r) == group).collect();
+        let (sweep, profile) = group;
         let distinct = |f: &dyn Fn(&ResultRow) -> String| {
             let mut v: Vec<String> = sel.iter().map(|r| f(r)).collect();
             v.sort();
@@ -91,16 +89,16 @@ fn run_table(rows: &[ResultRow]) -> String {
         let builds =
             distinct(&|r| if r.trainer_revision.is_empty() { "unrecorded".into() } else { r.trainer_revision.clone() });
         // jobs: rows with a recorded start, grouped by it; a job's span ends at its last row
-        let mut jobs: Vec<(u64, f64)> = Vec::new();
+        let mut jobs: Vec<(f64, f64)> = Vec::new();
         for r in sel.iter().filter(|r| r.started_unix_s > 0.0) {
-            match jobs.iter_mut().find(|(start, _)| *start == r.started_unix_s.to_bits()) {
+            match jobs.iter_mut().find(|(start, _)| *start == r.started_unix_s) {
                 Some((_, end)) => *end = end.max(r.finished_unix_s),
-                None => jobs.push((r.started_unix_s.to_bits(), r.finished_unix_s)),
+                None => jobs.push((r.started_unix_s, r.finished_unix_s)),
             }
         }
-        let job_h: f64 = jobs.iter().map(|&(start, end)| (end - f64::from_bits(start)).max(0.0)).sum::<f64>() / 3600.0;
+        let job_h: f64 = jobs.iter().map(|&(start, end)| (end - start).max(0.0)).sum::<f64>() / 3600.0;
         let span = {
-            let first = jobs.iter().map(|&(start, _)| f64::from_bits(start)).fold(f64::INFINITY, f64::min);
+            let first = jobs.iter().map(|&(start, _)| start).fold(f64::INFINITY, f64::min);
             let last = jobs.iter().map(|&(_, end)| end).fold(f64::NEG_INFINITY, f64::max);
             let utc = |t: f64| crate::data::nightscout::format_iso_utc((t * 1000.0) as i64);
             if jobs.is_empty() {
