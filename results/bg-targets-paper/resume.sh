@@ -43,7 +43,9 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
 # robustness curves (both case studies again at λ = 25 and 100 after the second) and the nine strategies (rows in results/<name>-medium/); then the
 # larger λ (sweeps/bg-targets-high-lambda.toml), which waits behind seeds 1–2 of the common
-# goals. Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
+# goals and, since 2026-12-21, behind seeds 1–2 of this table too: after its common goals the
+# side chain joins the main chain's folder for them (the pool's job claims let two sweep
+# processes share a folder, each job running in one of them). Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
 # and results/common-goals-paper/seeds-1-2/), so the seed-0 reports stay seed 0's until all
 # three seeds are in. A job in flight at a stop goes on from its
 # training state (README, "trainer sweep").
@@ -68,6 +70,7 @@ main_pid=$!
 (side sweeps/common-goals.toml runs/common-goals-paper results/common-goals-paper/results.jsonl &&
   medium &&
   side sweeps/common-goals.toml runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2/results.jsonl paper 1,2 &&
+  side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2 &&
   side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
 side_pid=$!
 status=0

@@ -215,6 +215,40 @@ fn the_pool_starts_the_next_job_when_any_job_ends() {
     }
 }
 
+/// Two sweep processes started together on one folder: each job runs in one of them (its
+/// claim), so every trial has one row and the two ran the grid's trials between them.
+#[test]
+fn two_sweep_processes_on_one_folder_run_each_trial_once() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("shared.toml");
+    // one π_priori (under the cache lock) for both processes' tuning jobs
+    std::fs::write(&file, SWEEP.replace("prior_epochs = 2", "prior_epochs = 60")).expect("sweep file");
+    let dir = tmp.path().join("s");
+    let start = || {
+        let mut c = Command::new(trainer());
+        c.arg("sweep").arg(&file).arg("--workers").arg("1").arg("--out").arg(&dir);
+        c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().expect("sweep")
+    };
+    let (a, b) = (start(), start());
+    let (a, b) = (a.wait_with_output().expect("a"), b.wait_with_output().expect("b"));
+    let ran = |o: &std::process::Output| -> usize {
+        let text = ok(o);
+        let at = text.find("ran ").unwrap_or_else(|| panic!("no count: {text}"));
+        text[at + 4..].split(' ').next().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("{text}"))
+    };
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
+    let ids: Vec<String> = text
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).expect("row")["trial"]["id"].as_str().expect("id").to_owned()
+        })
+        .collect();
+    let unique: std::collections::BTreeSet<&String> = ids.iter().collect();
+    // the grid: 2 PID targets, and 2 preferences × 2 λ
+    assert_eq!((ids.len(), unique.len()), (6, 6), "each trial once:\n{text}");
+    assert_eq!(ran(&a) + ran(&b), 6, "the two processes ran the grid between them");
+}
+
 /// The emitted `sweep.sbatch` submitted with real `sbatch` to a running Slurm (`.ci/run`
 /// starts a one-node cluster with `.ci/slurm-up.sh`): `sweep-report` of the array's results
 /// equals the local pool's (wall-time columns aside). SKIPPED where no Slurm answers, unless

@@ -124,7 +124,9 @@ pub fn schedule(
 /// unfinished trials of one [`group_jobs`] group) per process with
 /// [`THREADS_PER_JOB`] threads, starting the next job as soon as any running one ends; each
 /// job's stderr goes, as it is written, to `dir/logs/<trial id>.log` (one file, hard-linked
-/// under each of the job's trial ids); prints progress with an ETA.
+/// under each of the job's trial ids); prints progress with an ETA. Other sweep processes
+/// may run on the same folder at the same time: each job runs in one of them
+/// ([`claim_job`]).
 pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Path) -> anyhow::Result<usize> {
     let paths = write_trials(dir, trials)?;
     let logs = dir.join("logs");
@@ -145,7 +147,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     }
     let done: BTreeSet<String> = finished_rows.into_iter().map(|r| r.trial.id).collect();
     let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
-    let jobs: Vec<Vec<usize>> = schedule(
+    let mut jobs: Vec<Vec<usize>> = schedule(
         trials,
         group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
         has_tuning_state,
@@ -168,8 +170,29 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let mut started: Vec<Option<Instant>> = vec![None; jobs.len()];
     let mut measured: BTreeMap<&'static str, (f64, usize)> = BTreeMap::new();
     let log_of = |job: &[usize]| logs.join(format!("{}.log", trials[job[0]].id));
+    let mut elsewhere = 0usize;
     loop {
         while running < workers && next < jobs.len() {
+            let claim = match claim_job(dir, trials, &jobs[next])? {
+                Claimed::Elsewhere => {
+                    eprintln!(
+                        "sweep: the job of trial {} runs in another sweep process on this folder; left to it",
+                        trials[jobs[next][0]].id
+                    );
+                    elsewhere += jobs[next].len();
+                    next += 1;
+                    continue;
+                }
+                Claimed::Ours { claim, undone } => {
+                    finished += jobs[next].len() - undone.len();
+                    jobs[next] = undone;
+                    if jobs[next].is_empty() {
+                        next += 1;
+                        continue;
+                    }
+                    claim
+                }
+            };
             let job = &jobs[next];
             let log_path = log_of(job);
             let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
@@ -183,6 +206,8 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
                 .arg("trial")
                 .args(job.iter().map(|&i| &paths[i]))
                 .env("RAYON_NUM_THREADS", THREADS_PER_JOB.to_string())
+                // the job's claim, held as long as the job runs (even past this process)
+                .stdin(std::process::Stdio::from(claim))
                 .stdout(std::process::Stdio::null())
                 .stderr(std::process::Stdio::from(log))
                 .spawn()
@@ -230,10 +255,44 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             start.elapsed().as_secs_f64()
         );
     }
+    if elsewhere > 0 {
+        eprintln!(
+            "sweep: {elsewhere} trials were left to another sweep process on this folder; its report will hold them"
+        );
+    }
     if !failed.is_empty() {
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
+}
+
+/// Whether a job is ours to run: [`claim_job`].
+enum Claimed {
+    /// Another process holds the job's claim: it is running there.
+    Elsewhere,
+    /// The claim is ours (`claim`, an open file holding the lock), and `undone` the job's
+    /// trials without a row in the folder's results, read again now.
+    Ours { claim: std::fs::File, undone: Vec<usize> },
+}
+
+/// Claims `job` (positions in `trials`) for this process: an exclusive lock on
+/// `dir/trials/<first trial id>.claim`, passed to the job's process as its stdin, so the
+/// claim lasts exactly as long as the job runs, also if this sweep process is stopped
+/// first. Several `trainer sweep` processes can therefore share one folder (another
+/// worker added to a running sweep, or two chains of sweeps meeting on one): each job runs
+/// once. The results are read again under the claim, so a job another process has
+/// finished since this one started is not run twice.
+fn claim_job(dir: &Path, trials: &[Trial], job: &[usize]) -> anyhow::Result<Claimed> {
+    let path = dir.join("trials").join(format!("{}.claim", trials[job[0]].id));
+    let claim = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    match claim.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Ok(Claimed::Elsewhere),
+        Err(std::fs::TryLockError::Error(e)) => return Err(e).with_context(|| format!("locking {}", path.display())),
+    }
+    let done: BTreeSet<String> = read_results(&dir.join(RESULTS_FILE))?.into_iter().map(|r| r.trial.id).collect();
+    let undone = job.iter().copied().filter(|&i| !done.contains(&trials[i].id)).collect();
+    Ok(Claimed::Ours { claim, undone })
 }
 
 #[cfg(test)]
