@@ -1,14 +1,15 @@
-# Sourced by run.sh, run2.sh and run3.sh: the paper-preset adult#003 data and π_priori of the
-# BG-target sweep's cache, the target-100 and target-120 reward models in $out/rm-target100
-# and $out/rm-target120 (trained here as the sweep trains them, results/probe-models.sh), and
-# `tune REWARD_MODEL LAMBDAS FOLDER` for 30 epochs from critics $critics.
+# Sourced by run.sh, run2.sh, run3.sh and run4.sh: the paper-preset adult#003 data and
+# π_priori of the BG-target sweep's cache, the reward models of the targets in $targets
+# (default 100 120) in $out/rm-target<T> (trained here as the sweep trains them,
+# results/probe-models.sh), and `tune REWARD_MODEL LAMBDAS FOLDER` for 30 epochs from
+# critics $critics.
 bin=${TRAINER:-target/release/trainer}
 c=runs/bg-targets-paper/cache
 data=$c/data-548712b884b52b6a; prior=$c/prior-08494cb8b01b9290
 out=runs/critics-probe; mkdir -p $out
 printf 'tune_critics = "%s"\n' "$critics" > $out/$critics.toml
 . results/probe-models.sh
-for t in 100 120; do
+for t in ${targets:-100 120}; do
   probe_reward_model $out/rm-target$t $t
 done
 tune() { # reward model, λ list, folder

@@ -3,6 +3,7 @@
 # target-100 reward model, 30 tuning epochs, λ = 5 and 25; then 5 ten-day episodes each.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+targets=100
 for critics in prior fresh; do
   . results/critics-probe/common.sh
   tune $out/rm-target100 5,25 $out/$critics

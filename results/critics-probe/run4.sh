@@ -6,9 +6,8 @@
 # does it reach the targets by epoch 150, and safely?
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-critics=fitted
+critics=fitted targets="100 180"
 . results/critics-probe/common.sh
-probe_reward_model $out/rm-target180 180
 p=()
 for t in 100 180; do
   d=$out/fitted-paper$t
