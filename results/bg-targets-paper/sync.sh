@@ -31,6 +31,11 @@ report_into runs/common-goals-paper results/common-goals-paper
 # seeds 1–2 of both tables (issue 16, item 3c), apart from seed 0's
 report_into runs/bg-targets-paper-seeds12 "$here/seeds-1-2"
 report_into runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2
+# all three seeds of both tables in one report each (the paper's protocol: medians over the
+# three patients × seeds 0–2); partial until seeds 1–2 are in (their README says so)
+for t in "$here" results/common-goals-paper; do
+  "${TRAINER:-target/release/trainer}" sweep-report "$t" "$t/seeds-1-2" --out "$t/three-seeds/report" > /dev/null
+done
 # issue 16, item 4: both tables on SPEC's demonstrator (adult#003, seed 0)
 report_into runs/bg-targets-spec-paper results/bg-targets-spec
 report_into runs/common-goals-spec-paper results/common-goals-spec
