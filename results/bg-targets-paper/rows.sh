@@ -27,5 +27,6 @@ keep_rows() {
 add_missing_rows() {
   local missing
   missing="$(rows_not_in "$1" "$2")"
-  [ -z "$missing" ] || printf '%s\n' "$missing" >> "$2"
+  # under the lock the sweep's writers take (a sweep of the other chain may be appending)
+  [ -z "$missing" ] || { flock 9 && printf '%s\n' "$missing" >&9; } 9>> "$2"
 }

@@ -171,11 +171,13 @@ pub fn write_private_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 fn write_via_rename(path: &Path, bytes: &[u8], private: bool) -> Result<()> {
-    // a temporary name of this process and call alone: two writers of one path (two sweep
-    // processes writing one report) must not rename each other's half-written file
+    // a temporary name of this call alone: two writers of one path (two sweep processes
+    // writing one trial file, possibly on two hosts) must not rename each other's
+    // half-written file. A writer killed mid-write leaves its `.partial` behind, as before.
     static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let tmp = with_suffix(path, &format!(".{}-{call}.partial", std::process::id()));
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let tmp = with_suffix(path, &format!(".{}-{call}-{nanos:09}.partial", std::process::id()));
     let err = |source| SimError::Write { path: path.to_path_buf(), source };
     let mut options = std::fs::OpenOptions::new();
     options.write(true).create(true).truncate(true);

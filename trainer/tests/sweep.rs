@@ -53,11 +53,22 @@ fn report(dir: &Path, out: &Path) -> (Vec<String>, String) {
     (table(out), format!("{}{}", &md[..at], &md[end..]))
 }
 
-/// `trainer sweep FILE --workers N --out DIR`, which must succeed; its stdout.
-fn run_sweep(file: &Path, workers: usize, dir: &Path) -> String {
+/// `trainer sweep FILE --workers N --out DIR`.
+fn sweep_command(file: &Path, workers: usize, dir: &Path) -> Command {
     let mut c = Command::new(trainer());
     c.arg("sweep").arg(file).arg("--workers").arg(workers.to_string()).arg("--out").arg(dir);
-    ok(&c.output().expect("sweep"))
+    c
+}
+
+/// [`sweep_command`] started with its stdout and stderr piped.
+fn spawn_sweep(file: &Path, workers: usize, dir: &Path) -> std::process::Child {
+    let mut c = sweep_command(file, workers, dir);
+    c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().expect("sweep")
+}
+
+/// [`sweep_command`], which must succeed; its stdout.
+fn run_sweep(file: &Path, workers: usize, dir: &Path) -> String {
+    ok(&sweep_command(file, workers, dir).output().expect("sweep"))
 }
 
 fn rows(dir: &Path) -> usize {
@@ -224,12 +235,7 @@ fn two_sweep_processes_on_one_folder_run_each_trial_once() {
     // one π_priori (under the cache lock) for both processes' tuning jobs
     std::fs::write(&file, SWEEP.replace("prior_epochs = 2", "prior_epochs = 60")).expect("sweep file");
     let dir = tmp.path().join("s");
-    let start = || {
-        let mut c = Command::new(trainer());
-        c.arg("sweep").arg(&file).arg("--workers").arg("1").arg("--out").arg(&dir);
-        c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().expect("sweep")
-    };
-    let (a, b) = (start(), start());
+    let (a, b) = (spawn_sweep(&file, 1, &dir), spawn_sweep(&file, 1, &dir));
     let (a, b) = (a.wait_with_output().expect("a"), b.wait_with_output().expect("b"));
     let ran = |o: &std::process::Output| -> usize {
         let text = ok(o);
@@ -247,6 +253,54 @@ fn two_sweep_processes_on_one_folder_run_each_trial_once() {
     // the grid: 2 PID targets, and 2 preferences × 2 λ
     assert_eq!((ids.len(), unique.len()), (6, 6), "each trial once:\n{text}");
     assert_eq!(ran(&a) + ran(&b), 6, "the two processes ran the grid between them");
+}
+
+/// A sweep process that finds a job half-evaluated (one of its λ rows written, as a process
+/// running it leaves it mid-way) while another process holds that job's claim leaves the
+/// job to it, and once nothing of its own is left waits for the claim and runs what is
+/// still missing: the missing row lands once, and nothing else runs again.
+#[test]
+fn a_sweep_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials() {
+    use std::io::BufRead as _;
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("tiny.toml");
+    std::fs::write(&file, SWEEP).expect("sweep file");
+    let dir = tmp.path().join("s");
+    run_sweep(&file, 1, &dir);
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
+    let lines: Vec<&str> = text.lines().collect();
+    let rows: Vec<serde_json::Value> = lines.iter().map(|l| serde_json::from_str(l).expect("row")).collect();
+    let cut =
+        rows.iter().position(|r| r["trial"]["kind"] == "paint" && r["trial"]["lambda"] == 1.0).expect("a λ = 1 row");
+    let kept: String = lines.iter().enumerate().filter(|&(i, _)| i != cut).map(|(_, l)| format!("{l}\n")).collect();
+    std::fs::write(dir.join("results.jsonl"), kept).expect("results");
+    // this test holds the job's claim, as the process evaluating it would
+    let trial: trainer::sweep::Trial = serde_json::from_value(rows[cut]["trial"].clone()).expect("trial");
+    let claim = std::fs::File::create(trainer::sweep::pool::claim_path(&dir, &trial)).expect("claim");
+    claim.lock().expect("lock");
+    let mut b = spawn_sweep(&file, 1, &dir);
+    let mut stderr = std::io::BufReader::new(b.stderr.take().expect("stderr"));
+    let mut said = String::new();
+    for line in (&mut stderr).lines() {
+        let line = line.expect("stderr line");
+        said.push_str(&line);
+        said.push('\n');
+        if line.contains("waiting for the job of trial") {
+            break;
+        }
+    }
+    assert!(said.contains("runs in another sweep process") && said.contains("waiting for the job"), "{said}");
+    drop(claim); // the job "ends" without its λ = 1 row
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).expect("stderr");
+    let out = b.wait_with_output().expect("sweep");
+    assert!(out.status.success(), "{said}{rest}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("ran 1 trials"), "only the missing trial runs: {stdout}{said}{rest}");
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
+    let ids: std::collections::BTreeSet<&str> =
+        text.lines().map(|l| &l[l.find("\"id\":\"").expect("id") + 6..][..16]).collect();
+    assert_eq!((text.lines().count(), ids.len()), (6, 6), "{text}");
 }
 
 /// The emitted `sweep.sbatch` submitted with real `sbatch` to a running Slurm (`.ci/run`

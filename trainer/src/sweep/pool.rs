@@ -2,6 +2,7 @@
 //! finished trials are skipped), or emitted as trial files and a Slurm job-array script.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -9,7 +10,7 @@ use anyhow::{bail, Context};
 
 use crate::sweep::cache::prior_key;
 use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
-use crate::sweep::trial::{group_jobs, has_tuning_state, Trial};
+use crate::sweep::trial::{group_jobs, has_tuning_state, job_key, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
 /// time, measured in docs/DECISIONS.md ("Sweep jobs"), and every stage of a job but
@@ -170,30 +171,59 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let mut started: Vec<Option<Instant>> = vec![None; jobs.len()];
     let mut measured: BTreeMap<&'static str, (f64, usize)> = BTreeMap::new();
     let log_of = |job: &[usize]| logs.join(format!("{}.log", trials[job[0]].id));
-    let mut elsewhere = 0usize;
+    // jobs whose claim another process on this folder holds: tried again whenever a slot is
+    // free, and waited for when nothing of ours runs (so that the report holds their rows)
+    let mut deferred: std::collections::VecDeque<usize> = std::collections::VecDeque::new();
     loop {
-        while running < workers && next < jobs.len() {
-            let claim = match claim_job(dir, trials, &jobs[next])? {
-                Claimed::Elsewhere => {
-                    eprintln!(
-                        "sweep: the job of trial {} runs in another sweep process on this folder; left to it",
-                        trials[jobs[next][0]].id
-                    );
-                    elsewhere += jobs[next].len();
-                    next += 1;
-                    continue;
-                }
-                Claimed::Ours { claim, undone } => {
-                    finished += jobs[next].len() - undone.len();
-                    jobs[next] = undone;
-                    if jobs[next].is_empty() {
-                        next += 1;
-                        continue;
+        while running < workers {
+            // the next job whose claim is ours and that still has trials without a row: first
+            // the deferred ones, in their order, then the queue
+            let mut pick = None;
+            let mut retry = std::mem::take(&mut deferred);
+            while let Some(k) = retry.pop_front() {
+                match claim_job(dir, trials, &jobs[k], false)? {
+                    None => deferred.push_back(k),
+                    Some((claim, undone)) => {
+                        if keep_undone(&mut jobs[k], undone, &mut finished) {
+                            pick = Some((k, claim));
+                            break;
+                        }
                     }
-                    claim
                 }
-            };
-            let job = &jobs[next];
+            }
+            deferred.extend(retry);
+            while pick.is_none() && next < jobs.len() {
+                let k = next;
+                next += 1;
+                match claim_job(dir, trials, &jobs[k], false)? {
+                    None => {
+                        eprintln!(
+                            "sweep: the job of trial {} runs in another sweep process on this folder; this one takes the next and waits for it at the end",
+                            trials[jobs[k][0]].id
+                        );
+                        deferred.push_back(k);
+                    }
+                    Some((claim, undone)) => {
+                        if keep_undone(&mut jobs[k], undone, &mut finished) {
+                            pick = Some((k, claim));
+                        }
+                    }
+                }
+            }
+            while pick.is_none() && running == 0 {
+                let Some(k) = deferred.pop_front() else { break };
+                eprintln!(
+                    "sweep: waiting for the job of trial {}, which another sweep process runs",
+                    trials[jobs[k][0]].id
+                );
+                if let Some((claim, undone)) = claim_job(dir, trials, &jobs[k], true)? {
+                    if keep_undone(&mut jobs[k], undone, &mut finished) {
+                        pick = Some((k, claim));
+                    }
+                }
+            }
+            let Some((k, claim)) = pick else { break };
+            let job = &jobs[k];
             let log_path = log_of(job);
             let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
             for &i in &job[1..] {
@@ -213,14 +243,12 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
                 .spawn()
                 .with_context(|| format!("starting {}", trainer_exe.display()))?;
             let tx = ended_tx.clone();
-            let k = next;
             // one waiting thread per child: whichever ends first is the one received
             std::thread::spawn(move || {
                 let _ = tx.send((k, child.wait()));
             });
-            started[next] = Some(Instant::now());
+            started[k] = Some(Instant::now());
             running += 1;
-            next += 1;
         }
         if running == 0 {
             break;
@@ -246,7 +274,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             failed.push(format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display()));
         }
         let left: Vec<(&'static str, f64)> = (0..jobs.len())
-            .filter(|&j| j >= next || started[j].is_some())
+            .filter(|&j| (j >= next || started[j].is_some()) && !jobs[j].is_empty())
             .map(|j| (kind(&jobs[j]), started[j].map_or(0.0, |t| t.elapsed().as_secs_f64())))
             .collect();
         let eta = eta_s(&left, &measured, workers).map_or("unknown".into(), |s| format!("{s:.0} s"));
@@ -255,44 +283,57 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             start.elapsed().as_secs_f64()
         );
     }
-    if elsewhere > 0 {
-        eprintln!(
-            "sweep: {elsewhere} trials were left to another sweep process on this folder; its report will hold them"
-        );
-    }
     if !failed.is_empty() {
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
 }
 
-/// Whether a job is ours to run: [`claim_job`].
-enum Claimed {
-    /// Another process holds the job's claim: it is running there.
-    Elsewhere,
-    /// The claim is ours (`claim`, an open file holding the lock), and `undone` the job's
-    /// trials without a row in the folder's results, read again now.
-    Ours { claim: std::fs::File, undone: Vec<usize> },
-}
-
 /// Claims `job` (positions in `trials`) for this process: an exclusive lock on
-/// `dir/trials/<first trial id>.claim`, passed to the job's process as its stdin, so the
-/// claim lasts exactly as long as the job runs, also if this sweep process is stopped
-/// first. Several `trainer sweep` processes can therefore share one folder (another
-/// worker added to a running sweep, or two chains of sweeps meeting on one): each job runs
-/// once. The results are read again under the claim, so a job another process has
-/// finished since this one started is not run twice.
-fn claim_job(dir: &Path, trials: &[Trial], job: &[usize]) -> anyhow::Result<Claimed> {
-    let path = dir.join("trials").join(format!("{}.claim", trials[job[0]].id));
-    let claim = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    match claim.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => return Ok(Claimed::Elsewhere),
-        Err(std::fs::TryLockError::Error(e)) => return Err(e).with_context(|| format!("locking {}", path.display())),
+/// [`claim_path`], passed to the job's process as its stdin, so that the claim lasts exactly
+/// as long as the job runs, also if this sweep process is stopped first. Several
+/// `trainer sweep` processes can therefore share one folder (another worker added to a
+/// running sweep, or two chains of sweeps meeting on one): each job runs in one of them.
+/// The results are read again under the claim, so a job another process has finished since
+/// this one started is not run twice. Returns the claim and the job's trials without a row;
+/// `None` when another process holds the claim and `wait` is false (with `wait`, blocks
+/// until it is released). Locks are `flock(2)`: on a local file system; NFS emulates them
+/// with locks a child does not inherit.
+fn claim_job(dir: &Path, trials: &[Trial], job: &[usize], wait: bool) -> anyhow::Result<Option<(File, Vec<usize>)>> {
+    let path = claim_path(dir, &trials[job[0]]);
+    let claim = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    if wait {
+        claim.lock().with_context(|| format!("locking {}", path.display()))?;
+    } else {
+        match claim.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => return Ok(None),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("locking {}", path.display()))
+            }
+        }
     }
     let done: BTreeSet<String> = read_results(&dir.join(RESULTS_FILE))?.into_iter().map(|r| r.trial.id).collect();
     let undone = job.iter().copied().filter(|&i| !done.contains(&trials[i].id)).collect();
-    Ok(Claimed::Ours { claim, undone })
+    Ok(Some((claim, undone)))
+}
+
+/// The claim file of the job `t` belongs to: `dir/trials/job-<key>.claim`, named by the
+/// job's key ([`job_key`], without the folder's path), not by its first unfinished trial,
+/// so that a process that finds part of a job's rows written (a job in its evaluations)
+/// claims the same job as the process running it.
+pub fn claim_path(dir: &Path, t: &Trial) -> PathBuf {
+    let mut keyed = t.clone();
+    keyed.sweep_dir = PathBuf::new();
+    dir.join("trials").join(format!("job-{}.claim", job_key(&keyed)))
+}
+
+/// `job` becomes its trials still without a row (`undone`), and those with one count as
+/// `finished`; whether any is left to run.
+fn keep_undone(job: &mut Vec<usize>, undone: Vec<usize>, finished: &mut usize) -> bool {
+    *finished += job.len() - undone.len();
+    *job = undone;
+    !job.is_empty()
 }
 
 #[cfg(test)]

@@ -15,6 +15,11 @@ use crate::sweep::tables::markdown_report;
 /// Merges the rows of several sweep folders (by trial id) and writes `trials.csv` (one row
 /// per trial, every config value and metric) and `report.md`.
 pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
+    // one writer of `out` at a time, reading the results under it: two sweep processes that
+    // share a folder end together, and the later report must hold every row
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let lock = std::fs::File::open(out).with_context(|| format!("opening {}", out.display()))?;
+    lock.lock().with_context(|| format!("locking {}", out.display()))?;
     let mut rows: Vec<ResultRow> = Vec::new();
     let mut seen = BTreeSet::new();
     for d in dirs {
