@@ -263,6 +263,21 @@ pub enum Command {
     /// Build the offline dataset from a patient's own Nightscout records (entries,
     /// treatments, profile): the same format `sim-server generate` writes.
     Dataset(DatasetArgs),
+    /// How strongly λ acts on checkpoints' critics over a dataset's states: mean Q₁ and
+    /// |Q₁| at the policy's actions (SPEC's normaliser), the offset-free mean |Q₁ − mean Q₁|,
+    /// the slope mean |∂Q₁/∂a| and the push slope / mean |Q₁| (DECISIONS, "The tuning's
+    /// critics").
+    CriticScale {
+        /// Dataset folder (`trainer dataset` or `sim-server generate`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset.
+        #[arg(long)]
+        patient: String,
+        /// Checkpoint folders with critics (π_priori's, or tuned policies').
+        #[arg(required = true)]
+        checkpoints: Vec<PathBuf>,
+    },
     /// Judge policies offline on the last stretch of a dataset (no simulator needed):
     /// fitted-Q 10-day returns, the recorded doses' own return, doses and the departure
     /// from π_priori.

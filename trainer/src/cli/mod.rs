@@ -86,6 +86,12 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Sketch(args) => sketch::sketch(args),
         Command::Dataset(args) => dataset::dataset(args),
+        Command::CriticScale { data, patient, checkpoints } => {
+            let d = trainer::data::load_data(&data, &patient)?;
+            let scales = trainer::evaluate::critics::critic_scales(&checkpoints, &d)?;
+            print!("{}", trainer::evaluate::critics::markdown(&scales));
+            Ok(())
+        }
         Command::JudgeOffline { data, patient, policy, prior, reward, holdout, epochs, gamma, seed } => {
             dataset::judge_offline(&data, &patient, &policy, prior.as_deref(), &reward, holdout, epochs, gamma, seed)
         }

@@ -5,6 +5,7 @@
 
 pub mod case;
 pub mod closed_loop;
+pub mod critics;
 pub mod offline;
 pub mod pid_table;
 pub mod report;
