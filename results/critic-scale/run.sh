@@ -3,7 +3,8 @@
 # adult#003, the paper preset's seed-0 data, every state of it. The checkpoints are the
 # probes' (run them first: results/critics-probe/run.sh and run4.sh,
 # results/reward-norm-probe/run.sh, run2.sh and run3.sh); the sweeps keep no tuned
-# checkpoints. Writes scale.md here. Seconds.
+# checkpoints. Then π_priori of each patient (the BG-target sweeps' cache). Writes scale.md
+# here. Seconds.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=${TRAINER:-target/release/trainer}
@@ -17,4 +18,16 @@ nice "$bin" critic-scale --data $data --patient adult#003 \
   $r/paper-prior-standardise $r/paper-standardise100/tuned-lambda-{0.5,1,2.5,5} \
   $r/paper-standardise-fine100/tuned-lambda-{3,3.5,4,4.5} $r/paper-standardise180/tuned-lambda-{0.5,1,2.5,5} \
   | sed 's/| runs\//| /' > results/critic-scale/scale.md
+# π_priori of each median patient at the paper profile (seed 0; seeds 1–2 of two patients)
+printf '\nπ_priori (paper profile) of each patient and seed:\n\n' >> results/critic-scale/scale.md
+cache=runs/bg-targets-paper/cache
+first=1
+for x in "adolescent#006 0 prior-7b0191283ad0aa17 data-683c0bb411a13d1d" "adult#003 0 prior-08494cb8b01b9290 data-548712b884b52b6a" \
+  "child#004 0 prior-88ec4d227f683b06 data-4170af92da6b22c5" "adolescent#006 1 prior-e9270d5592d98e0c data-af4abe0b11d8f064" \
+  "adolescent#006 2 prior-3c2ba8dd1ab38376 data-2e867209b068093f" "adult#003 1 prior-4a5870457b0adca1 data-e1469db59903b98b"; do
+  set -- $x
+  nice "$bin" critic-scale --data $cache/$4 --patient "$1" $cache/$3 | tail -n +$((first ? 1 : 3)) \
+    | sed "s/^| runs\/bg-targets-paper\/cache\//| $1 seed $2 /" >> results/critic-scale/scale.md
+  first=0
+done
 cat results/critic-scale/scale.md
