@@ -30,4 +30,21 @@ for x in "adolescent#006 0 prior-7b0191283ad0aa17 data-683c0bb411a13d1d" "adult#
     | sed "s/^| runs\/bg-targets-paper\/cache\//| $1 seed $2 /" >> results/critic-scale/scale.md
   first=0
 done
+# SPEC's start at the paper profile (150 tuning epochs): the seeds 1–2 BG-target folder
+# keeps its tuned checkpoints (adult#003 seed 1 target 100; adolescent#006 seed 1 targets
+# 100 and 160; λ = 0.5, 1, 2.5, 5)
+printf '\nSPEC'"'"'s start at the paper profile (trials of runs/bg-targets-paper-seeds12):\n\n' >> results/critic-scale/scale.md
+t=runs/bg-targets-paper-seeds12/trials
+row() { # patient, seed, preference, data key, tuned trial ids (λ = 0.5, 1, 2.5, 5)
+  local patient=$1 seed=$2 pref=$3 data=$4; shift 4
+  nice "$bin" critic-scale --data $cache/$data --patient "$patient" "${@/#/$t/}" | tail -n +$((first ? 1 : 3)) \
+    | sed "s/^| runs\/bg-targets-paper-seeds12\/trials\//| $patient seed $seed $pref /"
+  first=0
+}
+first=1
+{
+  row adult#003 1 target100 data-e1469db59903b98b ca586884a005c2b2-tuned 1a4903d6be4b19f8-tuned a66cc0a79f4521d7-tuned 0e3a70f909adaa16-tuned
+  row adolescent#006 1 target100 data-af4abe0b11d8f064 147361aa897419de-tuned 1ec9211d59562dfd-tuned 31cfa36011938283-tuned f965f3aabceb8dea-tuned
+  row adolescent#006 1 target160 data-af4abe0b11d8f064 f58d545a198549cb-tuned a9d07d07bcc3e5b2-tuned 97cc4a4e89c2d6bf-tuned 818f409b334537ec-tuned
+} >> results/critic-scale/scale.md
 cat results/critic-scale/scale.md
