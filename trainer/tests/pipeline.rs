@@ -106,6 +106,10 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
         ),
     ));
     assert!(o.contains("| basal |") && o.contains("| pid-144 |"), "{o}");
+    // how strongly λ acts on π_priori's and the tuned policy's critics: a row each
+    let o = ok(&cmd("trainer", &format!("critic-scale {common} {d}/run/prior {d}/tuned")));
+    assert_eq!(o.lines().filter(|l| l.contains("/run/prior |") || l.contains("/tuned |")).count(), 2, "{o}");
+    assert!(o.contains("mean \\|∂Q₁/∂a\\|"), "{o}");
 
     // the controller serves the checkpoint over IPC, every dose inside the limits
     let serve = format!(
@@ -124,6 +128,8 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
 
     // bad inputs: another patient's checkpoint, labels outside [−1, 1], λ < 0, a missing checkpoint
     ok(&cmd("sim-server", &format!("generate --patients child#004 --samples 600 --out {d}/other")));
+    let e = err(&cmd("trainer", &format!("critic-scale --data {d}/other --patient child#004 {d}/run/prior")));
+    assert!(e.contains("trained for patient adult#003"), "{e}");
     let e = err(&cmd(
         "trainer",
         &format!("tune --data {d}/other --patient child#004 --prior {d}/run/prior --reward-model {d}/rm --lambda 1 --out {d}/x"),
