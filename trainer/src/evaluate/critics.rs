@@ -3,9 +3,9 @@
 //! −λ·Q₁(s, π(s))/mean|Q₁| + (π(s) − anchor)² reads — and its slope in the action.
 //!
 //! The actor's step from the Q term is λ·∂Q₁/∂a / mean|Q₁| per row; from the anchor term
-//! 2·(π(s) − anchor). So `push` = mean|∂Q₁/∂a| / mean|Q₁| is how far (in normalised action
-//! units, through 2·(π − anchor) = λ·push) one unit of λ moves the policy from its anchor
-//! where the critic's slope is average. A critic whose value carries a large offset (the
+//! 2·(π(s) − anchor). They balance at π − anchor = λ·push/2 (normalised action units) where
+//! the critic's slope is average, with `push` = mean|∂Q₁/∂a| / mean|Q₁|: λ·push measures how
+//! far λ pulls the policy off its anchor. A critic whose value carries a large offset (the
 //! Magni value π_priori's critics learnt) has a large mean|Q₁| for the same slope, so a
 //! small push: the same λ moves the policy less. The offset-free normalisers beside it say
 //! what λ would mean without the offset: mean|Q₁ − mean Q₁| (centred) and mean|∂Q₁/∂a|
@@ -42,8 +42,8 @@ pub struct CriticScale {
     pub mean_abs_centred_q: f64,
     /// mean|∂Q₁/∂a| at π(s).
     pub mean_abs_slope: f64,
-    /// mean|∂Q₁/∂a| / mean|Q₁|: normalised action units one unit of λ moves π from its
-    /// anchor where the slope is average (see the module's text).
+    /// mean|∂Q₁/∂a| / mean|Q₁|: twice the distance (normalised action units) one unit of λ
+    /// moves π from its anchor where the slope is average (see the module's text).
     pub push: f64,
 }
 
