@@ -127,7 +127,7 @@ pub fn schedule(
 /// job's stderr goes, as it is written, to `dir/logs/<trial id>.log` (one file, hard-linked
 /// under each of the job's trial ids); prints progress with an ETA. Other sweep processes
 /// may run on the same folder at the same time: each job runs in one of them
-/// ([`claim_job`]).
+/// ([`take_job`]).
 pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Path) -> anyhow::Result<usize> {
     let paths = write_trials(dir, trials)?;
     let logs = dir.join("logs");
@@ -181,13 +181,12 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             let mut pick = None;
             let mut retry = std::mem::take(&mut deferred);
             while let Some(k) = retry.pop_front() {
-                match claim_job(dir, trials, &jobs[k], false)? {
-                    None => deferred.push_back(k),
-                    Some((claim, undone)) => {
-                        if keep_undone(&mut jobs[k], undone, &mut finished) {
-                            pick = Some((k, claim));
-                            break;
-                        }
+                match take_job(dir, trials, &mut jobs[k], false, &mut finished)? {
+                    Take::Elsewhere => deferred.push_back(k),
+                    Take::Done => {}
+                    Take::Run(claim) => {
+                        pick = Some((k, claim));
+                        break;
                     }
                 }
             }
@@ -195,19 +194,16 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             while pick.is_none() && next < jobs.len() {
                 let k = next;
                 next += 1;
-                match claim_job(dir, trials, &jobs[k], false)? {
-                    None => {
+                match take_job(dir, trials, &mut jobs[k], false, &mut finished)? {
+                    Take::Elsewhere => {
                         eprintln!(
                             "sweep: the job of trial {} runs in another sweep process on this folder; this one takes the next and waits for it at the end",
                             trials[jobs[k][0]].id
                         );
                         deferred.push_back(k);
                     }
-                    Some((claim, undone)) => {
-                        if keep_undone(&mut jobs[k], undone, &mut finished) {
-                            pick = Some((k, claim));
-                        }
-                    }
+                    Take::Done => {}
+                    Take::Run(claim) => pick = Some((k, claim)),
                 }
             }
             while pick.is_none() && running == 0 {
@@ -216,10 +212,8 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
                     "sweep: waiting for the job of trial {}, which another sweep process runs",
                     trials[jobs[k][0]].id
                 );
-                if let Some((claim, undone)) = claim_job(dir, trials, &jobs[k], true)? {
-                    if keep_undone(&mut jobs[k], undone, &mut finished) {
-                        pick = Some((k, claim));
-                    }
+                if let Take::Run(claim) = take_job(dir, trials, &mut jobs[k], true, &mut finished)? {
+                    pick = Some((k, claim));
                 }
             }
             let Some((k, claim)) = pick else { break };
@@ -289,17 +283,33 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     Ok(ran)
 }
 
+/// What became of a job this process tried to take ([`take_job`]).
+enum Take {
+    /// Another process holds its claim: it runs there.
+    Elsewhere,
+    /// Every trial of it has a row (counted as finished).
+    Done,
+    /// Ours to run, holding its claim: an open file with the lock.
+    Run(File),
+}
+
 /// Claims `job` (positions in `trials`) for this process: an exclusive lock on
 /// [`claim_path`], passed to the job's process as its stdin, so that the claim lasts exactly
 /// as long as the job runs, also if this sweep process is stopped first. Several
 /// `trainer sweep` processes can therefore share one folder (another worker added to a
 /// running sweep, or two chains of sweeps meeting on one): each job runs in one of them.
-/// The results are read again under the claim, so a job another process has finished since
-/// this one started is not run twice. Returns the claim and the job's trials without a row;
-/// `None` when another process holds the claim and `wait` is false (with `wait`, blocks
-/// until it is released). Locks are `flock(2)`: on a local file system; NFS emulates them
-/// with locks a child does not inherit.
-fn claim_job(dir: &Path, trials: &[Trial], job: &[usize], wait: bool) -> anyhow::Result<Option<(File, Vec<usize>)>> {
+/// The results are read again under the claim and `job` keeps only its trials without a
+/// row (those with one count as `finished`), so a job another process has finished since
+/// this one started is not run twice. Without `wait` a claim held elsewhere is
+/// [`Take::Elsewhere`]; with it, this blocks until the claim is released. Locks are
+/// `flock(2)`: on a local file system; NFS emulates them with locks a child does not inherit.
+fn take_job(
+    dir: &Path,
+    trials: &[Trial],
+    job: &mut Vec<usize>,
+    wait: bool,
+    finished: &mut usize,
+) -> anyhow::Result<Take> {
     let path = claim_path(dir, &trials[job[0]]);
     let claim = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
     if wait {
@@ -307,15 +317,17 @@ fn claim_job(dir: &Path, trials: &[Trial], job: &[usize], wait: bool) -> anyhow:
     } else {
         match claim.try_lock() {
             Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Ok(None),
+            Err(std::fs::TryLockError::WouldBlock) => return Ok(Take::Elsewhere),
             Err(std::fs::TryLockError::Error(e)) => {
                 return Err(e).with_context(|| format!("locking {}", path.display()))
             }
         }
     }
     let done: BTreeSet<String> = read_results(&dir.join(RESULTS_FILE))?.into_iter().map(|r| r.trial.id).collect();
-    let undone = job.iter().copied().filter(|&i| !done.contains(&trials[i].id)).collect();
-    Ok(Some((claim, undone)))
+    let before = job.len();
+    job.retain(|&i| !done.contains(&trials[i].id));
+    *finished += before - job.len();
+    Ok(if job.is_empty() { Take::Done } else { Take::Run(claim) })
 }
 
 /// The claim file of the job `t` belongs to: `dir/trials/job-<key>.claim`, named by the
@@ -326,14 +338,6 @@ pub fn claim_path(dir: &Path, t: &Trial) -> PathBuf {
     let mut keyed = t.clone();
     keyed.sweep_dir = PathBuf::new();
     dir.join("trials").join(format!("job-{}.claim", job_key(&keyed)))
-}
-
-/// `job` becomes its trials still without a row (`undone`), and those with one count as
-/// `finished`; whether any is left to run.
-fn keep_undone(job: &mut Vec<usize>, undone: Vec<usize>, finished: &mut usize) -> bool {
-    *finished += job.len() - undone.len();
-    *job = undone;
-    !job.is_empty()
 }
 
 #[cfg(test)]

@@ -15,6 +15,9 @@ use crate::sweep::tables::markdown_report;
 /// Merges the rows of several sweep folders (by trial id) and writes `trials.csv` (one row
 /// per trial, every config value and metric) and `report.md`.
 pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
+    if let Some(d) = dirs.iter().find(|d| !d.join(RESULTS_FILE).is_file()) {
+        bail!("{} holds no {RESULTS_FILE}: not a sweep folder, or no trial has finished", d.display());
+    }
     // one writer of `out` at a time, reading the results under it: two sweep processes that
     // share a folder end together, and the later report must hold every row
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -23,18 +26,13 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<ResultRow>> {
     let mut rows: Vec<ResultRow> = Vec::new();
     let mut seen = BTreeSet::new();
     for d in dirs {
-        let path = d.join(RESULTS_FILE);
-        if !path.is_file() {
-            bail!("{} holds no {RESULTS_FILE}: not a sweep folder, or no trial has finished", d.display());
-        }
-        for r in read_results(&path)? {
+        for r in read_results(&d.join(RESULTS_FILE))? {
             if seen.insert(r.trial.id.clone()) {
                 rows.push(r);
             }
         }
     }
     rows.sort_by_key(|r| (r.trial.sweep.clone(), r.trial.index, r.trial.id.clone()));
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
     let head = [
         "sweep",
