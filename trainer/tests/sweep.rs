@@ -255,17 +255,13 @@ fn two_sweep_processes_on_one_folder_run_each_trial_once() {
     assert_eq!(ran(&a) + ran(&b), 6, "the two processes ran the grid between them");
 }
 
-/// A sweep process that finds a job half-evaluated (one of its λ rows written, as a process
-/// running it leaves it mid-way) while another process holds that job's claim leaves the
-/// job to it, and once nothing of its own is left waits for the claim and runs what is
-/// still missing: the missing row lands once, and nothing else runs again.
-#[test]
-fn a_sweep_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials() {
-    use std::io::BufRead as _;
-    let tmp = tempfile::tempdir().expect("tmp");
-    let file = tmp.path().join("tiny.toml");
+/// A finished tiny sweep in `tmp/s` with one PAINT λ = 1 row cut from its results, as a
+/// job stopped in its evaluations leaves it, and that job's claim held by the caller (as
+/// the process evaluating it would): the folder, the sweep file, the cut trial and the claim.
+fn half_evaluated_job(tmp: &Path) -> (PathBuf, PathBuf, trainer::sweep::Trial, std::fs::File) {
+    let file = tmp.join("tiny.toml");
     std::fs::write(&file, SWEEP).expect("sweep file");
-    let dir = tmp.path().join("s");
+    let dir = tmp.join("s");
     run_sweep(&file, 1, &dir);
     let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
     let lines: Vec<&str> = text.lines().collect();
@@ -274,33 +270,98 @@ fn a_sweep_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials()
         rows.iter().position(|r| r["trial"]["kind"] == "paint" && r["trial"]["lambda"] == 1.0).expect("a λ = 1 row");
     let kept: String = lines.iter().enumerate().filter(|&(i, _)| i != cut).map(|(_, l)| format!("{l}\n")).collect();
     std::fs::write(dir.join("results.jsonl"), kept).expect("results");
-    // this test holds the job's claim, as the process evaluating it would
     let trial: trainer::sweep::Trial = serde_json::from_value(rows[cut]["trial"].clone()).expect("trial");
     let claim = std::fs::File::create(trainer::sweep::pool::claim_path(&dir, &trial)).expect("claim");
     claim.lock().expect("lock");
-    let mut b = spawn_sweep(&file, 1, &dir);
-    let mut stderr = std::io::BufReader::new(b.stderr.take().expect("stderr"));
+    (dir, file, trial, claim)
+}
+
+/// Reads `child`'s stderr up to the first line containing `until`; what it read and the
+/// rest of the stream.
+fn stderr_until(
+    child: &mut std::process::Child,
+    until: &str,
+) -> (String, std::io::BufReader<std::process::ChildStderr>) {
+    use std::io::BufRead as _;
+    let mut stderr = std::io::BufReader::new(child.stderr.take().expect("stderr"));
     let mut said = String::new();
     for line in (&mut stderr).lines() {
         let line = line.expect("stderr line");
         said.push_str(&line);
         said.push('\n');
-        if line.contains("waiting for the job of trial") {
+        if line.contains(until) {
             break;
         }
     }
-    assert!(said.contains("runs in another sweep process") && said.contains("waiting for the job"), "{said}");
-    drop(claim); // the job "ends" without its λ = 1 row
+    (said, stderr)
+}
+
+/// Waits for `child` after releasing `claim` (the job "ends" without its cut row): it must
+/// succeed, and the folder must hold each of the six trials' rows once. Its stdout.
+fn release_and_check(
+    claim: std::fs::File,
+    child: std::process::Child,
+    said: &str,
+    mut stderr: impl std::io::Read,
+    dir: &Path,
+) -> String {
+    drop(claim);
     let mut rest = String::new();
-    std::io::Read::read_to_string(&mut stderr, &mut rest).expect("stderr");
-    let out = b.wait_with_output().expect("sweep");
+    stderr.read_to_string(&mut rest).expect("stderr");
+    let out = child.wait_with_output().expect("wait");
     assert!(out.status.success(), "{said}{rest}");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("ran 1 trials"), "only the missing trial runs: {stdout}{said}{rest}");
     let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
     let ids: std::collections::BTreeSet<&str> =
         text.lines().map(|l| &l[l.find("\"id\":\"").expect("id") + 6..][..16]).collect();
-    assert_eq!((text.lines().count(), ids.len()), (6, 6), "{text}");
+    assert_eq!((text.lines().count(), ids.len()), (6, 6), "{text}{said}{rest}");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// A sweep process that finds a job half-evaluated (one of its λ rows written, as a process
+/// running it leaves it mid-way) while another process holds that job's claim leaves the
+/// job to it, and once nothing of its own is left waits for the claim and runs what is
+/// still missing: the missing row lands once, and nothing else runs again.
+#[test]
+fn a_sweep_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let (dir, file, _, claim) = half_evaluated_job(tmp.path());
+    let mut b = spawn_sweep(&file, 1, &dir);
+    let (said, stderr) = stderr_until(&mut b, "waiting for the job of trial");
+    assert!(said.contains("runs in another sweep process") && said.contains("waiting for the job"), "{said}");
+    let stdout = release_and_check(claim, b, &said, stderr, &dir);
+    assert!(stdout.contains("ran 1 trials"), "only the missing trial runs: {stdout}{said}");
+}
+
+/// A Slurm array task (the emitted `sweep.sbatch` run with its task id) whose job another
+/// process holds, half-evaluated, waits for the claim and then runs only the trial still
+/// without a row; run again once every row is in, it runs nothing.
+#[test]
+fn an_array_task_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let (dir, file, trial, claim) = half_evaluated_job(tmp.path());
+    ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&dir).output().expect("emit"));
+    let list_of = |k: usize| std::fs::read_to_string(dir.join(format!("jobs/{k}.txt"))).expect("job list");
+    let task = (0..4).find(|&k| list_of(k).contains(&trial.id)).expect("the cut trial's task");
+    let run_task = || {
+        let mut c = Command::new("bash");
+        c.arg(dir.join("sweep.sbatch")).env("SLURM_ARRAY_TASK_ID", task.to_string());
+        c
+    };
+    let mut t =
+        run_task().stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().expect("task");
+    let (said, stderr) = stderr_until(&mut t, "waiting for it");
+    let list = list_of(task);
+    let first = Path::new(list.lines().next().expect("a trial")).file_stem().expect("id").to_string_lossy();
+    assert!(said.contains(&format!("another process on {} runs the job of trial {first}", dir.display())), "{said}");
+    assert_eq!(rows(&dir), 5, "nothing runs while the claim is held elsewhere");
+    let printed = release_and_check(claim, t, &said, stderr, &dir);
+    assert_eq!(printed.lines().count(), 1, "only the missing trial runs: {printed}{said}");
+    assert!(printed.contains(&trial.id), "{printed}");
+    // every row in: the task runs nothing
+    let again = run_task().output().expect("task");
+    assert!(again.status.success(), "{again:?}");
+    assert!(String::from_utf8_lossy(&again.stderr).contains("nothing to run"), "{again:?}");
+    assert_eq!((again.stdout.len(), rows(&dir)), (0, 6), "{again:?}");
 }
 
 /// The emitted `sweep.sbatch` submitted with real `sbatch` to a running Slurm (`.ci/run`

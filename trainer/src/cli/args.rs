@@ -193,6 +193,11 @@ pub enum Command {
         /// Trial configs (JSON, written by `trainer sweep`).
         #[arg(required = true)]
         configs: Vec<PathBuf>,
+        /// Take the job's claim first (what each Slurm array task does): wait while another
+        /// process on the sweep folder runs the job, then run only the trials left without
+        /// a row. The local pool takes the claim itself and passes it in.
+        #[arg(long)]
+        claim: bool,
     },
     /// Merge the results of sweep folders (from any number of machines) into tables.
     SweepReport {

@@ -76,7 +76,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
             sweep::sweep(&file, profile, workers, out, patients, seeds, emit)
         }
-        Command::Trial { configs } => sweep::trial(&configs),
+        Command::Trial { configs, claim } => sweep::trial(&configs, claim),
         Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
         Command::BenchTd3 { updates, warmup, threads, engine, tune, members: None } => {
             learn::bench_td3(updates, warmup, threads, engine, tune)

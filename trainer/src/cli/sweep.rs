@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use trainer::learn::Profile;
+use trainer::sweep::pool::claim_job;
 use trainer::sweep::{emit_slurm, report as write_report, run_job, run_local, SweepFile, Trial};
 
 pub fn sweep(
@@ -59,7 +60,7 @@ pub fn sweep(
     Ok(())
 }
 
-pub fn trial(configs: &[PathBuf]) -> Result<()> {
+pub fn trial(configs: &[PathBuf], claim: bool) -> Result<()> {
     let trials = configs
         .iter()
         .map(|config| {
@@ -69,6 +70,8 @@ pub fn trial(configs: &[PathBuf]) -> Result<()> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    // the claim, when this process takes it, is held until the job's rows are written
+    let (_claim, trials) = if claim { claim_job(&trials)? } else { (None, trials) };
     for row in run_job(&trials)? {
         println!("{}", serde_json::to_string(&row)?);
     }

@@ -10,7 +10,7 @@ use anyhow::{bail, Context};
 
 use crate::sweep::cache::prior_key;
 use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
-use crate::sweep::trial::{group_jobs, has_tuning_state, job_key, Trial};
+use crate::sweep::trial::{check_one_job, group_jobs, has_tuning_state, job_key, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
 /// time, measured in docs/DECISIONS.md ("Sweep jobs"), and every stage of a job but
@@ -67,7 +67,7 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
     }
     let script = dir.join("sweep.sbatch");
     let text = format!(
-        "#!/bin/bash\n#SBATCH --job-name=paint-{name}\n#SBATCH --array=0-{last}\n#SBATCH --cpus-per-task={THREADS_PER_JOB}\n#SBATCH --output={dir}/slurm-%A_%a.out\n# One PAINT-rs job per array task: the trials listed in jobs/<task>.txt (those that differ only\n# in λ, tuned as one ensemble); rows go to {dir}/{RESULTS_FILE}.\n# Merge with: trainer sweep-report {dir} --out REPORT_DIR\nset -euo pipefail\nexport RAYON_NUM_THREADS={THREADS_PER_JOB}\nmapfile -t trials < \"{dir}/jobs/${{SLURM_ARRAY_TASK_ID}}.txt\"\nexec \"{exe}\" trial \"${{trials[@]}}\"\n",
+        "#!/bin/bash\n#SBATCH --job-name=paint-{name}\n#SBATCH --array=0-{last}\n#SBATCH --cpus-per-task={THREADS_PER_JOB}\n#SBATCH --output={dir}/slurm-%A_%a.out\n# One PAINT-rs job per array task: the trials listed in jobs/<task>.txt (those that differ only\n# in λ, tuned as one ensemble); rows go to {dir}/{RESULTS_FILE}.\n# Merge with: trainer sweep-report {dir} --out REPORT_DIR\nset -euo pipefail\nexport RAYON_NUM_THREADS={THREADS_PER_JOB}\nmapfile -t trials < \"{dir}/jobs/${{SLURM_ARRAY_TASK_ID}}.txt\"\n# --claim: the task takes its job's claim, as a local sweep process does (another process on\n# this folder running the job is waited for; the trials it leaves without a row run here).\nexec \"{exe}\" trial --claim \"${{trials[@]}}\"\n",
         name = trials.first().map_or("sweep", |t| t.sweep.as_str()),
         last = jobs.len().saturating_sub(1),
         dir = dir.display(),
@@ -281,6 +281,42 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
+}
+
+/// `trainer trial --claim` (what each Slurm array task runs): takes the claim of the job
+/// `trials` form in this process ([`claim_path`]), as a local sweep process does before it
+/// starts a job, waiting while another process holds it. Returns the claim, to be held while
+/// the job runs, and the trials still without a row: none when another process finished
+/// them meanwhile. So an array task and a local sweep on one folder, or two submissions of
+/// one array, run each trial once. Unlike the pool's claims, this one is taken by the
+/// process that runs the job, so it also holds on NFS, whose emulated `flock` is not
+/// inherited by a child.
+pub fn claim_job(trials: &[Trial]) -> anyhow::Result<(Option<File>, Vec<Trial>)> {
+    let Some(first) = trials.first() else { return Ok((None, Vec::new())) };
+    check_one_job(trials)?;
+    let dir = &first.sweep_dir;
+    let mut job: Vec<usize> = (0..trials.len()).collect();
+    let mut finished = 0;
+    let mut take = take_job(dir, trials, &mut job, false, &mut finished)?;
+    if let Take::Elsewhere = take {
+        eprintln!(
+            "trial: another process on {} runs the job of trial {}; waiting for it, then running the trials it leaves without a row",
+            dir.display(),
+            first.id
+        );
+        take = take_job(dir, trials, &mut job, true, &mut finished)?;
+    }
+    Ok(match take {
+        Take::Run(claim) => (Some(claim), job.iter().map(|&i| trials[i].clone()).collect()),
+        Take::Done | Take::Elsewhere => {
+            eprintln!(
+                "trial: every trial of the job of trial {} has a row in {}; nothing to run",
+                first.id,
+                dir.display()
+            );
+            (None, Vec::new())
+        }
+    })
 }
 
 /// What became of a job this process tried to take ([`take_job`]).

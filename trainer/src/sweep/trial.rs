@@ -287,14 +287,9 @@ pub fn run_trial(t: &Trial) -> anyhow::Result<ResultRow> {
     Ok(run_job(std::slice::from_ref(t))?.remove(0))
 }
 
-/// Runs one job — trials that share a [`job_key`] — and appends each trial's row to the
-/// sweep's results file: the data, π_priori and the reward model once (cached), the tuning
-/// of every λ > 0 as one ensemble (each member's checkpoint is the one a trial alone
-/// trains, bit for bit), then each trial's evaluation. The reward model's wall time goes to
-/// the job's first trial, and a member's tuning wall time is the ensemble's divided by its
-/// members, so that the rows' times add up to the job's.
-pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
-    let Some(t) = trials.first() else { return Ok(Vec::new()) };
+/// Fails unless `trials` are one job: the same [`job_key`], differing only in λ.
+pub fn check_one_job(trials: &[Trial]) -> anyhow::Result<()> {
+    let Some(t) = trials.first() else { return Ok(()) };
     let key = job_key(t);
     if let Some(other) = trials.iter().find(|o| job_key(o) != key) {
         anyhow::bail!(
@@ -303,6 +298,18 @@ pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
             t.index
         );
     }
+    Ok(())
+}
+
+/// Runs one job — trials that share a [`job_key`] — and appends each trial's row to the
+/// sweep's results file: the data, π_priori and the reward model once (cached), the tuning
+/// of every λ > 0 as one ensemble (each member's checkpoint is the one a trial alone
+/// trains, bit for bit), then each trial's evaluation. The reward model's wall time goes to
+/// the job's first trial, and a member's tuning wall time is the ensemble's divided by its
+/// members, so that the rows' times add up to the job's.
+pub fn run_job(trials: &[Trial]) -> anyhow::Result<Vec<ResultRow>> {
+    let Some(t) = trials.first() else { return Ok(Vec::new()) };
+    check_one_job(trials)?;
     let started_unix_s = unix_now_s();
     let catalog = Catalog::embedded();
     let cache = t.sweep_dir.join("cache");
