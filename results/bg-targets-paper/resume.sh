@@ -45,7 +45,8 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # larger λ (sweeps/bg-targets-high-lambda.toml), which waits behind seeds 1–2 of the common
 # goals and, since 2026-12-21, behind seeds 1–2 of this table too: after its common goals the
 # side chain joins the main chain's folder for them (the pool's job claims let two sweep
-# processes share a folder, each job running in one of them). Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
+# processes share a folder, each job running in one of them). Both chains end with seeds 1–2
+# of the item-3b sweeps (`medium_seeds12`, since 2026-12-23), sharing their folders. Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
 # and results/common-goals-paper/seeds-1-2/), so the seed-0 reports stay seed 0's until all
 # three seeds are in. A job in flight at a stop goes on from its
 # training state (README, "trainer sweep").
@@ -61,17 +62,27 @@ medium() { # the item-3b sweeps, one after the other
     side "sweeps/$name.toml" "runs/$name-medium" "results/$name-medium/results.jsonl" medium || return
   done
 }
+# seeds 1–2 of the item-3b sweeps (item 3c), where both chains end: they run the same list in
+# the same order on the same folders, each job in one of them (the pool's job claims), with
+# rows in results/<name>-medium/seeds-1-2/, apart from seed 0's
+medium_seeds12() {
+  for name in "${medium_sweeps[@]}"; do
+    side "sweeps/$name.toml" "runs/$name-medium-seeds12" "results/$name-medium/seeds-1-2/results.jsonl" medium 1,2 || return
+  done
+}
 (RAYON_NUM_THREADS=1 nice -n 19 "$bin" sweep sweeps/bg-targets.toml --profile paper --seeds 0 --workers 1 --out "$sweep" &&
   side sweeps/bg-targets-spec.toml runs/bg-targets-spec-paper results/bg-targets-spec/results.jsonl &&
   side sweeps/common-goals-spec.toml runs/common-goals-spec-paper results/common-goals-spec/results.jsonl &&
   side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2 &&
-  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl") &
+  side sweeps/bg-targets-fresh-critics.toml runs/bg-targets-fresh-critics-paper "$here/fresh-critics/results.jsonl" &&
+  medium_seeds12) &
 main_pid=$!
 (side sweeps/common-goals.toml runs/common-goals-paper results/common-goals-paper/results.jsonl &&
   medium &&
   side sweeps/common-goals.toml runs/common-goals-paper-seeds12 results/common-goals-paper/seeds-1-2/results.jsonl paper 1,2 &&
   side sweeps/bg-targets.toml runs/bg-targets-paper-seeds12 "$here/seeds-1-2/results.jsonl" paper 1,2 &&
-  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl") &
+  side sweeps/bg-targets-high-lambda.toml runs/bg-targets-high-lambda-paper "$here/high-lambda/results.jsonl" &&
+  medium_seeds12) &
 side_pid=$!
 status=0
 wait "$main_pid" || status=$?

@@ -43,5 +43,11 @@ report_into runs/common-goals-spec-paper results/common-goals-spec
 . "$here/queue.sh"
 for name in "${medium_sweeps[@]}"; do
   report_into "runs/$name-medium" "results/$name-medium"
+  # seeds 1–2 (item 3c) apart, and all three seeds in one report once any of them is in
+  report_into "runs/$name-medium-seeds12" "results/$name-medium/seeds-1-2"
+  if [ -f "results/$name-medium/seeds-1-2/results.jsonl" ]; then
+    "${TRAINER:-target/release/trainer}" sweep-report "results/$name-medium" "results/$name-medium/seeds-1-2" \
+      --out "results/$name-medium/three-seeds/report" > /dev/null
+  fi
 done
 echo "$(cat "$here"/results.jsonl "$here"/high-lambda/results.jsonl 2>/dev/null | wc -l) of 165 SPEC-critics rows, $(cat "$here"/fresh-critics/results.jsonl 2>/dev/null | wc -l) of 93 fresh-critics rows, $(cat results/common-goals-paper/results.jsonl 2>/dev/null | wc -l) common-goals rows, $(cat results/bg-targets-spec/results.jsonl results/common-goals-spec/results.jsonl 2>/dev/null | wc -l) of 73 SPEC-demonstrator rows, seeds 1–2: $(cat "$here"/seeds-1-2/results.jsonl 2>/dev/null | wc -l) of 222 BG-target and $(cat results/common-goals-paper/seeds-1-2/results.jsonl 2>/dev/null | wc -l) of 216 common-goals rows; reports in $here/report/report.md and $here/fresh-critics/report/report.md"
