@@ -25,8 +25,13 @@ keep_rows() {
 
 # appends to the sweep's rows $2 every committed row of $1 it lacks (before the sweep starts)
 add_missing_rows() {
-  local missing
-  missing="$(rows_not_in "$1" "$2")"
-  # under the lock the sweep's writers take (a sweep of the other chain may be appending)
-  [ -z "$missing" ] || { flock 9 && printf '%s\n' "$missing" >&9; } 9>> "$2"
+  [ -f "$1" ] || return 0
+  # found and appended under the lock the sweep's writers take: a sweep of the other chain
+  # may be appending, or the other chain adding the same committed rows at the same moment
+  {
+    flock 9
+    local missing
+    missing="$(rows_not_in "$1" "$2")"
+    [ -z "$missing" ] || printf '%s\n' "$missing" >&9
+  } 9>> "$2"
 }

@@ -45,7 +45,7 @@ for name in "${medium_sweeps[@]}"; do
   report_into "runs/$name-medium" "results/$name-medium"
   # seeds 1–2 (item 3c) apart, and all three seeds in one report once any of them is in
   report_into "runs/$name-medium-seeds12" "results/$name-medium/seeds-1-2"
-  if [ -f "results/$name-medium/seeds-1-2/results.jsonl" ]; then
+  if [ -f "results/$name-medium/results.jsonl" ] && [ -f "results/$name-medium/seeds-1-2/results.jsonl" ]; then
     "${TRAINER:-target/release/trainer}" sweep-report "results/$name-medium" "results/$name-medium/seeds-1-2" \
       --out "results/$name-medium/three-seeds/report" > /dev/null
   fi

@@ -174,7 +174,7 @@ fn write_via_rename(path: &Path, bytes: &[u8], private: bool) -> Result<()> {
     // a temporary name of this call alone: two writers of one path (two sweep processes
     // writing one trial file, possibly on two hosts) must not rename each other's
     // half-written file. A writer killed mid-write leaves its `.partial` behind; the next
-    // write of the same path removes those older than an hour ([`remove_stale_partials`]).
+    // write of the same path removes those a day older than it ([`remove_stale_partials`]).
     static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
@@ -196,17 +196,21 @@ fn write_via_rename(path: &Path, bytes: &[u8], private: bool) -> Result<()> {
     file.sync_all().map_err(err)?; // the bytes are on disk before the name points at them
     drop(file);
     std::fs::rename(&tmp, path).map_err(err)?;
-    remove_stale_partials(path, std::time::Duration::from_secs(3600));
+    remove_stale_partials(path, std::time::Duration::from_secs(24 * 3600));
     Ok(())
 }
 
 /// Removes the temporary files of earlier writes of `path` (`<name>.<pid>-<call>-<ns>.partial`)
-/// last modified more than `age` ago: what writers killed mid-write left. No write takes
-/// that long, and the name cannot tell a live writer on another host from a dead one, so
-/// the age decides. Best effort: a file that cannot be read or removed stays.
+/// last modified more than `age` before `path` itself (just written): what writers killed
+/// mid-write left. The name cannot tell a live writer on another host from a dead one, so
+/// the age decides; both times come from the clock of the file system that holds them (on
+/// NFS the server's), so a host whose clock is off removes nothing early. A writer stopped
+/// (SIGSTOP, a suspended job) for longer than `age` loses its file and fails on its rename,
+/// loudly. Best effort: a file that cannot be read or removed stays.
 fn remove_stale_partials(path: &Path, age: std::time::Duration) {
     let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else { return };
     let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let Ok(now) = std::fs::metadata(path).and_then(|m| m.modified()) else { return };
     let Ok(entries) = std::fs::read_dir(dir) else { return };
     let prefix = format!("{name}.");
     for entry in entries.flatten() {
@@ -218,7 +222,8 @@ fn remove_stale_partials(path: &Path, age: std::time::Duration) {
         };
         let ours = middle.split('-').count() == 3
             && middle.split('-').all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
-        let old = entry.metadata().and_then(|m| m.modified()).is_ok_and(|t| t.elapsed().is_ok_and(|e| e > age));
+        let old =
+            entry.metadata().and_then(|m| m.modified()).is_ok_and(|t| now.duration_since(t).is_ok_and(|e| e > age));
         if ours && old {
             let _ = std::fs::remove_file(entry.path());
         }
@@ -516,23 +521,25 @@ mod tests {
     fn a_write_removes_only_its_own_paths_stale_partials() {
         let tmp = tempfile::tempdir().expect("tmp");
         let path = tmp.path().join("a.json");
+        let days_ago = std::time::SystemTime::now() - std::time::Duration::from_secs(2 * 24 * 3600);
         let hours_ago = std::time::SystemTime::now() - std::time::Duration::from_secs(2 * 3600);
-        let make = |name: &str, old: bool| {
+        let make = |name: &str, modified: Option<std::time::SystemTime>| {
             let p = tmp.path().join(name);
             let f = std::fs::File::create(&p).expect("partial");
-            if old {
-                f.set_modified(hours_ago).expect("mtime");
+            if let Some(t) = modified {
+                f.set_modified(t).expect("mtime");
             }
             p
         };
-        let stale = make("a.json.123-4-000000005.partial", true);
-        let live = make("a.json.123-5-000000006.partial", false);
-        let not_ours = make("a.json.notes.partial", true);
-        let other_path = make("b.json.123-4-000000005.partial", true);
+        let stale = make("a.json.123-4-000000005.partial", Some(days_ago));
+        let live = make("a.json.123-5-000000006.partial", None);
+        let paused = make("a.json.123-6-000000007.partial", Some(hours_ago));
+        let not_ours = make("a.json.notes.partial", Some(days_ago));
+        let other_path = make("b.json.123-4-000000005.partial", Some(days_ago));
         write_atomically(&path, b"{}").expect("write");
         assert_eq!(std::fs::read(&path).expect("written"), b"{}");
-        assert!(!stale.exists(), "a killed writer's hour-old temporary file goes");
-        for kept in [&live, &not_ours, &other_path] {
+        assert!(!stale.exists(), "a killed writer's day-old temporary file goes");
+        for kept in [&live, &paused, &not_ours, &other_path] {
             assert!(kept.exists(), "{} stays", kept.display());
         }
     }

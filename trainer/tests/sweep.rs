@@ -341,7 +341,8 @@ fn an_array_task_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_tr
     let (dir, file, trial, claim) = half_evaluated_job(tmp.path());
     ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&dir).output().expect("emit"));
     let list_of = |k: usize| std::fs::read_to_string(dir.join(format!("jobs/{k}.txt"))).expect("job list");
-    let task = (0..4).find(|&k| list_of(k).contains(&trial.id)).expect("the cut trial's task");
+    let tasks = std::fs::read_dir(dir.join("jobs")).expect("jobs").count();
+    let task = (0..tasks).find(|&k| list_of(k).contains(&trial.id)).expect("the cut trial's task");
     let run_task = || {
         let mut c = Command::new("bash");
         c.arg(dir.join("sweep.sbatch")).env("SLURM_ARRAY_TASK_ID", task.to_string());
@@ -353,6 +354,10 @@ fn an_array_task_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_tr
     let list = list_of(task);
     let first = Path::new(list.lines().next().expect("a trial")).file_stem().expect("id").to_string_lossy();
     assert!(said.contains(&format!("another process on {} runs the job of trial {first}", dir.display())), "{said}");
+    // a trial of this grid takes under a second: a task that did not wait would most likely
+    // have written its row by now
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(t.try_wait().expect("task status").is_none(), "the task waits while the claim is held: {said}");
     assert_eq!(rows(&dir), 5, "nothing runs while the claim is held elsewhere");
     let printed = release_and_check(claim, t, &said, stderr, &dir);
     assert_eq!(printed.lines().count(), 1, "only the missing trial runs: {printed}{said}");

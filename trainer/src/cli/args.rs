@@ -193,9 +193,9 @@ pub enum Command {
         /// Trial configs (JSON, written by `trainer sweep`).
         #[arg(required = true)]
         configs: Vec<PathBuf>,
-        /// Take the job's claim first (what each Slurm array task does): wait while another
-        /// process on the sweep folder runs the job, then run only the trials left without
-        /// a row. The local pool takes the claim itself and passes it in.
+        /// Take the job's claim first (what the local pool's jobs and each Slurm array task
+        /// do): wait while another process on the sweep folder runs the job, then run only
+        /// the trials left without a row.
         #[arg(long)]
         claim: bool,
     },

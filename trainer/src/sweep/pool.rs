@@ -227,10 +227,11 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
                     .with_context(|| format!("linking {} to {}", link.display(), log_path.display()))?;
             }
             let mut child = std::process::Command::new(trainer_exe)
-                .arg("trial")
+                .args(["trial", "--claim"])
                 .args(job.iter().map(|&i| &paths[i]))
                 .env("RAYON_NUM_THREADS", THREADS_PER_JOB.to_string())
-                // the job's claim, held as long as the job runs (even past this process)
+                // the job's claim, held as long as the job runs (also past this process): the
+                // child takes it over from its stdin (`trial --claim`, [`open_claim`])
                 .stdin(std::process::Stdio::from(claim))
                 .stdout(std::process::Stdio::null())
                 .stderr(std::process::Stdio::from(log))
@@ -283,14 +284,13 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     Ok(ran)
 }
 
-/// `trainer trial --claim` (what each Slurm array task runs): takes the claim of the job
-/// `trials` form in this process ([`claim_path`]), as a local sweep process does before it
-/// starts a job, waiting while another process holds it. Returns the claim, to be held while
-/// the job runs, and the trials still without a row: none when another process finished
-/// them meanwhile. So an array task and a local sweep on one folder, or two submissions of
-/// one array, run each trial once. Unlike the pool's claims, this one is taken by the
-/// process that runs the job, so it also holds on NFS, whose emulated `flock` is not
-/// inherited by a child.
+/// `trainer trial --claim` (what every job's process runs, a local pool's and a Slurm
+/// array task's): takes the claim of the job `trials` form in this process
+/// ([`claim_path`]), waiting while another process holds it. Returns the claim, to be held
+/// while the job runs, and the trials still without a row: none when another process
+/// finished them meanwhile. So array tasks and local sweeps on one folder run each trial
+/// once. A waiting array task holds its allocation idle meanwhile (and counts it against
+/// its time limit).
 pub fn claim_job(trials: &[Trial]) -> anyhow::Result<(Option<File>, Vec<Trial>)> {
     let Some(first) = trials.first() else { return Ok((None, Vec::new())) };
     check_one_job(trials)?;
@@ -330,15 +330,18 @@ enum Take {
 }
 
 /// Claims `job` (positions in `trials`) for this process: an exclusive lock on
-/// [`claim_path`], passed to the job's process as its stdin, so that the claim lasts exactly
-/// as long as the job runs, also if this sweep process is stopped first. Several
-/// `trainer sweep` processes can therefore share one folder (another worker added to a
-/// running sweep, or two chains of sweeps meeting on one): each job runs in one of them.
-/// The results are read again under the claim and `job` keeps only its trials without a
-/// row (those with one count as `finished`), so a job another process has finished since
-/// this one started is not run twice. Without `wait` a claim held elsewhere is
-/// [`Take::Elsewhere`]; with it, this blocks until the claim is released. Locks are
-/// `flock(2)`: on a local file system; NFS emulates them with locks a child does not inherit.
+/// [`claim_path`]. The pool hands it to the job's process as its stdin, which takes it over
+/// ([`claim_job`], `trainer trial --claim`, [`open_claim`]) and holds it exactly as long as
+/// the job runs, also if this sweep process is stopped first. Several `trainer sweep` processes and
+/// Slurm array tasks can therefore share one folder (another worker added to a running
+/// sweep, two chains of sweeps meeting on one): each job runs in one of them. The results
+/// are read again under the claim and `job` keeps only its trials without a row (those with
+/// one count as `finished`), so a job another process has finished since this one started
+/// is not run twice. Without `wait` a claim held elsewhere is [`Take::Elsewhere`]; with it,
+/// this blocks until the claim is released. Locks are `flock(2)`: a local pool's on a
+/// local file system (NFS emulates them with POSIX locks, which the pool releases when it
+/// closes its copy after starting the job's process, before the child takes them over);
+/// an array task's own claim holds wherever the file system's locks reach every host.
 fn take_job(
     dir: &Path,
     trials: &[Trial],
@@ -347,7 +350,7 @@ fn take_job(
     finished: &mut usize,
 ) -> anyhow::Result<Take> {
     let path = claim_path(dir, &trials[job[0]]);
-    let claim = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let claim = open_claim(&path).with_context(|| format!("creating {}", path.display()))?;
     if wait {
         claim.lock().with_context(|| format!("locking {}", path.display()))?;
     } else {
@@ -364,6 +367,25 @@ fn take_job(
     job.retain(|&i| !done.contains(&trials[i].id));
     *finished += before - job.len();
     Ok(if job.is_empty() { Take::Done } else { Take::Run(claim) })
+}
+
+/// The claim file `path`: this process's stdin where that is the file (the local pool
+/// starts a job's process with the claim it holds as its stdin, and locking the same open
+/// file again succeeds at once, so the claim passes to the child with no moment free
+/// between the two), else the file opened anew.
+fn open_claim(path: &Path) -> std::io::Result<File> {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsFd as _;
+        use std::os::unix::fs::MetadataExt as _;
+        let stdin = std::io::stdin().as_fd().try_clone_to_owned().map(File::from);
+        if let (Ok(stdin), Ok(want)) = (stdin, std::fs::metadata(path)) {
+            if stdin.metadata().is_ok_and(|m| m.is_file() && m.dev() == want.dev() && m.ino() == want.ino()) {
+                return Ok(stdin);
+            }
+        }
+    }
+    File::create(path)
 }
 
 /// The claim file of the job `t` belongs to: `dir/trials/job-<key>.claim`, named by the
