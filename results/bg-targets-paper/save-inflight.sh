@@ -23,6 +23,15 @@ rm -rf "$out.new"
 mkdir -p "$out.new/cache"
 for s in runs/*/trials/*-tune.resume; do
   [ -d "$s" ] || continue
+  # a state is named by its job's first unfinished trial: once that trial has a row the job
+  # is done, and its state is one resume.sh put back for a job that then finished (on
+  # another machine, or before its state was cleared); not carried on
+  results="$(dirname "$(dirname "$s")")/results.jsonl"
+  id="$(basename "$s" -tune.resume)"
+  if [ -f "$results" ] && grep -q -F "{\"trial\":{\"id\":\"$id\"" "$results"; then
+    echo "skipping $s: trial $id has a row (its job is done)" >&2
+    continue
+  fi
   dir="$out.new/trials/$(basename "$(dirname "$(dirname "$s")")")"
   mkdir -p "$dir"
   cp -r "$s" "$dir/"
