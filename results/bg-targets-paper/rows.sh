@@ -12,6 +12,11 @@ rows_not_in() {
   fi
 }
 
+# whether file $1 holds a row of trial $2
+has_row() {
+  [ -f "$1" ] && grep -q -F "{\"trial\":{\"id\":\"$2\"" "$1"
+}
+
 # the committed rows $2 become the sweep's rows $1 and every committed row the sweep lacks
 # (a runs/ folder older than the commit, or one restarted without its rows)
 keep_rows() {

@@ -10,6 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=results/bg-targets-paper/inflight
+. results/bg-targets-paper/rows.sh
 pids="$(pgrep -f 'paint-rs-bin/trainer-.* trial' || true)"
 if [ -n "$pids" ]; then
   # the trap first: a trial that ends between pgrep and kill makes kill fail, and the
@@ -26,13 +27,13 @@ for s in runs/*/trials/*-tune.resume; do
   # a state is named by its job's first unfinished trial: once that trial has a row the job
   # is done, and its state is one resume.sh put back for a job that then finished (on
   # another machine, or before its state was cleared); not carried on
-  results="$(dirname "$(dirname "$s")")/results.jsonl"
+  sweep_dir="$(dirname "$(dirname "$s")")"
   id="$(basename "$s" -tune.resume)"
-  if [ -f "$results" ] && grep -q -F "{\"trial\":{\"id\":\"$id\"" "$results"; then
+  if has_row "$sweep_dir/results.jsonl" "$id"; then
     echo "skipping $s: trial $id has a row (its job is done)" >&2
     continue
   fi
-  dir="$out.new/trials/$(basename "$(dirname "$(dirname "$s")")")"
+  dir="$out.new/trials/$(basename "$sweep_dir")"
   mkdir -p "$dir"
   cp -r "$s" "$dir/"
 done

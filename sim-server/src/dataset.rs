@@ -220,11 +220,12 @@ fn remove_stale_partials(path: &Path, age: std::time::Duration) {
         else {
             continue;
         };
-        let ours = middle.split('-').count() == 3
-            && middle.split('-').all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
-        let old =
-            entry.metadata().and_then(|m| m.modified()).is_ok_and(|t| now.duration_since(t).is_ok_and(|e| e > age));
-        if ours && old {
+        let parts: Vec<&str> = middle.split('-').collect();
+        let ours = parts.len() == 3 && parts.iter().all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
+        // the file's age only for a temporary name of ours (no stat for the rest)
+        if ours
+            && entry.metadata().and_then(|m| m.modified()).is_ok_and(|t| now.duration_since(t).is_ok_and(|e| e > age))
+        {
             let _ = std::fs::remove_file(entry.path());
         }
     }
