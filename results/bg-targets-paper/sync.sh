@@ -19,9 +19,12 @@ fi
 [ -f "$here/high-lambda/results.jsonl" ] && dirs+=("$here/high-lambda")
 "${TRAINER:-target/release/trainer}" sweep-report "${dirs[@]}" --out "$here/report" > /dev/null
 report_into() { # sweep folder, results folder: its rows copied there, with a report of their own
-  [ -f "$1/results.jsonl" ] || return 0
-  mkdir -p "$2"
-  keep_rows "$1/results.jsonl" "$2/results.jsonl"
+  if [ -f "$1/results.jsonl" ]; then
+    mkdir -p "$2"
+    keep_rows "$1/results.jsonl" "$2/results.jsonl"
+  fi
+  # from the committed rows also where this checkout has not run the sweep
+  [ -f "$2/results.jsonl" ] || return 0
   "${TRAINER:-target/release/trainer}" sweep-report "$2" --out "$2/report" > /dev/null
 }
 # the fresh-critics table apart: its λ rows are another tuning's

@@ -31,12 +31,15 @@ fn reward_cell(sel: &[&ResultRow]) -> String {
     }
 }
 
-/// `n | reward | TIR | TBR | CoV | mean CGM` cells: medians over `sel` (the reward with its
-/// range over trials).
+/// `n | reward | TIR | TBR | CoV | mean CGM | failed episodes` cells: medians over `sel`
+/// (the reward with its range over trials), and the failed episodes summed over its trials,
+/// which a median hides: a minority of failing seeds does not move it.
 fn metric_cells(sel: &[&ResultRow]) -> String {
     let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
+    let failed: usize = sel.iter().map(|r| r.summary.failures).sum();
+    let episodes: usize = sel.iter().map(|r| r.summary.episodes).sum();
     format!(
-        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1}",
+        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {failed} of {episodes}",
         sel.len(),
         reward_cell(sel),
         m(|r| r.summary.metrics.tir_pct),
@@ -49,7 +52,7 @@ fn metric_cells(sel: &[&ResultRow]) -> String {
 /// The whole Markdown report: per-preference tables, the PID benchmarks, the common goals,
 /// the case studies and the paper's BG-target table.
 pub fn markdown_report(rows: &[ResultRow]) -> String {
-    let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials; with several trials the reward's range over them (patients × seeds) follows in brackets.\n\n");
+    let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials; with several trials the reward's range over them (patients × seeds) follows in brackets; failed episodes (terminated early) are summed over the trials.\n\n");
     s.push_str(&preference_tables(rows));
     s.push_str(&pid_table(rows));
     s.push_str(&goals_table(rows));
@@ -155,7 +158,7 @@ fn preference_tables(rows: &[ResultRow]) -> String {
     prefs.sort();
     prefs.dedup();
     for p in prefs {
-        let _ = writeln!(s, "## Preference {p}\n\n| λ | labels | negated | noise σ | n | reward | TIR % | TBR % | CoV % | mean CGM |\n|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "## Preference {p}\n\n| λ | labels | negated | noise σ | n | reward | TIR % | TBR % | CoV % | mean CGM | failed episodes |\n|---|---|---|---|---|---|---|---|---|---|---|");
         let of_pref: Vec<(&ResultRow, PaintSetting)> = rows
             .iter()
             .filter_map(|r| r.trial.paint().filter(|a| a.preference == p).map(|a| (r, PaintSetting::of(a))))
@@ -187,7 +190,7 @@ fn pid_table(rows: &[ResultRow]) -> String {
     targets.sort_by(f64::total_cmp);
     targets.dedup();
     if !targets.is_empty() {
-        s.push_str("## PID benchmark\n\n| target | n | reward | TIR % | TBR % | CoV % | mean CGM |\n|---|---|---|---|---|---|---|\n");
+        s.push_str("## PID benchmark\n\n| target | n | reward | TIR % | TBR % | CoV % | mean CGM | failed episodes |\n|---|---|---|---|---|---|---|---|\n");
         for &t in &targets {
             let sel: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(t)).collect();
             let _ = writeln!(s, "| {t} | {} |", metric_cells(&sel));

@@ -220,6 +220,10 @@ fn report_tables_and_figures_from_rows() {
         let label_count = t.paint().map_or(0, |a| a.label_count);
         let reward = -30_000.0 + 1_000.0 * lambda + label_count as f64 + 10.0 * t.seed as f64;
         let mut row = row_of(t, reward, 140.0);
+        // one failing seed among the tir2 λ = 2.5 rows with 1,000 labels
+        if t.paint().is_some_and(|a| a.preference == "tir2" && label_count == 1000) && lambda == 2.5 && t.seed == 1 {
+            row.summary.failures = 3;
+        }
         row.summary.case = CaseMetrics {
             meals: 2,
             post_meal_tir_pct: Some(30.0 + 4.0 * lambda),
@@ -236,6 +240,16 @@ fn report_tables_and_figures_from_rows() {
     let md = std::fs::read_to_string(out.join("report.md")).expect("md");
     // the range over the two seeds, the case table with the paper's numbers, the figures
     assert!(md.contains("| 2 | -29745 (-29750 … -29740) |"), "{md}");
+    // the failed episodes are summed over the two seeds' trials, beside the medians
+    assert!(
+        md.contains("| 2.5 | 1000 | 0 | 0 | 2 | -26495 (-26500 … -26490) | 90.0 | 1.0 | 30.0 | 140.0 | 3 of 10 |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| 2.5 | 250 | 0 | 0 | 2 | -27245 (-27250 … -27240) | 90.0 | 1.0 | 30.0 | 140.0 | 0 of 10 |"),
+        "{md}"
+    );
+    assert!(md.contains("| 144 | 2 | -29995 (-30000 … -29990) | 90.0 | 1.0 | 30.0 | 140.0 | 0 of 10 |"), "{md}");
     assert!(md.contains("## Case study 1: meal pre-emption") && md.contains("λ = 2.5"), "{md}");
     assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 40.0 | 33.2 | 44.2 |"), "{md}");
     for f in ["robustness-label-count.png", "case-meal.png"] {
