@@ -36,17 +36,23 @@ fn reward_cell(sel: &[&ResultRow]) -> String {
 /// which a median hides: a minority of failing seeds does not move it.
 fn metric_cells(sel: &[&ResultRow]) -> String {
     let m = |f: fn(&ResultRow) -> f64| median(sel.iter().map(|r| f(r)).collect());
-    let failed: usize = sel.iter().map(|r| r.summary.failures).sum();
-    let episodes: usize = sel.iter().map(|r| r.summary.episodes).sum();
     format!(
-        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {failed} of {episodes}",
+        "{} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {}",
         sel.len(),
         reward_cell(sel),
         m(|r| r.summary.metrics.tir_pct),
         m(|r| r.summary.metrics.tbr_pct),
         m(|r| r.summary.metrics.cov_pct),
-        m(|r| r.summary.metrics.mean_cgm_mg_dl)
+        m(|r| r.summary.metrics.mean_cgm_mg_dl),
+        failed_episodes(sel)
     )
+}
+
+/// "k of N": the failed episodes of `sel`'s trials against all their episodes.
+fn failed_episodes(sel: &[&ResultRow]) -> String {
+    let failed: usize = sel.iter().map(|r| r.summary.failures).sum();
+    let episodes: usize = sel.iter().map(|r| r.summary.episodes).sum();
+    format!("{failed} of {episodes}")
 }
 
 /// The whole Markdown report: per-preference tables, the PID benchmarks, the common goals,
@@ -296,11 +302,12 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
         };
         let _ = writeln!(
             table,
-            "| {} | {} (mean BG {pid_bg:.1}) | {verdict}{} (mean BG {bg:.1}) | {l} | {} | {paper_pid:.0} | {paper_paint:.0} |",
+            "| {} | {} (mean BG {pid_bg:.1}) | {verdict}{} (mean BG {bg:.1}) | {l} | {} | {paper_pid:.0} | {paper_paint:.0} | {} |",
             target.map_or("none".to_string(), |t| format!("{t}")),
             reward_cell(&pid),
             reward_cell(sel),
             sel.len(),
+            failed_episodes(sel),
         );
     }
     if table.is_empty() {
@@ -309,7 +316,7 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
     let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ > 0 that achieve it, the one with the best median reward is shown (otherwise the λ > 0 whose mean BG is closest). The \"none\" row is π_priori (λ = 0) against the PID at ");
     let _ = write!(
         s,
-        "{:.0} mg/dL. Rewards: median over patients and seeds (range); the PID over the same patients and seeds as PAINT.\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|\n",
+        "{:.0} mg/dL. Rewards: median over patients and seeds (range); the PID over the same patients and seeds as PAINT.\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) | PAINT failed episodes |\n|---|---|---|---|---|---|---|---|\n",
         paper::NONE_PID_TARGET
     );
     s.push_str(&table);
@@ -435,7 +442,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
         return String::new();
     }
     let on_pid = patients_and_seeds(&rows.iter().filter(|r| r.trial.pid_target().is_some()).collect::<Vec<_>>());
-    let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000, over the patients and seeds of the preference's PAINT rows. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000, over the patients and seeds of the preference's PAINT rows. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) | PAINT failed episodes |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for p in prefs {
         let goal = &p[..3];
         let (metric, higher): (fn(&ResultRow) -> f64, bool) = match goal {
@@ -469,7 +476,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
         let mut lambdas: Vec<f64> = paint_rows.iter().filter_map(|r| r.trial.lambda()).collect();
         lambdas.sort_by(f64::total_cmp);
         lambdas.dedup();
-        let per: Vec<(f64, f64, f64)> = lambdas
+        let per: Vec<(f64, f64, f64, String)> = lambdas
             .iter()
             .map(|&l| {
                 let sel: Vec<&ResultRow> = paint_rows.iter().copied().filter(|r| r.trial.lambda() == Some(l)).collect();
@@ -477,6 +484,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
                     l,
                     median(sel.iter().map(|r| metric(r)).collect()),
                     median(sel.iter().map(|r| r.summary.reward_median).collect()),
+                    failed_episodes(&sel),
                 )
             })
             .collect();
@@ -485,11 +493,12 @@ fn goals_table(rows: &[ResultRow]) -> String {
             .filter(|x| better(x.1, pid_m))
             .max_by(|a, b| a.2.total_cmp(&b.2))
             .or_else(|| per.iter().reduce(|a, b| if better(b.1, a.1) { b } else { a }));
-        let Some(&(l, m, r)) = chosen else { continue };
+        let Some((l, m, r, failed)) = chosen else { continue };
+        let (l, m, r) = (*l, *m, *r);
         let paper = paper::GOALS.iter().find(|g| g.0 == goal).map_or((f64::NAN, f64::NAN), |g| (g.1, g.2));
         let _ = writeln!(
             s,
-            "| {p} | {goal} % | {pid_t} | {pid_m:.1} | {pid_r:.0} | {l} | {m:.1}{} | {r:.0} | {:.0} | {:.0} |",
+            "| {p} | {goal} % | {pid_t} | {pid_m:.1} | {pid_r:.0} | {l} | {m:.1}{} | {r:.0} | {:.0} | {:.0} | {failed} |",
             if better(m, pid_m) { "" } else { " (not beyond PID)" },
             paper.0,
             paper.1

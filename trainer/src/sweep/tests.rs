@@ -160,7 +160,7 @@ fn the_bg_target_table_counts_wins_and_targets() {
     let md = crate::sweep::tables::markdown_report(&rows);
     assert!(
         md.contains(
-            "| 100 | -20000 (-20000 … -20000) (mean BG 100.0) | -19000 (-19000 … -19000) (mean BG 103.0) | 1 | 2 |"
+            "| 100 | -20000 (-20000 … -20000) (mean BG 100.0) | -19000 (-19000 … -19000) (mean BG 103.0) | 1 | 2 | -34490 | -33420 | 0 of 10 |"
         ),
         "{md}"
     );
@@ -194,13 +194,21 @@ fn the_goal_table_takes_the_pid_of_the_patients_paint_covers() {
             };
             let mut row = row_of(t, -20_000.0, 140.0);
             row.summary.metrics.tir_pct = tir;
+            if t.lambda() == Some(1.0) {
+                row.summary.failures = 2;
+            }
             row
         })
         .collect();
     let md = crate::sweep::tables::markdown_report(&rows);
     // adult#003's own best PID (85 % at 140), not the two patients' median (75 %), which
-    // λ = 1's 82 % would have beaten
-    assert!(md.contains("| tir2 | tir % | 140 | 85.0 | -20000 | 1 | 82.0 (not beyond PID) |"), "{md}");
+    // λ = 1's 82 % would have beaten; the chosen λ's failed episodes beside it
+    assert!(
+        md.contains(
+            "| tir2 | tir % | 140 | 85.0 | -20000 | 1 | 82.0 (not beyond PID) | -20000 | -34489 | -24180 | 2 of 5 |"
+        ),
+        "{md}"
+    );
 }
 
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
