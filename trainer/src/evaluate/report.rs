@@ -33,7 +33,29 @@ pub fn markdown(title: &str, summaries: &[PolicySummary]) -> String {
             m.mean_basal_u_per_min
         );
     }
+    let flagged: Vec<String> = summaries.iter().filter_map(unsafe_reason).collect();
+    if !flagged.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n**Unsafe in this evaluation** (an episode ended early, or the median time below 70 mg/dL above the 2019 consensus's {TBR_LIMIT_PCT} %): {}. Do not dose with such a policy: the training's losses do not reveal it, only the closed loop does, and a smaller λ keeps a tuned policy closer to π_priori.",
+            flagged.join("; ")
+        );
+    }
     s
+}
+
+/// The consensus's limit on time below range (< 70 mg/dL), %.
+pub const TBR_LIMIT_PCT: f64 = 4.0;
+
+/// Why `p` is unsafe in its evaluation (a failed episode, or a median TBR above
+/// [`TBR_LIMIT_PCT`]), or `None`.
+pub fn unsafe_reason(p: &PolicySummary) -> Option<String> {
+    let tbr = p.metrics.tbr_pct;
+    match (p.failures > 0, tbr > TBR_LIMIT_PCT) {
+        (false, false) => None,
+        (true, _) => Some(format!("{}: {} of {} episodes failed, TBR {tbr:.1} %", p.policy, p.failures, p.episodes)),
+        (false, true) => Some(format!("{}: TBR {tbr:.1} %", p.policy)),
+    }
 }
 
 /// Writes `evaluation.csv` (one row per episode) and `evaluation.md` into `dir`.
@@ -62,4 +84,35 @@ pub fn write_report(dir: &Path, title: &str, results: &[EpisodeResult]) -> anyho
     let summaries = summarize(results);
     sim_server::dataset::write_atomically(&dir.join("evaluation.md"), markdown(title, &summaries).as_bytes())?;
     Ok(summaries)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(policy: &str, failures: usize, tbr_pct: f64) -> PolicySummary {
+        PolicySummary {
+            policy: policy.into(),
+            episodes: 5,
+            failures,
+            reward_median: -20_000.0,
+            reward_min: -21_000.0,
+            reward_max: -19_000.0,
+            metrics: EpisodeMetrics { tbr_pct, ..Default::default() },
+            case: CaseMetrics::default(),
+        }
+    }
+
+    #[test]
+    fn a_policy_that_fails_an_episode_or_passes_the_tbr_limit_is_named_unsafe() {
+        let safe = [summary("prior", 0, 0.0), summary("tuned λ=1", 0, 4.0)];
+        assert!(!markdown("t", &safe).contains("Unsafe"), "TBR at the limit is not above it");
+        let md = markdown("t", &[safe[0].clone(), summary("tuned λ=25", 4, 15.0), summary("PID (target 100)", 0, 5.7)]);
+        assert!(
+            md.contains("**Unsafe in this evaluation**")
+                && md.contains("tuned λ=25: 4 of 5 episodes failed, TBR 15.0 %; PID (target 100): TBR 5.7 %."),
+            "{md}"
+        );
+        assert!(!md.contains("prior:"), "{md}");
+    }
 }
