@@ -493,8 +493,7 @@ fn goals_table(rows: &[ResultRow]) -> String {
             .filter(|x| better(x.1, pid_m))
             .max_by(|a, b| a.2.total_cmp(&b.2))
             .or_else(|| per.iter().reduce(|a, b| if better(b.1, a.1) { b } else { a }));
-        let Some((l, m, r, failed)) = chosen else { continue };
-        let (l, m, r) = (*l, *m, *r);
+        let Some(&(l, m, r, ref failed)) = chosen else { continue };
         let paper = paper::GOALS.iter().find(|g| g.0 == goal).map_or((f64::NAN, f64::NAN), |g| (g.1, g.2));
         let _ = writeln!(
             s,
