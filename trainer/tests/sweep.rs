@@ -186,9 +186,42 @@ fn a_results_file_of_an_earlier_build_resumes() {
     assert!(md.contains("## Preference target120") && md.contains("## PID benchmark"), "{md}");
 }
 
-/// One long trial (π_priori trained for many epochs) and two short ones (PID benchmarks) on
-/// two workers: the second short trial must start when the first ends, not after the long
-/// one — read from the rows' recorded start and end times, not from a wall-clock threshold.
+/// `trainer sweep` on two workers: every trial's row records when it started and ended (Unix
+/// seconds, the start before the end), which vector kernels made its numbers, and the trial
+/// has its log in `DIR/logs/<trial id>.log`. (Which job the pool starts when is
+/// [`the_pool_starts_the_next_job_when_any_job_ends`]'s.)
+#[test]
+fn a_two_worker_pool_records_each_trials_times_and_log() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("pool.toml");
+    let sweep = SWEEP
+        .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
+        .replace("lambdas = [0, 1]", "lambdas = [0]");
+    std::fs::write(&file, sweep).expect("sweep file");
+    let dir = tmp.path().join("s");
+    let o = run_sweep(&file, 2, &dir);
+    assert!(o.contains("ran 3 trials"), "{o}");
+    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
+    let rows: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("row")).collect();
+    assert_eq!(rows.len(), 3, "{text}");
+    for r in &rows {
+        let (start, end) =
+            (r["started_unix_s"].as_f64().expect("a start"), r["finished_unix_s"].as_f64().expect("an end"));
+        assert!(start > 1.0e9 && start <= end, "times are Unix seconds, the start first: {r}");
+        let id = r["trial"]["id"].as_str().expect("id");
+        assert!(dir.join("logs").join(format!("{id}.log")).is_file(), "a log for trial {id}");
+        // which vector kernels made the row's numbers
+        assert_eq!(r["simd"], trainer::sweep::results::simd_level(), "{r}");
+    }
+}
+
+/// One long job and two short ones on two workers: the second short job must start when the
+/// first short one ends, not after the long one (a pool that waits on its oldest child
+/// starts it after the long one). The pool runs a stand-in for `trainer trial --claim
+/// FILE…` that takes 3 s for the PID trial with target 120 and 0.2 s for the others, and
+/// records each job's start and end. The pool starts the PID jobs first, in the grid's
+/// order, so the long job is the oldest of the first two: the one an oldest-child pool
+/// waits on. Read from those recorded times, not from a wall-clock threshold.
 #[test]
 fn the_pool_starts_the_next_job_when_any_job_ends() {
     let tmp = tempfile::tempdir().expect("tmp");
@@ -196,33 +229,48 @@ fn the_pool_starts_the_next_job_when_any_job_ends() {
     let sweep = SWEEP
         .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
         .replace("lambdas = [0, 1]", "lambdas = [0]")
-        .replace("prior_epochs = 2", "prior_epochs = 400");
+        .replace("pid_targets = [120, 140]", "pid_targets = [120, 140, 160]");
     std::fs::write(&file, sweep).expect("sweep file");
+    let times = tmp.path().join("times.txt");
+    let job = tmp.path().join("job.sh");
+    // $1 = trial, $2 = --claim, $3 = the job's first trial file (pretty JSON)
+    std::fs::write(
+        &job,
+        format!(
+            "#!/bin/sh\nstart=$(date +%s.%N)\ntarget=$(sed -n 's/.*\"pid_target\": \\([0-9.]*\\).*/\\1/p' \"$3\")\ncase \"$target\" in 120*) sleep 3 ;; *) sleep 0.2 ;; esac\necho \"${{target:-paint}} $start $(date +%s.%N)\" >> '{}'\n",
+            times.display()
+        ),
+    )
+    .expect("job script");
+    #[cfg(unix)]
+    std::fs::set_permissions(&job, std::os::unix::fs::PermissionsExt::from_mode(0o755)).expect("chmod");
     let dir = tmp.path().join("s");
-    let o = run_sweep(&file, 2, &dir);
-    assert!(o.contains("ran 3 trials"), "{o}");
-    let text = std::fs::read_to_string(dir.join("results.jsonl")).expect("results");
-    let rows: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("row")).collect();
-    let time = |kind: &str, target: Option<f64>, key: &str| {
-        rows.iter()
-            .find(|r| r["trial"]["kind"] == kind && target.is_none_or(|t| r["trial"]["pid_target"] == t))
-            .unwrap_or_else(|| panic!("no {kind} row: {text}"))[key]
-            .as_f64()
-            .expect("a time")
+    let trials = trainer::sweep::SweepFile::load(&file)
+        .expect("sweep file")
+        .expand_restricted(&dir, trainer::learn::Profile::Quick, None, None)
+        .expect("trials");
+    assert_eq!(trainer::sweep::run_local(&dir, &trials, 2, &job).expect("pool"), 4);
+    let text = std::fs::read_to_string(&times).expect("times");
+    let time = |target: &str| -> (f64, f64) {
+        let line = text
+            .lines()
+            .find(|l| l.split(' ').next() == Some(target))
+            .unwrap_or_else(|| panic!("no {target} job: {text}"));
+        let v: Vec<f64> = line.split(' ').skip(1).map(|x| x.parse().expect("a time")).collect();
+        (v[0], v[1])
     };
-    let (long_end, first_end) = (time("paint", None, "finished_unix_s"), time("pid", Some(120.0), "finished_unix_s"));
-    let second_start = time("pid", Some(140.0), "started_unix_s");
-    assert!(time("paint", None, "started_unix_s") > 1.0e9, "times are Unix seconds");
-    assert!(first_end < long_end, "the long trial must outlast the first short one for this test to mean anything");
+    let ((long_start, long_end), (_, first_end), (second_start, _)) = (time("120.0"), time("140.0"), time("160.0"));
+    assert!(long_start > 1.0e9, "times are Unix seconds: {text}");
     assert!(
-        second_start >= first_end - 0.5 && second_start < long_end,
-        "the second short trial started at {second_start}, the first ended at {first_end}, the long one at {long_end}"
+        first_end < long_end,
+        "the long job must outlast the first short one for this test to mean anything: {text}"
     );
-    for r in &rows {
-        let id = r["trial"]["id"].as_str().expect("id");
-        assert!(dir.join("logs").join(format!("{id}.log")).is_file(), "a log for trial {id}");
-        // which vector kernels made the row's numbers
-        assert_eq!(r["simd"], trainer::sweep::results::simd_level(), "{r}");
+    assert!(
+        second_start >= first_end && second_start < long_end,
+        "the second short job started at {second_start}, the first ended at {first_end}, the long one at {long_end}"
+    );
+    for t in &trials {
+        assert!(dir.join("logs").join(format!("{}.log", t.id)).is_file(), "a log for trial {}", t.id);
     }
 }
 

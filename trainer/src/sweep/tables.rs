@@ -216,6 +216,18 @@ fn patients_and_seeds(rows: &[&ResultRow]) -> std::collections::BTreeSet<(String
     rows.iter().map(|r| patient_seed(r)).collect()
 }
 
+/// One λ of a BG-target row: PAINT's trials at it and the PID's over the same patients and
+/// seeds, with their median rewards and mean BG.
+struct Lambda<'a> {
+    lambda: f64,
+    reward: f64,
+    bg: f64,
+    pid_reward: f64,
+    pid_bg: f64,
+    rows: Vec<&'a ResultRow>,
+    pid: Vec<&'a ResultRow>,
+}
+
 /// The paper's BG-target table, λ chosen as the paper does (empty without both sides): a
 /// row per target, PAINT tuned (λ > 0) on `target<T>` labels against the PID with its
 /// target at T, and the "none" row, π_priori (λ = 0, the same policy under every
@@ -259,33 +271,40 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
         if pid.is_empty() || paint.is_empty() {
             continue;
         }
-        let pid_reward = median(pid.iter().map(|r| r.summary.reward_median).collect());
-        let pid_bg = median(pid.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect());
         let mut lambdas: Vec<f64> = paint.iter().filter_map(|r| r.trial.lambda()).collect();
         lambdas.sort_by(f64::total_cmp);
         lambdas.dedup();
-        let per_lambda: Vec<(f64, f64, f64, Vec<&ResultRow>)> = lambdas
+        // each λ against the PID over its own patients and seeds: a λ the sweep ran on fewer
+        // of them (a second sweep file's larger λ) is not compared with the others' PID
+        let per_lambda: Vec<Lambda> = lambdas
             .iter()
             .map(|&l| {
                 let sel: Vec<&ResultRow> = paint.iter().copied().filter(|r| r.trial.lambda() == Some(l)).collect();
-                (
-                    l,
-                    median(sel.iter().map(|r| r.summary.reward_median).collect()),
-                    median(sel.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect()),
-                    sel,
-                )
+                let on = patients_and_seeds(&sel);
+                let pid: Vec<&ResultRow> = pid.iter().copied().filter(|r| on.contains(&patient_seed(r))).collect();
+                Lambda {
+                    lambda: l,
+                    reward: median(sel.iter().map(|r| r.summary.reward_median).collect()),
+                    bg: median(sel.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect()),
+                    pid_reward: median(pid.iter().map(|r| r.summary.reward_median).collect()),
+                    pid_bg: median(pid.iter().map(|r| r.summary.metrics.mean_cgm_mg_dl).collect()),
+                    rows: sel,
+                    pid,
+                }
             })
             .collect();
         let achieved =
-            per_lambda.iter().filter(|(_, _, bg, _)| (bg - pid_bg).abs() <= 5.0).max_by(|a, b| a.1.total_cmp(&b.1));
+            per_lambda.iter().filter(|c| (c.bg - c.pid_bg).abs() <= 5.0).max_by(|a, b| a.reward.total_cmp(&b.reward));
         let chosen = match (target, achieved) {
             (None, _) => per_lambda.first(),
             (Some(_), Some(a)) => Some(a),
-            (Some(_), None) => per_lambda.iter().min_by(|a, b| (a.2 - pid_bg).abs().total_cmp(&(b.2 - pid_bg).abs())),
+            (Some(_), None) => {
+                per_lambda.iter().min_by(|a, b| (a.bg - a.pid_bg).abs().total_cmp(&(b.bg - b.pid_bg).abs()))
+            }
         };
-        let Some((l, r, bg, sel)) = chosen else { continue };
+        let Some(Lambda { lambda: l, reward: r, bg, pid_reward, pid_bg, rows: sel, pid }) = chosen else { continue };
         n_rows += 1;
-        if *r >= pid_reward {
+        if r >= pid_reward {
             wins += 1;
         }
         let verdict = match target {
@@ -304,7 +323,7 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
             table,
             "| {} | {} (mean BG {pid_bg:.1}) | {verdict}{} (mean BG {bg:.1}) | {l} | {} | {paper_pid:.0} | {paper_paint:.0} | {} |",
             target.map_or("none".to_string(), |t| format!("{t}")),
-            reward_cell(&pid),
+            reward_cell(pid),
             reward_cell(sel),
             sel.len(),
             failed_episodes(sel),
@@ -316,7 +335,7 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
     let mut s = String::from("## BG targets (paper's table)\n\nRule: a target is achieved when PAINT's median mean BG is within ±5 mg/dL of the PID's with that target; among the λ > 0 that achieve it, the one with the best median reward is shown (otherwise the λ > 0 whose mean BG is closest). The \"none\" row is π_priori (λ = 0) against the PID at ");
     let _ = write!(
         s,
-        "{:.0} mg/dL. Rewards: median over patients and seeds (range); the PID over the same patients and seeds as PAINT.\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) | PAINT failed episodes |\n|---|---|---|---|---|---|---|---|\n",
+        "{:.0} mg/dL. Rewards: median over patients and seeds (range); the PID over the same patients and seeds as PAINT at the λ shown.\n\n| target | PID reward (ours) | PAINT reward (ours) | λ | n | PID (paper) | PAINT (paper) | PAINT failed episodes |\n|---|---|---|---|---|---|---|---|\n",
         paper::NONE_PID_TARGET
     );
     s.push_str(&table);

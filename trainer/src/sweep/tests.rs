@@ -175,6 +175,34 @@ fn the_bg_target_table_counts_wins_and_targets() {
     assert!(md.find("| 140 |") < md.find("| none |"), "{md}");
 }
 
+/// Each λ of a BG-target row is compared with the PID over its own patients and seeds: a
+/// larger λ run on one patient of two (a second sweep file merged into the report) is held
+/// against that patient's PID, not the median of both, for the target and the reward alike.
+#[test]
+fn the_bg_target_table_holds_each_lambda_against_the_pid_of_its_own_patients() {
+    let rows: Vec<ResultRow> = grid_trials(
+        "patients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"target100\"]\nlambdas = [0, 1, 100]\npid_targets = [100, 144]\n",
+    )
+    .iter()
+    .filter(|t| !(t.patient == "child#004" && t.lambda() == Some(100.0)))
+    .map(|t| match (t.pid_target(), t.lambda()) {
+        (Some(_), _) if t.patient == "adult#003" => row_of(t, -30_000.0, 100.0),
+        (Some(_), _) => row_of(t, -40_000.0, 120.0),
+        (None, Some(100.0)) => row_of(t, -28_000.0, 104.0),
+        (None, Some(_)) => row_of(t, -25_000.0, 150.0),
+        _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
+    })
+    .collect();
+    let md = crate::sweep::tables::markdown_report(&rows);
+    // against both patients' PID (median −35,000, mean BG 110) λ = 100 would miss the
+    // target by 6 mg/dL and be compared with the child's PID too
+    assert!(
+        md.contains("| 100 | -30000 (mean BG 100.0) | -28000 (mean BG 104.0) | 100 | 1 | -34490 | -33420 | 0 of 5 |"),
+        "{md}"
+    );
+    assert!(md.contains("target achieved on 1 of 1"), "{md}");
+}
+
 /// The common-goals table compares like with like: mid-sweep the PID target search has run
 /// for every patient and the PAINT rows for one, and the PID side is that patient's.
 #[test]
