@@ -186,6 +186,14 @@ fn a_results_file_of_an_earlier_build_resumes() {
     assert!(md.contains("## Preference target120") && md.contains("## PID benchmark"), "{md}");
 }
 
+/// [`SWEEP`] with one preference at λ = 0 alone: one PAINT job (π_priori, no tuning) beside
+/// the PID jobs, for the pool tests.
+fn pool_sweep() -> String {
+    SWEEP
+        .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
+        .replace("lambdas = [0, 1]", "lambdas = [0]")
+}
+
 /// `trainer sweep` on two workers: every trial's row records when it started and ended (Unix
 /// seconds, the start before the end), which vector kernels made its numbers, and the trial
 /// has its log in `DIR/logs/<trial id>.log`. (Which job the pool starts when is
@@ -194,10 +202,7 @@ fn a_results_file_of_an_earlier_build_resumes() {
 fn a_two_worker_pool_records_each_trials_times_and_log() {
     let tmp = tempfile::tempdir().expect("tmp");
     let file = tmp.path().join("pool.toml");
-    let sweep = SWEEP
-        .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
-        .replace("lambdas = [0, 1]", "lambdas = [0]");
-    std::fs::write(&file, sweep).expect("sweep file");
+    std::fs::write(&file, pool_sweep()).expect("sweep file");
     let dir = tmp.path().join("s");
     let o = run_sweep(&file, 2, &dir);
     assert!(o.contains("ran 3 trials"), "{o}");
@@ -226,10 +231,7 @@ fn a_two_worker_pool_records_each_trials_times_and_log() {
 fn the_pool_starts_the_next_job_when_any_job_ends() {
     let tmp = tempfile::tempdir().expect("tmp");
     let file = tmp.path().join("pool.toml");
-    let sweep = SWEEP
-        .replace("preferences = [\"tir2\", \"target120\"]", "preferences = [\"tir2\"]")
-        .replace("lambdas = [0, 1]", "lambdas = [0]")
-        .replace("pid_targets = [120, 140]", "pid_targets = [120, 140, 160]");
+    let sweep = pool_sweep().replace("pid_targets = [120, 140]", "pid_targets = [120, 140, 160]");
     std::fs::write(&file, sweep).expect("sweep file");
     let times = tmp.path().join("times.txt");
     let job = tmp.path().join("job.sh");

@@ -263,12 +263,12 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
                     .collect()
             }
         };
-        // like with like: only the patients and seeds both sides cover (mid-sweep one side
-        // has run for patients whose other side has not finished)
-        let (on_pid, on_paint) = (patients_and_seeds(&pid), patients_and_seeds(&paint));
-        let pid: Vec<&ResultRow> = pid.into_iter().filter(|r| on_paint.contains(&patient_seed(r))).collect();
+        // like with like: only the PAINT trials whose patient and seed the PID has run
+        // (mid-sweep one side has run for patients whose other side has not finished); each
+        // λ below then takes the PID over its own patients and seeds
+        let on_pid = patients_and_seeds(&pid);
         let paint: Vec<&ResultRow> = paint.into_iter().filter(|r| on_pid.contains(&patient_seed(r))).collect();
-        if pid.is_empty() || paint.is_empty() {
+        if paint.is_empty() {
             continue;
         }
         let mut lambdas: Vec<f64> = paint.iter().filter_map(|r| r.trial.lambda()).collect();
