@@ -372,8 +372,10 @@ pub fn uniform_checkpoint(widths: &[usize], value: f32, lambda: f64) -> controll
             created_by: "benches".into(),
             training: serde_json::json!({}),
             files: Default::default(),
+            slider: None,
         },
         actor: ActorNet { layers },
+        prior: None,
     }
 }
 

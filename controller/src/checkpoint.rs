@@ -14,6 +14,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
+pub use crate::slider::{LambdaError, SliderSpec};
+
 /// What can be wrong with a checkpoint folder or its use; each message names the folder or
 /// file and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +86,8 @@ pub const META_FILE: &str = "checkpoint.json";
 pub const ACTOR_FILE: &str = "actor.bin";
 /// Twin-critic weights file (training only).
 pub const CRITIC_FILE: &str = "critic.bin";
+/// π_priori's actor in a slider checkpoint (the anchor the conditioned actor departs from).
+pub const PRIOR_ACTOR_FILE: &str = "prior_actor.bin";
 
 /// z-score statistics of the state (a feature with sd 0 is centred only).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -216,6 +220,11 @@ pub struct CheckpointMeta {
     /// another save's statistics. Empty in folders written before digests were recorded.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub files: std::collections::BTreeMap<String, sim_server::commit::FileDigest>,
+    /// A λ-conditioned actor's slider (`crate::slider`): the actor reads the state and λ,
+    /// and departs from π_priori (`prior_actor.bin`) by at most ρ(λ); `lambda` is the λ it
+    /// serves. Absent for π_priori and the paper's tuned actors.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slider: Option<SliderSpec>,
 }
 
 /// A loaded checkpoint.
@@ -225,14 +234,51 @@ pub struct Checkpoint {
     pub meta: CheckpointMeta,
     /// The actor.
     pub actor: ActorNet,
+    /// π_priori's actor, for a slider checkpoint (`meta.slider`).
+    pub prior: Option<ActorNet>,
 }
 
 impl Checkpoint {
-    /// The basal dose for a raw (unnormalised) state, U/min, inside the action range.
+    /// The basal dose for a raw (unnormalised) state, U/min, inside the action range; a
+    /// slider checkpoint acts at its λ (`meta.lambda`).
     pub fn act_u_per_min(&self, state: &[f64; N_FEATURES]) -> f64 {
         let s: [f32; N_FEATURES] = std::array::from_fn(|i| state[i] as f32);
         let x = self.meta.normalization.apply(&s);
-        self.meta.action.denormalize(f64::from(self.actor.forward(&x)))
+        let a = match (&self.meta.slider, &self.prior) {
+            (Some(slider), Some(prior)) => {
+                let p = prior.forward(&x);
+                let lambda = self.meta.lambda;
+                if lambda == 0.0 {
+                    p
+                } else {
+                    let mut input = x.to_vec();
+                    input.push(slider.lambda_input(lambda));
+                    let t = self.actor.forward(&input);
+                    slider.compose(p, t, lambda, slider.guarded(state[0], state[1])).0
+                }
+            }
+            _ => self.actor.forward(&x),
+        };
+        self.meta.action.denormalize(f64::from(a))
+    }
+
+    /// Serves λ from the next action on: a slider checkpoint within its safe range (λ = 0,
+    /// π_priori, always). Anything else is refused and the λ served stays as it was.
+    pub fn set_lambda(&mut self, lambda: f64) -> std::result::Result<(), LambdaError> {
+        let Some(slider) = &self.meta.slider else {
+            return Err(LambdaError::NotASlider(self.meta.kind.clone()));
+        };
+        slider.check_servable(lambda)?;
+        self.meta.lambda = lambda;
+        Ok(())
+    }
+
+    /// This slider checkpoint at λ, whether or not λ is in its safe range: for the closed-loop
+    /// evaluations that find the range, never for dosing.
+    pub fn at_lambda_unchecked(&self, lambda: f64) -> Self {
+        let mut c = self.clone();
+        c.meta.lambda = lambda;
+        c
     }
 
     /// Refuses to act for another patient or another action range: `dir` is where the
@@ -263,7 +309,11 @@ impl Checkpoint {
     /// [`Checkpoint::save`] with more weights files (`critic.bin`) in the same commit.
     pub fn save_with(&self, dir: &Path, extra: &[(&str, &[u8])]) -> Result<()> {
         let actor = layer_bytes(&self.actor.layers);
+        let prior = self.prior.as_ref().map(|p| layer_bytes(&p.layers));
         let mut files: Vec<(&str, &[u8])> = vec![(ACTOR_FILE, &actor)];
+        if let Some(prior) = &prior {
+            files.push((PRIOR_ACTOR_FILE, prior));
+        }
         files.extend_from_slice(extra);
         let mut meta = self.meta.clone();
         meta.actor_layers = self.actor.shapes();
@@ -314,17 +364,39 @@ impl Checkpoint {
         {
             return Err(invalid(&meta_path, "the normalisation statistics or the action range are invalid".into()));
         }
-        let shapes = &meta.actor_layers;
-        let chained = shapes.windows(2).all(|w| w[0][1] == w[1][0]);
-        if shapes.is_empty() || shapes[0][0] != N_FEATURES || shapes[shapes.len() - 1][1] != 1 || !chained {
-            return Err(invalid(
-                &meta_path,
-                format!("actor layers {shapes:?} do not map {N_FEATURES} features to one action"),
-            ));
-        }
-        let layers = read_layers_verified(&dir.join(ACTOR_FILE), shapes, meta.files.get(ACTOR_FILE))?;
-        Ok(Self { meta, actor: ActorNet { layers } })
+        // a slider's actor reads λ after the state
+        let inputs = N_FEATURES + usize::from(meta.slider.is_some());
+        check_actor_shapes(&meta_path, &meta.actor_layers, inputs)?;
+        let layers = read_layers_verified(&dir.join(ACTOR_FILE), &meta.actor_layers, meta.files.get(ACTOR_FILE))?;
+        let prior = match &meta.slider {
+            Some(slider) => {
+                check_actor_shapes(&meta_path, &slider.prior_layers, N_FEATURES)?;
+                let positive = |v: f64| v.is_finite() && v > 0.0;
+                let bad = !(positive(slider.radius_per_lambda)
+                    && positive(slider.lambda_max)
+                    && meta.lambda.is_finite()
+                    && meta.lambda >= 0.0);
+                if bad {
+                    return Err(invalid(&meta_path, "the slider's radius, λ range or λ is invalid".into()));
+                }
+                let path = dir.join(PRIOR_ACTOR_FILE);
+                Some(ActorNet {
+                    layers: read_layers_verified(&path, &slider.prior_layers, meta.files.get(PRIOR_ACTOR_FILE))?,
+                })
+            }
+            None => None,
+        };
+        Ok(Self { meta, actor: ActorNet { layers }, prior })
     }
+}
+
+/// An actor's layers must chain from `inputs` to one action.
+fn check_actor_shapes(meta_path: &Path, shapes: &[[usize; 2]], inputs: usize) -> Result<()> {
+    let chained = shapes.windows(2).all(|w| w[0][1] == w[1][0]);
+    if shapes.is_empty() || shapes[0][0] != inputs || shapes[shapes.len() - 1][1] != 1 || !chained {
+        return Err(invalid(meta_path, format!("actor layers {shapes:?} do not map {inputs} inputs to one action")));
+    }
+    Ok(())
 }
 
 /// Layers as little-endian f32 bytes (each layer's weights, then its biases).
@@ -415,8 +487,10 @@ pub(crate) mod tests {
                 created_by: "test".into(),
                 training: serde_json::json!({}),
                 files: Default::default(),
+                slider: None,
             },
             actor: ActorNet { layers: vec![layer(N_FEATURES, 4, 0.01), layer(4, 1, 0.1)] },
+            prior: None,
         }
     }
 
@@ -458,5 +532,62 @@ pub(crate) mod tests {
 
         let e = Checkpoint::load(&dir.path().join("missing")).unwrap_err().to_string();
         assert!(e.contains("not a checkpoint folder"), "{e}");
+    }
+
+    /// `tiny`'s actor as π_priori under a conditioned actor (one more input, λ) with a slider.
+    fn tiny_slider() -> Checkpoint {
+        let mut c = tiny("adult#003");
+        let prior = c.actor.clone();
+        let mut first = c.actor.layers[0].clone();
+        first.inputs += 1;
+        first.weight.extend((0..first.outputs).map(|j| 0.3 + j as f32 * 0.1));
+        c.actor.layers[0] = first;
+        c.meta.kind = "tuned".into();
+        c.meta.lambda = 0.0;
+        c.meta.slider = Some(SliderSpec {
+            radius_per_lambda: 0.1,
+            lambda_max: 5.0,
+            low_guard_mg_dl: 100.0,
+            safe_lambda_max: Some(2.0),
+            prior_layers: prior.shapes(),
+        });
+        c.prior = Some(prior);
+        c
+    }
+
+    #[test]
+    fn a_slider_checkpoint_round_trips_serves_the_prior_at_zero_and_refuses_beyond_its_safe_range() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut c = tiny_slider();
+        c.save(dir.path()).expect("save");
+        assert!(dir.path().join(PRIOR_ACTOR_FILE).is_file());
+        let mut back = Checkpoint::load(dir.path()).expect("load");
+        assert_eq!(back, {
+            let mut c = c.clone();
+            c.meta.actor_layers = c.actor.shapes();
+            c.meta.files = back.meta.files.clone();
+            c
+        });
+        let state = [180.0; N_FEATURES];
+        let prior_dose = {
+            let mut p = tiny("adult#003");
+            p.meta.lambda = 0.0;
+            p.act_u_per_min(&state)
+        };
+        assert_eq!(back.act_u_per_min(&state), prior_dose, "λ = 0 is π_priori, bit for bit");
+        back.set_lambda(2.0).expect("within the safe range");
+        let moved = back.act_u_per_min(&state);
+        assert_ne!(moved, prior_dose);
+        // at most ρ(2) = 0.2 normalised units = 0.01 U/min on this 0…0.1 U/min range
+        assert!((moved - prior_dose).abs() <= 0.2 * 0.05 + 1e-9, "{moved} vs {prior_dose}");
+        let e = back.set_lambda(2.5).expect_err("beyond").to_string();
+        assert!(e.contains("safe range"), "{e}");
+        assert_eq!(back.meta.lambda, 2.0, "a refused λ leaves the served one");
+        assert!(tiny("adult#003").set_lambda(1.0).is_err(), "no slider, no λ to move");
+        // a damaged prior is named
+        std::fs::write(dir.path().join(PRIOR_ACTOR_FILE), [0u8; 8]).expect("damage");
+        let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains(PRIOR_ACTOR_FILE), "{e}");
+        c.meta.slider = None;
     }
 }

@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod policy;
 pub mod safety;
 pub mod service;
+pub mod slider;
 
 pub use policy::{Policy, PolicySpec};
 pub use safety::SafetyLimits;

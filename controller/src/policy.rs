@@ -18,6 +18,15 @@ pub trait Policy: Send {
     fn act(&mut self, observations: &[Observation], doses: &mut [f64]);
     /// A short name for logs.
     fn name(&self) -> String;
+    /// Serves λ from the next batch on (a slider policy within its safe range); anything
+    /// else is refused with the reason, and the policy stays as it was.
+    fn set_lambda(&mut self, lambda: f64) -> Result<(), String> {
+        Err(format!("λ = {lambda}: the '{}' policy has no slider", self.name()))
+    }
+    /// The λ served, for a slider policy.
+    fn lambda(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Which policy to run, as written on the command line (`controller serve --policy`,
@@ -105,6 +114,10 @@ pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
                     config.action_max_u_per_min(catalog, p)?,
                 )?;
             }
+            if let Some(slider) = &checkpoint.meta.slider {
+                // the λ it was saved with must be servable too
+                slider.check_servable(checkpoint.meta.lambda).map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", dir.display()))?;
+            }
             Box::new(CheckpointPolicy(checkpoint))
         }
     };
@@ -122,6 +135,12 @@ impl Policy for CheckpointPolicy {
     }
     fn name(&self) -> String {
         format!("checkpoint {} λ={}", self.0.meta.kind, self.0.meta.lambda)
+    }
+    fn set_lambda(&mut self, lambda: f64) -> Result<(), String> {
+        self.0.set_lambda(lambda).map_err(|e| e.to_string())
+    }
+    fn lambda(&self) -> Option<f64> {
+        self.0.meta.slider.is_some().then_some(self.0.meta.lambda)
     }
 }
 

@@ -6,14 +6,14 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use ipc_types::channel::{receive, wait_for, AdaptiveSpin, Channels, Role};
-use ipc_types::{Batch, BatchHeader, BatchKind, DoseRecord, MESSAGE_VERSION};
+use ipc_types::channel::{receive, wait_for, AdaptiveSpin, Channels, ControlServer, Role};
+use ipc_types::{Batch, BatchHeader, BatchKind, DoseRecord, LambdaCommand, LambdaReply, MESSAGE_VERSION};
 use serde::{Deserialize, Serialize};
 use sim_server::ipc_convert::observation_from_record;
 use sim_server::run_config::ServeConfig;
 use sim_server::Catalog;
 
-use crate::policy::{build, PolicySpec};
+use crate::policy::{build, Policy, PolicySpec};
 use crate::safety::SafetyLimits;
 
 /// What the service did.
@@ -27,13 +27,103 @@ pub struct ServiceSummary {
     pub skipped_batches: u64,
     /// Doses the safety limits replaced by the scheduled basal.
     pub doses_replaced: u64,
+    /// λ commands taken (a slider policy).
+    pub lambda_changes: u64,
+    /// λ commands refused (beyond the safe range, not a slider, another message version).
+    pub lambda_refused: u64,
+    /// The λ served at the end (a slider policy).
+    pub lambda: Option<f64>,
 }
 
-/// Serves `spec` for the run in `config` until the simulator sends its end-of-run batch.
+/// Takes every λ command waiting: each is applied from this tick's doses on, or refused
+/// with its reason; both are logged and answered with the tick they take effect at.
+fn take_lambda_commands(server: &ControlServer, policy: &mut dyn Policy, tick: u64, summary: &mut ServiceSummary) {
+    loop {
+        let request = match server.receive() {
+            Ok(Some(request)) => request,
+            Ok(None) => return,
+            Err(e) => {
+                eprintln!("controller: receiving λ commands: {e:?}");
+                return;
+            }
+        };
+        let command = *request.payload();
+        let taken = if command.version != MESSAGE_VERSION {
+            Err(format!("message version {} (this controller's: {MESSAGE_VERSION})", command.version))
+        } else {
+            policy.set_lambda(command.lambda)
+        };
+        match &taken {
+            Ok(()) => {
+                summary.lambda_changes += 1;
+                eprintln!("controller: λ = {} from tick {tick} (command {})", command.lambda, command.sequence);
+            }
+            Err(e) => {
+                summary.lambda_refused += 1;
+                let now = policy.lambda().map_or("none".to_string(), |l| l.to_string());
+                eprintln!("controller: λ command {} refused: {e}; λ stays {now}", command.sequence);
+            }
+        }
+        let reply = LambdaReply {
+            version: MESSAGE_VERSION,
+            taken: u32::from(taken.is_ok()),
+            sequence: command.sequence,
+            lambda: policy.lambda().unwrap_or(f64::NAN),
+            from_tick: tick,
+        };
+        if let Err(e) = request.send_copy(reply) {
+            eprintln!("controller: answering λ command {}: {e:?}", command.sequence);
+        }
+    }
+}
+
+/// Sends one λ command to the controller of the run `run` and waits for its answer: taken
+/// (from the tick it names) or refused (the reason is in the controller's log). An error
+/// when no controller answers within `timeout`.
+pub fn send_lambda(run: &str, lambda: f64, sequence: u64, timeout: Duration) -> anyhow::Result<LambdaReply> {
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        bail!("λ = {lambda} is not a number >= 0 (0 is π_priori)");
+    }
+    let ch = Channels::open(run, &format!("operator-{}", std::process::id()), Role::Operator)?;
+    let client = ch.control_client()?;
+    let since = Instant::now();
+    let no_answer = || {
+        anyhow::anyhow!(
+            "no controller of run '{run}' answered within {} s: is `controller serve` running with run.name = \"{run}\" (and its simulator ticking)?",
+            timeout.as_secs_f64()
+        )
+    };
+    while ch.control_servers() == 0 {
+        if since.elapsed() > timeout {
+            return Err(no_answer());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let command = LambdaCommand { version: MESSAGE_VERSION, reserved: 0, sequence, lambda };
+    let pending = client.send_copy(command).map_err(|e| anyhow::anyhow!("{e:?}")).context("sending the λ command")?;
+    loop {
+        match pending.receive().map_err(|e| anyhow::anyhow!("{e:?}")).context("receiving the controller's answer")? {
+            Some(reply) => return Ok(*reply.payload()),
+            None if since.elapsed() > timeout => return Err(no_answer()),
+            None => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+}
+
+/// Serves `spec` (at `lambda`, for a slider policy) for the run in `config` until the
+/// simulator sends its end-of-run batch, taking λ commands between batches.
 // Long on purpose: the receive → act → send loop is the controller's whole protocol, kept
 // in one place with its fallback and skip rules beside each other.
-pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyhow::Result<ServiceSummary> {
+pub fn serve(
+    spec: &PolicySpec,
+    lambda: Option<f64>,
+    config: &ServeConfig,
+    catalog: &Catalog,
+) -> anyhow::Result<ServiceSummary> {
     let (mut policy, slots) = build(spec, config, catalog)?;
+    if let Some(lambda) = lambda {
+        policy.set_lambda(lambda).map_err(|e| anyhow::anyhow!("--lambda: {e}"))?;
+    }
     let n = slots.len();
     let scheduled: Vec<f64> = slots.iter().map(|(p, _)| p.basal_u_per_min()).collect();
     let max = slots.iter().map(|(p, _)| config.action_max_u_per_min(catalog, p)).collect::<Result<Vec<f64>, _>>()?;
@@ -44,11 +134,12 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
     let ready = ch.observations_listener()?;
     let publisher = ch.dose_publisher(n)?;
     let notify = ch.doses_notifier()?;
+    let control = ch.control_server()?;
     // A simulator waiting for its peers looks again at once instead of at its next wake-up.
     let _ = notify.notify();
     let mut spin = AdaptiveSpin::new(Duration::from_micros(config.run.spin_us));
     let idle = Duration::from_secs_f64(config.run.idle_timeout_s);
-    let mut summary = ServiceSummary { policy: policy.name(), ..Default::default() };
+    let mut summary = ServiceSummary { policy: policy.name(), lambda: policy.lambda(), ..Default::default() };
     let mut doses = vec![0.0; n];
     let mut observations = Vec::with_capacity(n);
     // the tick of the batch waited for (the spin probes on the simulator's ticks)
@@ -87,7 +178,10 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
         // (wrapping: the header is checked only below, and a corrupt tick must be refused there)
         tick = h.tick.wrapping_add(1);
         match ipc_types::check_batch(&h, sample.payload(), n) {
-            Ok(Batch::EndOfRun { .. }) => return Ok(summary),
+            Ok(Batch::EndOfRun { .. }) => {
+                summary.lambda = policy.lambda();
+                return Ok(summary);
+            }
             Ok(Batch::Data { .. }) => {}
             Err(e) => bail!(
                 "observation batch refused: {e} (this controller's config: {}, {} copies)",
@@ -98,6 +192,7 @@ pub fn serve(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
         observations.clear();
         observations.extend(sample.payload().iter().map(observation_from_record));
         drop(sample);
+        take_lambda_commands(&control, policy.as_mut(), h.tick, &mut summary);
         policy.act(&observations, &mut doses);
         summary.doses_replaced += limits.apply(&mut doses) as u64;
         let mut out =

@@ -5,7 +5,9 @@
 //! - observations and doses: latest-wins (safe overflow), one message per tick;
 //! - transitions: lossless (no overflow); a slow recorder applies back-pressure, and the
 //!   publisher gives up on it after a timeout so a dead recorder cannot hang the run;
-//! - one event service per direction to wake a blocked peer.
+//! - one event service per direction to wake a blocked peer;
+//! - control: λ commands to the controller as requests, each answered (taken or refused,
+//!   and from which tick) once the controller has read it between two ticks.
 
 use std::time::Duration;
 
@@ -16,7 +18,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 
-use crate::{BatchHeader, DoseRecord, ObservationRecord, ServiceNames, TransitionRecord};
+use crate::{BatchHeader, DoseRecord, LambdaCommand, LambdaReply, ObservationRecord, ServiceNames, TransitionRecord};
 
 /// The iceoryx2 service flavour used by every process (inter-process, shared memory).
 pub type Ipc = ipc::Service;
@@ -48,6 +50,11 @@ pub const RECORDER_BATCH: usize = 32;
 
 type PubSub<P> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [P], BatchHeader>;
 type Event = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+type Control = iceoryx2::service::port_factory::request_response::PortFactory<Ipc, LambdaCommand, (), LambdaReply, ()>;
+/// The controller's end of the control service.
+pub type ControlServer = iceoryx2::port::server::Server<Ipc, LambdaCommand, (), LambdaReply, ()>;
+/// An operator's end of the control service.
+pub type ControlClient = iceoryx2::port::client::Client<Ipc, LambdaCommand, (), LambdaReply, ()>;
 
 /// Which side of the run a process is; it opens only the services it uses, so its death
 /// (and the cleanup of its node) never touches the others' services.
@@ -59,6 +66,8 @@ pub enum Role {
     Controller,
     /// trainer recorder: transitions in.
     Recorder,
+    /// an operator (`controller set-lambda`, the sketch page): λ commands out.
+    Operator,
 }
 
 /// The services of one run, as far as this process's role needs them.
@@ -74,6 +83,7 @@ pub struct Channels {
     observations_ready: Option<Event>,
     doses_ready: Option<Event>,
     transitions_ready: Option<Event>,
+    control: Option<Control>,
 }
 
 fn missing(what: &'static str, name: &str) -> ChannelError {
@@ -158,10 +168,32 @@ impl Channels {
                 .map(Some)
                 .map_err(err("event service", &n))
         };
+        let control = if ctl || role == Role::Operator {
+            Some(
+                node.service_builder(&service_name(&names.control)?)
+                    .request_response::<LambdaCommand, LambdaReply>()
+                    .max_servers(2)
+                    .max_clients(8)
+                    .open_or_create()
+                    .map_err(err("service", &names.control))?,
+            )
+        } else {
+            None
+        };
         let observations_ready = event(sim || ctl, format!("{}.ready", names.observations))?;
         let doses_ready = event(sim || ctl, format!("{}.ready", names.doses))?;
         let transitions_ready = event(sim || rec, format!("{}.ready", names.transitions))?;
-        Ok(Self { node, names, observations, doses, transitions, observations_ready, doses_ready, transitions_ready })
+        Ok(Self {
+            node,
+            names,
+            observations,
+            doses,
+            transitions,
+            observations_ready,
+            doses_ready,
+            transitions_ready,
+            control,
+        })
     }
 
     fn obs(&self) -> Result<&PubSub<ObservationRecord>, ChannelError> {
@@ -261,6 +293,23 @@ impl Channels {
             .buffer_size(TRANSITION_BUFFER)
             .create()
             .map_err(err("subscriber", &self.names.transitions))
+    }
+
+    /// The λ-command client (an operator).
+    pub fn control_client(&self) -> Result<ControlClient, ChannelError> {
+        let control = self.control.as_ref().ok_or_else(|| missing("service", &self.names.control))?;
+        control.client_builder().create().map_err(err("client", &self.names.control))
+    }
+
+    /// The λ-command server (the controller).
+    pub fn control_server(&self) -> Result<ControlServer, ChannelError> {
+        let control = self.control.as_ref().ok_or_else(|| missing("service", &self.names.control))?;
+        control.server_builder().create().map_err(err("server", &self.names.control))
+    }
+
+    /// Controllers answering λ commands now (dead ones count until cleaned up).
+    pub fn control_servers(&self) -> usize {
+        self.control.as_ref().map_or(0, |s| s.dynamic_config().number_of_servers())
     }
 
     /// Notifier: an observation batch was sent.

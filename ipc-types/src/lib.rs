@@ -80,6 +80,40 @@ pub struct DoseRecord {
     pub basal_u_per_min: f64,
 }
 
+/// A new λ for the controller's slider policy (operator → controller), effective from
+/// the next tick it answers; the controller refuses a λ beyond the policy's safe range and
+/// keeps the λ it had.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("paint_rs::LambdaCommand.v1")]
+pub struct LambdaCommand {
+    /// `MESSAGE_VERSION` of the sender.
+    pub version: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
+    /// The sender's count of its commands (for the log).
+    pub sequence: u64,
+    /// λ asked.
+    pub lambda: f64,
+}
+
+/// The controller's answer to a [`LambdaCommand`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("paint_rs::LambdaReply.v1")]
+pub struct LambdaReply {
+    /// `MESSAGE_VERSION` of the controller.
+    pub version: u32,
+    /// 1: taken; 0: refused (beyond the safe range, not a slider, another version).
+    pub taken: u32,
+    /// The command's sequence.
+    pub sequence: u64,
+    /// The λ served from now on (NaN: the policy has no slider).
+    pub lambda: f64,
+    /// The tick whose doses are the first at that λ.
+    pub from_tick: u64,
+}
+
 /// Transition flag: the episode terminated.
 pub const TRANSITION_TERMINATED: u32 = 1;
 /// Transition flag: the episode was truncated.
@@ -144,6 +178,8 @@ impl Default for TransitionRecord {
 const _: () = assert!(core::mem::size_of::<BatchHeader>() == 24);
 const _: () = assert!(core::mem::size_of::<ObservationRecord>() == 32 + 8 * N_FEATURES);
 const _: () = assert!(core::mem::size_of::<DoseRecord>() == 16);
+const _: () = assert!(core::mem::size_of::<LambdaCommand>() == 24);
+const _: () = assert!(core::mem::size_of::<LambdaReply>() == 32);
 const _: () = assert!(core::mem::size_of::<TransitionRecord>() == 16 + 8 * (2 * N_FEATURES + 7));
 const _: () = assert!(core::mem::align_of::<TransitionRecord>() == 8);
 
@@ -156,6 +192,8 @@ pub struct ServiceNames {
     pub doses: String,
     /// Transition batches, sim-server → trainer.
     pub transitions: String,
+    /// λ commands, operator (`controller set-lambda`, the sketch page) → controller.
+    pub control: String,
 }
 
 impl ServiceNames {
@@ -165,6 +203,7 @@ impl ServiceNames {
             observations: format!("paint-rs/{run}/observations.v{MESSAGE_VERSION}"),
             doses: format!("paint-rs/{run}/doses.v{MESSAGE_VERSION}"),
             transitions: format!("paint-rs/{run}/transitions.v{MESSAGE_VERSION}"),
+            control: format!("paint-rs/{run}/control.v{MESSAGE_VERSION}"),
         }
     }
 }

@@ -36,7 +36,7 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     std::fs::write(dir.path().join("train.toml"), TINY).expect("config");
     let stdout = ok(&cmd(
         "trainer",
-        &format!("pipeline --samples 2000 --labels 960 --lambda 0,2.5 --episodes 2 --days 1 --config {d}/train.toml --out {d}/run"),
+        &format!("pipeline --sim-preset spec --preference tir2 --samples 2000 --labels 960 --lambda 0,2.5 --episodes 2 --days 1 --config {d}/train.toml --out {d}/run"),
     ));
     assert!(
         stdout.contains("| prior |") && stdout.contains("| tuned λ=2.5 |") && stdout.contains("| pid-144 |"),
@@ -142,4 +142,44 @@ fn pipeline_stage_commands_and_serving_a_checkpoint() {
     assert!(e.contains("λ must be a number >= 0"), "{e}");
     let e = err(&cmd("controller", &format!("serve --policy checkpoint:{d}/nonexistent --config {d}/serve.toml")));
     assert!(e.contains("not a checkpoint folder"), "{e}");
+}
+
+/// The pipeline on the slider (a `[slider]` config, the default tuning): one actor for
+/// every λ, its λ-curve and safe range found in closed loop and written into each tuned
+/// checkpoint, λ = 0 serving π_priori's doses exactly, and nothing beyond the range served.
+#[test]
+fn the_slider_pipeline_finds_its_safe_range_and_lambda_zero_is_the_prior() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let d = dir.path().display();
+    std::fs::write(dir.path().join("train.toml"), format!("{TINY}[slider]\n")).expect("config");
+    let stdout = ok(&cmd(
+        "trainer",
+        &format!("pipeline --samples 2000 --labels 960 --preference target120 --lambda 0,2.5 --curve-points 3 --episodes 1 --days 1 --config {d}/train.toml --out {d}/run"),
+    ));
+    assert!(stdout.contains("# λ-curve: adult#003") && stdout.contains("| PID at 120 mg/dL |"), "{stdout}");
+    assert!(stdout.contains("| λ = 0 (π_priori) |") && stdout.contains("| λ = 5.00 |"), "{stdout}");
+    let out = dir.path().join("run");
+    for f in ["lambda-curve/curve.csv", "lambda-curve/curve.md", "lambda-curve/curve-mean-cgm.png"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let load = |name: &str| controller::checkpoint::Checkpoint::load(&out.join(name)).expect(name);
+    let (prior, zero, tuned) = (load("prior"), load("tuned-lambda-0"), load("tuned-lambda-2.5"));
+    let safe = tuned.meta.slider.as_ref().and_then(|s| s.safe_lambda_max).expect("the safe range is stored");
+    assert_eq!(zero.meta.slider.as_ref().and_then(|s| s.safe_lambda_max), Some(safe), "in every member");
+    assert_eq!(tuned.actor, zero.actor, "one actor for every λ");
+    // λ = 0 is π_priori's dose on every state of the data
+    let data = trainer::data::load_data(&out.join("data"), "adult#003").expect("data");
+    for s in data.transitions.state.iter().step_by(7) {
+        let s = s.map(f64::from);
+        assert_eq!(zero.act_u_per_min(&s), prior.act_u_per_min(&s));
+    }
+    // the controller refuses to start beyond the safe range
+    let beyond = format!("{}", safe + 1.0);
+    let serve = format!("[run]\nname = \"t{}-slider\"\npatients = \"adult#003\"\n", std::process::id());
+    std::fs::write(dir.path().join("serve.toml"), serve).expect("run config");
+    let e = err(&cmd(
+        "controller",
+        &format!("serve --config {d}/serve.toml --policy checkpoint:{d}/run/tuned-lambda-2.5 --lambda {beyond}"),
+    ));
+    assert!(e.contains("safe range"), "{e}");
 }

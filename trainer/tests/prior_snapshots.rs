@@ -95,7 +95,9 @@ fn ensemble_members_equal_separate_tunings() {
 #[test]
 fn fresh_critics_leave_the_actor_anchored_to_the_prior() {
     let dir = tempfile::tempdir().expect("tmp");
-    let (data, mut config, prior) = tuning_setup(dir.path(), 6, 2);
+    let (data, config, prior) = tuning_setup(dir.path(), 6, 2);
+    // the paper's tuning (the slider has its own start, `slider.critics`)
+    let mut config = config.paper_tuning();
     assert!(!serde_json::to_string(&config).expect("json").contains("tune_critics"));
     let rewards: Vec<f32> = data.transitions.state.iter().map(|s| ((s[0] - 140.0) / 100.0).clamp(-1.0, 1.0)).collect();
     let lambda = |l: &str| l.parse::<Lambda>().expect("λ");

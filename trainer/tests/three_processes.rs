@@ -353,3 +353,141 @@ fn bad_configs_and_missing_peers_are_clear_errors() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// A slider checkpoint for `patient` under `config`'s action range: π_priori a constant
+/// dose, the conditioned actor a function of the state and λ, safe up to λ = 2.
+fn slider_checkpoint(config: &Path, patient: &str, dir: &Path) -> controller::checkpoint::Checkpoint {
+    use controller::checkpoint::*;
+    use sim_server::controller::N_FEATURES;
+    let (serve, catalog) = sim_server::run_config::ServeConfig::load_with_catalog(Some(config)).expect("config");
+    let p = catalog.patient(patient).expect("patient");
+    let max = serve.action_max_u_per_min(&catalog, &p).expect("range");
+    let layer = |inputs: usize, outputs: usize, w: &dyn Fn(usize) -> f32, b: f32| Dense {
+        inputs,
+        outputs,
+        weight: (0..inputs * outputs).map(w).collect(),
+        bias: vec![b; outputs],
+    };
+    let prior = ActorNet { layers: vec![layer(N_FEATURES, 4, &|_| 0.01, 0.0), layer(4, 1, &|_| 0.0, -0.87)] };
+    let actor = ActorNet {
+        layers: vec![layer(N_FEATURES + 1, 4, &|k| 0.02 * ((k % 7) as f32 - 3.0), 0.1), layer(4, 1, &|_| 0.5, 0.0)],
+    };
+    let c = Checkpoint {
+        meta: CheckpointMeta {
+            format: FORMAT.into(),
+            format_version: FORMAT_VERSION,
+            state_layout: STATE_LAYOUT.into(),
+            n_features: N_FEATURES,
+            patient: patient.into(),
+            kind: "tuned".into(),
+            lambda: 1.0,
+            normalization: StateNormalization { mean: vec![0.0; N_FEATURES], std: vec![100.0; N_FEATURES] },
+            action: ActionRange { min_u_per_min: 0.0, max_u_per_min: max },
+            actor_layers: vec![],
+            critic_layers: vec![],
+            created_by: "test".into(),
+            training: serde_json::json!({}),
+            files: Default::default(),
+            slider: Some(SliderSpec {
+                radius_per_lambda: 0.1,
+                lambda_max: 5.0,
+                low_guard_mg_dl: 100.0,
+                safe_lambda_max: Some(2.0),
+                prior_layers: prior.shapes(),
+            }),
+        },
+        actor,
+        prior: Some(prior),
+    };
+    c.save(dir).expect("save");
+    c
+}
+
+/// The slider moves while the controller runs: `controller set-lambda` reaches the running
+/// `controller serve` over iceoryx2, the new λ doses from the tick the log names, and a λ
+/// beyond the checkpoint's safe range is refused and leaves the λ served as it was.
+#[test]
+fn the_controller_takes_a_new_lambda_while_it_runs() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let name = run_name("lambda");
+    let config = write_config(
+        dir.path(),
+        &format!("[run]\nname = \"{name}\"\npatients = \"adult#003\"\nticks = 40000\nflush_every_ticks = 50\n"),
+    );
+    let cfg = config.to_str().expect("utf8");
+    let ckpt = dir.path().join("slider");
+    let checkpoint = slider_checkpoint(&config, "adult#003", &ckpt);
+    let policy = format!("checkpoint:{}", ckpt.display());
+    let out = dir.path().join("rec");
+    let recorder = spawn("trainer", &["record", "--config", cfg, "--out", out.to_str().expect("utf8")]);
+    let sim = spawn("sim-server", &["serve", "--config", cfg]);
+    let mut controller = spawn("controller", &["serve", "--config", cfg, "--policy", &policy, "--lambda", "1"]);
+    let log = watch_stderr(&mut controller);
+    wait_rows(&out, 200, Duration::from_secs(30));
+    let set = |lambda: &str| {
+        Command::new(bin("controller"))
+            .args(["set-lambda", "--config", cfg, "--lambda", lambda])
+            .output()
+            .expect("start controller set-lambda")
+    };
+    // each command is answered once the controller has read it between two ticks
+    let taken = set("2");
+    assert!(taken.status.success(), "{}", String::from_utf8_lossy(&taken.stderr));
+    assert!(
+        String::from_utf8_lossy(&taken.stderr).contains("λ = 2 taken"),
+        "{}",
+        String::from_utf8_lossy(&taken.stderr)
+    );
+    let refused = set("9");
+    let e = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && e.contains("refused") && e.contains("serves λ = 2"), "{e}");
+    let mut seen = Vec::new();
+    wait_line(&log, "λ = 2 from tick", Duration::from_secs(30), &mut seen);
+    let tick: usize = seen
+        .iter()
+        .find_map(|l| l.split("λ = 2 from tick ").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .expect("the tick λ = 2 took effect from");
+    wait_line(&log, "refused", Duration::from_secs(30), &mut seen);
+    assert!(seen.iter().any(|l| l.contains("safe range 0..=2") && l.contains("λ stays 2")), "{seen:#?}");
+    let ctl = finish(controller, Duration::from_secs(120));
+    assert!(ctl.status.success());
+    let summary = last_json(&ctl);
+    assert_eq!(
+        (summary["lambda_changes"].as_u64(), summary["lambda_refused"].as_u64()),
+        (Some(1), Some(1)),
+        "{summary}"
+    );
+    assert_eq!(summary["lambda"], 2.0);
+    assert!(finish(sim, Duration::from_secs(60)).status.success());
+    assert!(finish(recorder, Duration::from_secs(60)).status.success());
+    // every tick's dose is the checkpoint's at λ = 1 before the switch and at λ = 2 from it
+    let at = |lambda: f64| checkpoint.at_lambda_unchecked(lambda);
+    let (one, two) = (at(1.0), at(2.0));
+    let mut rdr = csv::Reader::from_path(out.join("adult_003.csv")).expect("csv");
+    let headers = rdr.headers().expect("h").clone();
+    let names = sim_server::features::feature_names();
+    let cols: Vec<usize> = names
+        .iter()
+        .map(|n| headers.iter().position(|h| h == format!("s_{n}")).unwrap_or_else(|| panic!("no column s_{n}")))
+        .collect();
+    let action = headers.iter().position(|h| h == "action_u_per_min").expect("action column");
+    let (mut before, mut after, mut differ) = (0, 0, 0);
+    for (row, record) in rdr.records().enumerate() {
+        let record = record.expect("row");
+        let state: [f64; sim_server::controller::N_FEATURES] =
+            std::array::from_fn(|k| record[cols[k]].parse().expect("feature"));
+        let dose: f64 = record[action].parse().expect("dose");
+        let (d1, d2) = (one.act_u_per_min(&state), two.act_u_per_min(&state));
+        differ += usize::from((d1 - d2).abs() > 1e-9);
+        if row < tick {
+            before += usize::from((dose - d1).abs() <= 1e-12);
+        } else {
+            after += usize::from((dose - d2).abs() <= 1e-12);
+        }
+    }
+    assert!((200..40000).contains(&tick), "switched mid-run: tick {tick}");
+    assert_eq!((before, after), (tick, 40000 - tick), "doses at λ = 1 before tick {tick}, at λ = 2 from it");
+    assert!(differ > 1000, "λ = 1 and λ = 2 dose differently on most states ({differ} of 40000)");
+}

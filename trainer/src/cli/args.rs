@@ -112,6 +112,17 @@ pub enum Command {
         /// `tuned-lambda-λ` checkpoint folder per λ.
         #[arg(long)]
         out: PathBuf,
+        /// With the slider: one slider per critic start (fitted, prior, fresh), trained as
+        /// an ensemble into OUT/START (λ is the slider's whole range; --lambda is ignored).
+        #[arg(long, value_delimiter = ',')]
+        starts: Vec<String>,
+        /// With the slider: also write the checkpoint after these epochs (OUT/epoch-N).
+        #[arg(long, value_delimiter = ',')]
+        snapshots: Vec<usize>,
+        /// With the slider: beside it, one member tuned for each of these λ only (the
+        /// benchmark of the conditioned actor), into OUT/fixed-λ, in the same ensemble.
+        #[arg(long, value_delimiter = ',')]
+        fixed_lambdas: Vec<f64>,
     },
     /// Evaluate policies in closed loop (SPEC §7) and write evaluation.csv and evaluation.md.
     Evaluate {
@@ -136,6 +147,57 @@ pub enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// A slider policy's outcome along λ and its safe range, found in closed loop on the
+    /// patient's simulator and written into the checkpoint: curve.csv, curve.md and PNGs.
+    LambdaCurve {
+        /// Dataset the policy was trained on (its sim config and seed are used).
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient.
+        #[arg(long)]
+        patient: String,
+        /// The slider checkpoint (`trainer tune` with the default slider tuning).
+        #[arg(long)]
+        policy: PathBuf,
+        /// The PID beside the curve: its target (mg/dL) at the setting the preference
+        /// matches (a BG target's own); default the data's PID target.
+        #[arg(long)]
+        pid_target: Option<f64>,
+        /// Points along λ, 0 and the tuned maximum included.
+        #[arg(long, default_value_t = 21)]
+        points: usize,
+        /// Episodes per point.
+        #[arg(long, default_value_t = 5)]
+        episodes: u32,
+        /// Days per episode.
+        #[arg(long, default_value_t = 10)]
+        days: u32,
+        /// Training seed (the evaluation seed is 0x5EED00000000 + this).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder (default: the policy's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// How far tuned policies depart from their π_priori over a dataset's states: mean and
+    /// largest |π − π_priori| in normalised action units (a slider policy at each --lambda).
+    Departure {
+        /// Dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset.
+        #[arg(long)]
+        patient: String,
+        /// π_priori's checkpoint (the paper's tuned policies' anchor).
+        #[arg(long)]
+        prior: PathBuf,
+        /// λ for slider policies (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "1")]
+        lambda: Vec<f64>,
+        /// Tuned checkpoints.
+        #[arg(required = true)]
+        checkpoints: Vec<PathBuf>,
     },
     /// The PID benchmark across targets for simulation settings (no learning): pid-table.csv
     /// and pid-table.md beside the paper's PID column.
@@ -404,15 +466,16 @@ pub struct PipelineArgs {
     /// Patient [default: adult#003; with --nightscout, the name the rows carry: me].
     #[arg(long)]
     pub patient: Option<String>,
-    /// Simulation preset of the generated data without --data: spec (SPEC §1–2's bolus
-    /// calculator) or paper (the demonstrator the paper's numbers came from).
-    #[arg(long, default_value = "spec")]
-    pub sim_preset: String,
+    /// Simulation preset of the generated data without --data: paper (the default: the
+    /// demonstrator the paper's numbers came from) or spec (SPEC §1–2's bolus calculator);
+    /// with --check-in-simulator, the simulated patient's (default spec).
+    #[arg(long)]
+    pub sim_preset: Option<String>,
     /// Epoch budget.
     #[arg(long, value_enum, default_value = "quick")]
     pub profile: Profile,
-    /// Preference (simulated feedback).
-    #[arg(long, default_value = "tir2")]
+    /// Preference (simulated feedback): a BG target moves the policy visibly along λ.
+    #[arg(long, default_value = "target120")]
     pub preference: Preference,
     /// Labels: a number of simulated labels (--preference), or a labels file (the sketch
     /// page's, or `trainer label`'s) the reward model learns from instead.
@@ -424,8 +487,9 @@ pub struct PipelineArgs {
     /// Label noise in units of the labels' SD.
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
-    /// λ values (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1")]
+    /// λ values (comma-separated) evaluated beside the λ-curve; with the slider each is a
+    /// point of the one tuned actor, 0…5.
+    #[arg(long, value_delimiter = ',', default_value = "2.5")]
     pub lambda: Vec<Lambda>,
     /// Training seed.
     #[arg(long, default_value_t = 0)]
@@ -442,6 +506,9 @@ pub struct PipelineArgs {
     /// Reuse this π_priori checkpoint (trained on the same --data) instead of training one.
     #[arg(long)]
     pub prior: Option<PathBuf>,
+    /// Points of the slider's λ-curve (its safe range is found on them).
+    #[arg(long, default_value_t = 21)]
+    pub curve_points: usize,
     /// Output folder.
     #[arg(long, default_value = "runs/pipeline")]
     pub out: PathBuf,
@@ -508,6 +575,11 @@ pub struct SketchArgs {
     /// Folder the demo's dataset is generated into.
     #[arg(long, default_value = "sketch-demo")]
     pub demo_dir: PathBuf,
+    /// The run config of a running `controller serve` whose slider the page's λ control
+    /// moves (`controller set-lambda` from the page); its range is --checkpoint's safe
+    /// range when that is a slider policy, else 0 (only π_priori).
+    #[arg(long)]
+    pub controller_config: Option<PathBuf>,
     /// Port (0 picks a free one).
     #[arg(long, default_value_t = 8787)]
     pub port: u16,

@@ -74,6 +74,19 @@ pub fn train_reward(common: &Common, labels: &Path, allow_outside_unit: bool, ou
     Ok(())
 }
 
+/// A tuning's dataset and its reward-model labels, with π_priori and the model checked
+/// against the dataset (another dataset's is a warning).
+fn tuning_inputs(common: &Common, prior: &Path, reward_model: &Path) -> Result<(trainer::data::PatientData, Vec<f32>)> {
+    let data = load_data(&common.data, &common.patient)?;
+    let model = RewardModel::load(reward_model)?;
+    if let Some(problem) = model.other_data(&data.transitions) {
+        eprintln!("warning: {}: {problem}", reward_model.display());
+    }
+    trainer::learn::checkpoint_io::check_prior(prior, &data)?;
+    let rewards = model.label_all(&data.transitions)?;
+    Ok((data, rewards))
+}
+
 pub fn tune(
     common: &Common,
     prior: &Path,
@@ -88,13 +101,7 @@ pub fn tune(
         [lambda] => vec![(*lambda, out.to_path_buf())],
         _ => lambdas.iter().map(|&l| (l, out.join(trainer::pipeline::tuned_dir_name(l)))).collect(),
     };
-    let data = load_data(&common.data, &common.patient)?;
-    let model = RewardModel::load(reward_model)?;
-    if let Some(problem) = model.other_data(&data.transitions) {
-        eprintln!("warning: {}: {problem}", reward_model.display());
-    }
-    trainer::learn::checkpoint_io::check_prior(prior, &data)?;
-    let rewards = model.label_all(&data.transitions)?;
+    let (data, rewards) = tuning_inputs(common, prior, reward_model)?;
     let summaries = trainer::learn::tune(&data, prior, &rewards, &members, &config, common.seed, None)?;
     for ((lambda, _), s) in members.iter().zip(&summaries) {
         print_stage(&format!("tuned {} with λ = {lambda}", data.transitions.patient), s);
@@ -124,14 +131,105 @@ pub fn evaluate(
     Ok(())
 }
 
+/// What `trainer tune --starts … --snapshots … --fixed-lambdas …` trains as one ensemble.
+pub struct SliderEnsemble {
+    /// Critic starts, one slider each (default: the config's).
+    pub starts: Vec<String>,
+    /// Snapshot epochs.
+    pub snapshots: Vec<usize>,
+    /// Members tuned for one λ each.
+    pub fixed_lambdas: Vec<f64>,
+}
+
+/// Sliders from several critic starts (and members for one λ each) as one ensemble, each
+/// into OUT/START (OUT/fixed-λ) with its snapshots.
+pub fn tune_slider_starts(
+    common: &Common,
+    prior: &Path,
+    reward_model: &Path,
+    ensemble: &SliderEnsemble,
+    epochs: Option<usize>,
+    out: &Path,
+) -> Result<()> {
+    let (starts, snapshots) = (&ensemble.starts, &ensemble.snapshots);
+    let mut config = config_of(common)?;
+    config.tune_epochs = epochs.unwrap_or(config.tune_epochs);
+    let Some(slider) = &config.slider else {
+        anyhow::bail!("--starts and --snapshots tune the slider; this config has the paper's tuning (add [slider])")
+    };
+    let names: Vec<String> =
+        if starts.is_empty() { vec![format!("{:?}", slider.critics).to_lowercase()] } else { starts.to_vec() };
+    let mut starts = names
+        .iter()
+        .map(|name| {
+            let critics: trainer::learn::config::TuneCritics = serde_json::from_value(serde_json::json!(name))
+                .map_err(|_| anyhow::anyhow!("--starts {name}: a critic start is fitted, prior or fresh"))?;
+            Ok(trainer::learn::stages::SliderStart { critics, dir: out.join(name), fixed_lambda: None })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    for &l in &ensemble.fixed_lambdas {
+        if !(l > 0.0 && l <= slider.lambda_max) {
+            anyhow::bail!(
+                "--fixed-lambdas {l}: a member's λ must be in (0, {}], the slider's range",
+                slider.lambda_max
+            );
+        }
+        let dir = out.join(format!("fixed-{l}"));
+        starts.push(trainer::learn::stages::SliderStart { critics: slider.critics, dir, fixed_lambda: Some(l) });
+    }
+    let (data, rewards) = tuning_inputs(common, prior, reward_model)?;
+    let summaries =
+        trainer::learn::stages::tune_slider(&data, prior, &rewards, &starts, snapshots, &config, common.seed, None)?;
+    for (start, s) in starts.iter().zip(&summaries) {
+        let what = start.fixed_lambda.map_or("the whole range".to_string(), |l| format!("λ = {l} only"));
+        print_stage(
+            &format!("tuned {}'s slider ({what}) from {:?} critics", data.transitions.patient, start.critics),
+            s,
+        );
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn lambda_curve(
+    data: &Path,
+    patient: &str,
+    policy: &Path,
+    pid_target: Option<f64>,
+    points: usize,
+    episodes: u32,
+    days: u32,
+    seed: u64,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    let d = load_data(data, patient)?;
+    let request = trainer::sweep::lambda_curve::LambdaCurveRequest {
+        policy_dir: policy.to_path_buf(),
+        points,
+        sim: d.sim.clone(),
+        eval_seed: evaluation_seed(seed, d.data_seed)?,
+        episodes,
+        days,
+        pid_target_mg_dl: pid_target.unwrap_or(d.sim.demonstrator.target_mg_dl),
+        out: out.unwrap_or_else(|| policy.to_path_buf()),
+    };
+    let curve = trainer::sweep::lambda_curve::run(&sim_server::Catalog::embedded(), &request)?;
+    print!("{}", trainer::sweep::lambda_curve::markdown(&curve, &request));
+    println!(
+        "\nwrote {}/curve.csv, curve.md and curve-*.png; the safe range is in {}/checkpoint.json",
+        request.out.display(),
+        policy.display()
+    );
+    Ok(())
+}
+
 pub fn pipeline(a: PipelineArgs) -> Result<()> {
     if a.nightscout.is_some() {
         return pipeline_on_records(a);
     }
-    if a.data.is_some() && a.sim_preset != "spec" {
+    if let (Some(_), Some(preset)) = (&a.data, &a.sim_preset) {
         anyhow::bail!(
-            "--sim-preset {} applies to generated data; the dataset given with --data brings its own simulation config (its dataset.json)",
-            a.sim_preset
+            "--sim-preset {preset} applies to generated data; the dataset given with --data brings its own simulation config (its dataset.json)"
         );
     }
     let (label_count, labels_file) = match a.labels {
@@ -143,7 +241,7 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
         generate_samples: a.samples,
         in_process: a.in_process,
         patient: a.patient.unwrap_or_else(|| "adult#003".into()),
-        sim: sim_server::SimConfig::preset(&a.sim_preset)?,
+        sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("paper"))?,
         config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
         labels: LabelConfig {
             label_count,
@@ -157,21 +255,27 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
         eval_episodes: a.episodes,
         eval_days: a.days,
         prior: a.prior,
+        curve_points: a.curve_points,
         out: a.out,
     };
     let catalog = sim_server::Catalog::embedded();
     let s = trainer::pipeline::run(&catalog, request)?;
     print!("{}", std::fs::read_to_string(request.out.join("evaluation.md"))?);
+    let curve = request.out.join("lambda-curve").join("curve.md");
+    if s.safe_lambda_max.is_some() {
+        print!("\n{}", std::fs::read_to_string(&curve)?);
+    }
     let t = &s.stage_times;
     let rate = s.prior.as_ref().map_or("reused".to_string(), |p| format!("{:.0} updates/s", p.updates_per_s));
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({}), evaluation {:.1} s; {:.1} s in all",
+        "\nstages: data {:.1} s, π_priori {:.1} s ({rate}), labels + reward model {:.1} s ({:.0} updates/s), tuning {:.1} s ({}), λ-curve {:.1} s, evaluation {:.1} s; {:.1} s in all",
         t.data_s,
         t.prior_s,
         t.reward_model_s,
         s.reward_model_updates_per_s,
         t.tuning_s,
         tuning_rate(&s.tuned),
+        t.curve_s,
         t.evaluation_s,
         t.total_s
     );
@@ -209,7 +313,7 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
         .check_in_simulator
         .then(|| -> Result<SimulatorCheck> {
             Ok(SimulatorCheck {
-                sim: sim_server::SimConfig::preset(&a.sim_preset)?,
+                sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("paper"))?,
                 episodes: a.episodes,
                 days: a.days,
             })

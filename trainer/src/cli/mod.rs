@@ -49,11 +49,25 @@ fn run(cli: Cli) -> Result<()> {
         Command::TrainReward { common, labels, allow_outside_unit, out } => {
             learn::train_reward(&common, &labels, allow_outside_unit, &out)
         }
-        Command::Tune { common, prior, reward_model, lambda, epochs, out } => {
-            learn::tune(&common, &prior, &reward_model, &lambda, epochs, &out)
+        Command::Tune { common, prior, reward_model, lambda, epochs, out, starts, snapshots, fixed_lambdas } => {
+            if starts.is_empty() && snapshots.is_empty() && fixed_lambdas.is_empty() {
+                learn::tune(&common, &prior, &reward_model, &lambda, epochs, &out)
+            } else {
+                let ensemble = learn::SliderEnsemble { starts, snapshots, fixed_lambdas };
+                learn::tune_slider_starts(&common, &prior, &reward_model, &ensemble, epochs, &out)
+            }
         }
         Command::Evaluate { data, patient, policies, episodes, days, seed, out } => {
             learn::evaluate(&data, &patient, &policies, episodes, days, seed, &out)
+        }
+        Command::LambdaCurve { data, patient, policy, pid_target, points, episodes, days, seed, out } => {
+            learn::lambda_curve(&data, &patient, &policy, pid_target, points, episodes, days, seed, out)
+        }
+        Command::Departure { data, patient, prior, lambda, checkpoints } => {
+            let d = trainer::data::load_data(&data, &patient)?;
+            let rows = trainer::evaluate::departure::departures(&d, &prior, &checkpoints, &lambda)?;
+            print!("{}", trainer::evaluate::departure::markdown(&rows));
+            Ok(())
         }
         Command::PidTable { settings, patients, seeds, targets, episodes, days, out } => {
             let request = trainer::evaluate::pid_table::PidTableRequest {

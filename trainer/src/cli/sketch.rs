@@ -8,7 +8,7 @@ use crate::cli::args::SketchArgs;
 
 pub fn sketch(a: SketchArgs) -> Result<()> {
     use std::io::Write;
-    use trainer::sketch::{bind, serve, write_demo, Access, LabelStore, Series};
+    use trainer::sketch::{bind, serve_linked, write_demo, Access, LabelStore, Series, SliderLink};
     let (series, default_labels) = match (&a.data, &a.nightscout) {
         (Some(dir), _) => {
             let mut series = Series::from_dataset(dir, a.patient.as_deref())?;
@@ -41,6 +41,22 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
             (Series::from_dataset(&dir, None)?, a.demo_dir.join("labels.csv"))
         }
     };
+    let slider = match &a.controller_config {
+        None => None,
+        Some(config) => {
+            let (run, _) = sim_server::run_config::ServeConfig::load_with_catalog(Some(config))?;
+            let max_lambda = match &a.checkpoint {
+                Some(c) => controller::checkpoint::Checkpoint::load(c)?
+                    .meta
+                    .slider
+                    .and_then(|s| s.safe_lambda_max)
+                    .unwrap_or(0.0),
+                None => 0.0,
+            };
+            eprintln!("sketch: the page's λ slider moves the controller of run '{}' (0 … {max_lambda})", run.run.name);
+            Some(SliderLink { run: run.run.name, max_lambda })
+        }
+    };
     let labels_path = a.labels.unwrap_or(default_labels);
     let mut store = LabelStore::open(&labels_path, &series)?;
     let listener = bind(a.bind, a.port)?;
@@ -62,5 +78,5 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
             a.bind
         );
     }
-    serve(listener, &access, &series, &mut store)
+    serve_linked(listener, &access, &series, &mut store, slider)
 }

@@ -30,6 +30,8 @@ pub struct PolicyRecord<'a> {
     pub action: ActionRange,
     /// The training config and summary.
     pub training: serde_json::Value,
+    /// A slider actor's spec and π_priori's layers (its anchor).
+    pub slider: Option<(controller::slider::SliderSpec, Vec<Dense>)>,
 }
 
 /// Writes `agent`'s actor and critics into checkpoint folder `out`.
@@ -50,15 +52,20 @@ pub fn save_policy(out: &Path, agent: &dyn Learner, record: PolicyRecord<'_>) ->
         files: Default::default(),
         created_by: format!("trainer {}", env!("CARGO_PKG_VERSION")),
         training: record.training,
+        slider: record.slider.as_ref().map(|(spec, _)| spec.clone()),
     };
     let critics: Vec<Dense> = nets.q1.iter().chain(&nets.q2).cloned().collect();
     let critics = layer_bytes(&critics);
-    Ok(Checkpoint { meta, actor: ActorNet { layers: nets.actor } }.save_with(out, &[(CRITIC_FILE, &critics)])?)
+    let prior = record.slider.map(|(_, layers)| ActorNet { layers });
+    Ok(Checkpoint { meta, actor: ActorNet { layers: nets.actor }, prior }.save_with(out, &[(CRITIC_FILE, &critics)])?)
 }
 
 /// Loads a checkpoint with its critics (to resume training).
 pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
     let checkpoint = Checkpoint::load(dir)?;
+    if checkpoint.meta.slider.is_some() {
+        bail!("{}: this is a slider policy (a λ-conditioned actor), not a π_priori; tune from the π_priori it was tuned from (its `training.prior`)", dir.display());
+    }
     let shapes = &checkpoint.meta.critic_layers;
     if shapes.is_empty() {
         bail!("{}: the checkpoint holds no critics (critic_layers is empty); it cannot be tuned", dir.display());

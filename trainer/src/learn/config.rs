@@ -41,10 +41,124 @@ pub struct TrainConfig {
     pub tune_epochs: usize,
     /// Reward model.
     pub reward_model: RewardModelConfig,
-    /// Where the tuning's critics start (written only when not SPEC's, so a default
-    /// configuration reads, and hashes, as before).
+    /// Where the paper's tuning's critics start (written only when not SPEC's, so a default
+    /// configuration reads, and hashes, as before; the slider has its own, `slider.critics`).
     #[serde(skip_serializing_if = "TuneCritics::is_prior")]
     pub tune_critics: TuneCritics,
+    /// The slider's tuning (DECISIONS "The slider"), every profile's default: one actor
+    /// conditioned on λ, departing from π_priori by at most `radius_per_lambda`·λ, its Q
+    /// term divided by mean |∂Q/∂a|, its critics evaluating π_priori. Absent (a config file
+    /// without `[slider]`, a sweep with `tuning = "paper"`): the paper's tuning, one actor
+    /// per λ under SPEC §5's loss.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slider: Option<SliderTuning>,
+    /// What the paper's tuning divides its actor's Q term by (SPEC's `mean-abs-q` is not
+    /// written, so its configs hash as before). The slider always divides by the slope.
+    #[serde(default, skip_serializing_if = "Normaliser::is_mean_abs_q")]
+    pub tune_normaliser: Normaliser,
+}
+
+/// What the actor's Q term is divided by (detached, over the batch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normaliser {
+    /// mean |Q₁(s, π(s))|: SPEC §5 and the paper; the critic's value offset sets λ's pull.
+    #[default]
+    MeanAbsQ,
+    /// mean |∂Q₁/∂a| at (s, π(s)): offset- and scale-free, λ reads as a departure in
+    /// normalised action units (the two terms balance at π − anchor = λ/2 where the
+    /// slope is average).
+    Slope,
+}
+
+impl Normaliser {
+    fn is_mean_abs_q(&self) -> bool {
+        *self == Self::MeanAbsQ
+    }
+}
+
+/// The slider's settings (`controller::slider::SliderSpec` without the safe range, which
+/// is found in closed loop after the tuning).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SliderTuning {
+    /// The largest departure from π_priori at any state per unit λ, normalised action
+    /// units (1 unit = half the action range): 0.1, so λ = 5, the paper's largest, bounds
+    /// the departure at 0.5 units and moves the policy by about 0.25 units where the
+    /// critic's slope is average — the departures at which the measured critic starts
+    /// reached target 100 (DECISIONS "The tuning's critics", λ·push/2 ≈ 0.12–0.2).
+    pub radius_per_lambda: f64,
+    /// The largest λ tuned (drawn uniformly over (0, this] per batch row): the paper's grid's 5.
+    pub lambda_max: f64,
+    /// Below this CGM (mg/dL), now or extrapolated 30 min ahead, no more insulin than
+    /// π_priori (predictive low-glucose suspend's rule).
+    pub low_guard_mg_dl: f64,
+    /// Where its critics start before they learn π_priori's value on the labels: `fitted`
+    /// (the default: regressed onto the labels' return first, so they start on the labels'
+    /// value), `prior` (π_priori's Magni critics) or `fresh`. The paper's tuning reads
+    /// `tune_critics` instead.
+    pub critics: TuneCritics,
+    /// Whose value the critics learn: `slider` (the slider's own at each row's λ; they read
+    /// λ) or `prior` (π_priori's: one bounded step of improvement on it).
+    pub critic_policy: CriticPolicy,
+    /// Tune for this one λ only (every batch row at it) instead of the whole range: a
+    /// separately tuned member, the benchmark the conditioned actor is measured against.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fixed_lambda: Option<f64>,
+}
+
+/// Whose value the slider's critics learn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CriticPolicy {
+    /// The slider at each row's λ (the critics read λ).
+    #[default]
+    Slider,
+    /// π_priori.
+    Prior,
+}
+
+impl Default for SliderTuning {
+    fn default() -> Self {
+        Self {
+            radius_per_lambda: 0.1,
+            lambda_max: 5.0,
+            low_guard_mg_dl: 100.0,
+            critics: TuneCritics::Fitted,
+            critic_policy: CriticPolicy::Slider,
+            fixed_lambda: None,
+        }
+    }
+}
+
+impl SliderTuning {
+    /// The checkpoint's slider for an actor tuned with these settings, π_priori's layer
+    /// shapes `prior_layers`, not yet checked in closed loop.
+    pub fn spec(&self, prior_layers: Vec<[usize; 2]>) -> controller::slider::SliderSpec {
+        controller::slider::SliderSpec {
+            radius_per_lambda: self.radius_per_lambda,
+            lambda_max: self.lambda_max,
+            low_guard_mg_dl: self.low_guard_mg_dl,
+            safe_lambda_max: None,
+            prior_layers,
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if let Some(l) = self.fixed_lambda {
+            if !(l.is_finite() && l > 0.0 && l <= self.lambda_max) {
+                return Err(format!("[slider]: fixed_lambda = {l} must be in (0, lambda_max = {}]", self.lambda_max));
+            }
+        }
+        if !(positive(self.radius_per_lambda) && positive(self.lambda_max) && positive(self.low_guard_mg_dl)) {
+            return Err(format!(
+                "[slider]: radius_per_lambda ({}), lambda_max ({}) and low_guard_mg_dl ({}) must be numbers > 0",
+                self.radius_per_lambda, self.lambda_max, self.low_guard_mg_dl
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Where PAINT's tuning starts its critics. SPEC §5: from π_priori's, which learnt the
@@ -94,7 +208,16 @@ impl TrainConfig {
             tune_epochs,
             reward_model: RewardModelConfig { max_epochs, patience, ..RewardModelConfig::default() },
             tune_critics: TuneCritics::Prior,
+            slider: Some(SliderTuning::default()),
+            tune_normaliser: Normaliser::MeanAbsQ,
         }
+    }
+
+    /// This configuration with the paper's tuning (SPEC §5: one actor per λ, −λ·Q/mean|Q|,
+    /// π_priori's critics), as the sweeps of the paper's method run it.
+    pub fn paper_tuning(mut self) -> Self {
+        self.slider = None;
+        self
     }
 
     /// `profile`'s configuration, or the file's (TOML) when one is given, checked.
@@ -109,6 +232,9 @@ impl TrainConfig {
     /// Checks every value.
     pub fn validate(&self) -> Result<(), String> {
         self.td3bc.validate()?;
+        if let Some(slider) = &self.slider {
+            slider.validate()?;
+        }
         self.reward_model.validate()
     }
 }

@@ -196,6 +196,7 @@ fn write_checkpoints(
             normalization: norm,
             action: data.action,
             training: member.training.clone(),
+            slider: agent.slider_training().zip(agent.prior_layers()).map(|(s, p)| (s.spec.clone(), p.to_vec())),
         };
         save_policy(&member.dirs[k], agent, record)?;
     }
@@ -288,14 +289,21 @@ pub fn tune(
     check_same_patient(&checkpoint, prior_dir, data)?;
     let t = &data.transitions;
     let norm = checkpoint.meta.normalization.clone();
-    match config.tune_critics {
-        TuneCritics::Prior => {}
-        TuneCritics::Fresh => {
-            let fresh = Networks::init(&config.td3bc, seed ^ FRESH_CRITICS_SEED);
-            (nets.q1, nets.q2) = (fresh.q1, fresh.q2);
+    if let Some(slider) = &config.slider {
+        let Some((_, first_dir)) = members.first() else { anyhow::bail!("no λ to tune: give at least one") };
+        if let Some((lambda, _)) = members.iter().find(|(l, _)| l.get() > slider.lambda_max) {
+            anyhow::bail!(
+                "λ = {lambda} is beyond the slider's range 0..={} (λ bounds the departure from π_priori: ρ = {}·λ normalised action units); give λ <= {}, or set [slider] lambda_max",
+                slider.lambda_max,
+                slider.radius_per_lambda,
+                slider.lambda_max
+            );
         }
-        TuneCritics::Fitted => (nets.q1, nets.q2) = fit_critics(data, rewards, &norm, &nets, config, seed),
+        let start = SliderStart { critics: slider.critics, dir: first_dir.clone(), fixed_lambda: slider.fixed_lambda };
+        let summary = tune_slider(data, prior_dir, rewards, &[start], &[], config, seed, resume)?.remove(0);
+        return write_members(first_dir, members, &summary);
     }
+    (nets.q1, nets.q2) = critics_start(config.tune_critics, data, rewards, &norm, &nets, config, seed);
     let replay = Replay::build(t, rewards, &norm, data.action, config.td3bc.returns());
     let members: Vec<Member> = members
         .iter()
@@ -309,9 +317,145 @@ pub fn tune(
             }),
         })
         .collect();
-    let agents = members.iter().map(|_| FastAgent::from_networks(config.td3bc.clone(), &nets, true)).collect();
+    let agents = members
+        .iter()
+        .map(|_| FastAgent::from_networks(config.td3bc.clone(), &nets, true).with_normaliser(config.tune_normaliser))
+        .collect();
     let stage = Td3Stage { kind: "tuned", epochs: vec![config.tune_epochs], members, seed, resume: resume.cloned() };
     run_stage(data, &replay, &norm, stage, agents)
+}
+
+/// Mixed into the tuning seed for the slider's per-row λ draws.
+const SLIDER_LAMBDA_SEED: u64 = 0x0073_6c69_6465_7221; // "slider!"
+
+/// Where the critics of a tuning start: π_priori's as they are, fresh, or fitted to the
+/// labels' return.
+fn critics_start(
+    critics: TuneCritics,
+    data: &PatientData,
+    rewards: &[f32],
+    norm: &Normalization,
+    nets: &Networks,
+    config: &TrainConfig,
+    seed: u64,
+) -> (Vec<controller::checkpoint::Dense>, Vec<controller::checkpoint::Dense>) {
+    match critics {
+        TuneCritics::Prior => (nets.q1.clone(), nets.q2.clone()),
+        TuneCritics::Fresh => {
+            let fresh = Networks::init(&config.td3bc, seed ^ FRESH_CRITICS_SEED);
+            (fresh.q1, fresh.q2)
+        }
+        TuneCritics::Fitted => fit_critics(data, rewards, norm, nets, config, seed),
+    }
+}
+
+/// One slider tuning of an ensemble: where its critics start and its folder.
+#[derive(Debug, Clone)]
+pub struct SliderStart {
+    /// The critics' start.
+    pub critics: TuneCritics,
+    /// Its checkpoint folder (snapshots in `epoch-N` inside it).
+    pub dir: PathBuf,
+    /// Tuned for this one λ only (a separately tuned member), not the whole range.
+    pub fixed_lambda: Option<f64>,
+}
+
+/// The slider's tuning ([`crate::learn::fast::slider`]): one λ-conditioned actor for the
+/// whole range (0, λ_max] per start in `starts` (several train as an ensemble on one batch
+/// stream, each as it would alone), with a checkpoint after each of `snapshots` epochs
+/// (`dir/epoch-N`: the same networks as a run of that many epochs) and the last in `dir`,
+/// serving λ_max, not yet checked in closed loop. One summary per start.
+#[allow(clippy::too_many_arguments)]
+pub fn tune_slider(
+    data: &PatientData,
+    prior_dir: &Path,
+    rewards: &[f32],
+    starts: &[SliderStart],
+    snapshots: &[usize],
+    config: &TrainConfig,
+    seed: u64,
+    resume: Option<&Resume>,
+) -> anyhow::Result<Vec<StageSummary>> {
+    config.validate().map_err(anyhow::Error::msg)?;
+    let Some(slider) = &config.slider else { anyhow::bail!("the slider's tuning needs a [slider] config") };
+    let (checkpoint, nets) = load_networks(prior_dir)?;
+    check_same_patient(&checkpoint, prior_dir, data)?;
+    let norm = checkpoint.meta.normalization.clone();
+    let replay = Replay::build(&data.transitions, rewards, &norm, data.action, config.td3bc.returns());
+    let cgm = |k: usize| (norm.mean[k], norm.std[k]);
+    let training = crate::learn::fast::slider::SliderTraining {
+        spec: slider.spec(nets.actor.iter().map(|d| [d.inputs, d.outputs]).collect()),
+        cgm_stats: [cgm(0), cgm(1)],
+        seed: seed ^ SLIDER_LAMBDA_SEED,
+        critics_read_lambda: slider.critic_policy == crate::learn::config::CriticPolicy::Slider,
+        fixed_lambda: slider.fixed_lambda,
+    };
+    let mut epochs: Vec<usize> = snapshots.iter().copied().filter(|&e| e > 0 && e < config.tune_epochs).collect();
+    epochs.push(config.tune_epochs);
+    epochs.sort_unstable();
+    epochs.dedup();
+    let mut agents = Vec::new();
+    let mut members = Vec::new();
+    // one fit (or fresh draw) per kind of start, shared by the members that start there
+    let mut started: Vec<(TuneCritics, Networks)> = Vec::new();
+    for start in starts {
+        let nets = match started.iter().find(|(c, _)| *c == start.critics) {
+            Some((_, n)) => n.clone(),
+            None => {
+                let mut n = nets.clone();
+                (n.q1, n.q2) = critics_start(start.critics, data, rewards, &norm, &nets, config, seed);
+                started.push((start.critics, n.clone()));
+                n
+            }
+        };
+        let training = crate::learn::fast::slider::SliderTraining {
+            fixed_lambda: start.fixed_lambda.or(training.fixed_lambda),
+            ..training.clone()
+        };
+        agents.push(FastAgent::slider(config.td3bc.clone(), &nets, training));
+        let last = epochs.len() - 1;
+        let dirs = epochs
+            .iter()
+            .enumerate()
+            .map(|(k, e)| if k == last { start.dir.clone() } else { start.dir.join(format!("epoch-{e}")) })
+            .collect();
+        members.push(Member {
+            log_name: match start.fixed_lambda {
+                Some(l) => format!("tune slider at λ = {l} only, {:?} critics", start.critics),
+                None => format!("tune slider λ∈(0,{}], {:?} critics", slider.lambda_max, start.critics),
+            },
+            // the λ its checkpoint serves: the range's end, or the one λ it was tuned for
+            q_weight: start.fixed_lambda.unwrap_or(slider.lambda_max),
+            dirs,
+            training: serde_json::json!({
+                "stage": "tune", "method": "slider", "config": config, "seed": seed, "prior": prior_dir,
+                "critics": start.critics, "fixed_lambda": start.fixed_lambda, "data": data.dir, "data_seed": data.data_seed,
+                "rows": data.transitions.len(), "reward": "reward-model labels",
+            }),
+        });
+    }
+    let stage = Td3Stage { kind: "tuned", epochs, members, seed, resume: resume.cloned() };
+    run_stage(data, &replay, &norm, stage, agents)
+}
+
+/// Every member of a slider tuning: the one actor of `tuned` at the member's own λ, in the
+/// member's folder (the critics beside it).
+fn write_members(
+    tuned: &Path,
+    members: &[(Lambda, PathBuf)],
+    summary: &StageSummary,
+) -> anyhow::Result<Vec<StageSummary>> {
+    let curve = controller::checkpoint::Checkpoint::load(tuned)?;
+    let critics = std::fs::read(tuned.join(controller::checkpoint::CRITIC_FILE))?;
+    members
+        .iter()
+        .map(|(lambda, dir)| {
+            let mut c = curve.at_lambda_unchecked(lambda.get());
+            c.meta.training["lambda"] = serde_json::json!(lambda);
+            c.save_with(dir, &[(controller::checkpoint::CRITIC_FILE, &critics)])?;
+            Ok(StageSummary { out: dir.clone(), ..summary.clone() })
+        })
+        .collect()
 }
 
 /// The discounted return Σ_k γ^k r_{t+k} of every row to its episode's end; past a

@@ -51,6 +51,8 @@ pub struct PipelineRequest {
     pub eval_days: u32,
     /// A π_priori checkpoint to reuse (trained on the same data) instead of training one.
     pub prior: Option<PathBuf>,
+    /// Points of the slider's λ-curve (its safe range found on them; a slider tuning only).
+    pub curve_points: usize,
     /// Output folder.
     pub out: PathBuf,
 }
@@ -66,6 +68,8 @@ pub struct StageTimes {
     pub reward_model_s: f64,
     /// Tuning for every λ.
     pub tuning_s: f64,
+    /// The slider's λ-curve and safe range (closed loop).
+    pub curve_s: f64,
     /// Closed-loop evaluation.
     pub evaluation_s: f64,
     /// The whole chain, data to evaluation table.
@@ -87,6 +91,8 @@ pub struct PipelineSummary {
     pub reward_model_updates_per_s: f64,
     /// Tuned policies.
     pub tuned: Vec<StageSummary>,
+    /// The slider's safe range end, λ (a slider tuning only).
+    pub safe_lambda_max: Option<f64>,
     /// Evaluation per policy.
     pub evaluation: Vec<PolicySummary>,
     /// Seconds per stage.
@@ -124,6 +130,10 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
             req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
         tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed, None)
     })?;
+    let safe_lambda_max = match &req.config.slider {
+        Some(_) => Some(timed(&mut times.curve_s, || curve_stage(catalog, req, &data, &tuned, eval_seed))?),
+        None => None,
+    };
     let evaluation = timed(&mut times.evaluation_s, || evaluation_stage(catalog, req, &data, &prior_dir, eval_seed))?;
     times.total_s = start.elapsed().as_secs_f64();
     let summary = PipelineSummary {
@@ -133,11 +143,55 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
         reward_model_epochs: model.meta.training.epochs,
         reward_model_updates_per_s: model.updates_per_s(),
         tuned,
+        safe_lambda_max,
         evaluation,
         stage_times: times,
     };
     sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// The PID target a preference matches: a BG target's own, else the data's.
+pub fn matching_pid_target(preference: Preference, data: &PatientData) -> f64 {
+    match preference {
+        Preference::Target(target) => target,
+        _ => data.sim.demonstrator.target_mg_dl,
+    }
+}
+
+/// The slider's λ-curve in `out/lambda-curve` (on the first tuned folder: every member
+/// holds the same actor) and its safe range written into every member's checkpoint (a
+/// member beyond it is still evaluated at its λ, but no controller serves it). Returns the
+/// range's end.
+fn curve_stage(
+    catalog: &Catalog,
+    req: &PipelineRequest,
+    data: &PatientData,
+    tuned: &[StageSummary],
+    eval_seed: u64,
+) -> anyhow::Result<f64> {
+    let first = tuned.first().context("the tuning wrote no policy")?;
+    let request = crate::sweep::lambda_curve::LambdaCurveRequest {
+        policy_dir: first.out.clone(),
+        points: req.curve_points,
+        sim: data.sim.clone(),
+        eval_seed,
+        episodes: req.eval_episodes,
+        days: req.eval_days,
+        pid_target_mg_dl: matching_pid_target(req.labels.preference, data),
+        out: req.out.join("lambda-curve"),
+    };
+    eprintln!("pipeline: the λ-curve at {} points and the slider's safe range, in closed loop", req.curve_points);
+    let curve = crate::sweep::lambda_curve::run(catalog, &request)?;
+    let critics = std::fs::read(first.out.join(controller::checkpoint::CRITIC_FILE))?;
+    for member in &tuned[1..] {
+        let mut c = controller::checkpoint::Checkpoint::load(&member.out)?;
+        if let Some(slider) = c.meta.slider.as_mut() {
+            slider.safe_lambda_max = Some(curve.safe_lambda_max);
+        }
+        c.save_with(&member.out, &[(controller::checkpoint::CRITIC_FILE, &critics)])?;
+    }
+    Ok(curve.safe_lambda_max)
 }
 
 /// The dataset: `req.data`, or the demonstrator's data for one patient, collected through

@@ -16,7 +16,7 @@ use std::path::Path;
 use crate::data::demonstrator::generate_demonstrator_data;
 
 pub use series::Series;
-pub use server::{bind, serve, Access};
+pub use server::{bind, serve, serve_linked, Access, SliderLink};
 pub use store::LabelStore;
 
 /// The demo: three weeks of the PID demonstrator on this patient.
@@ -31,11 +31,12 @@ pub fn write_demo(dir: &Path) -> anyhow::Result<()> {
     Ok(generate_demonstrator_data(&catalog, DEMO_PATIENT, DEMO_SAMPLES, 0, sim_server::SimConfig::default(), dir)?)
 }
 
+/// A three-sample series for the sketch's unit tests.
 #[cfg(test)]
-mod tests {
-    use super::*;
+pub(crate) mod tests_support {
+    use super::Series;
 
-    fn series() -> Series {
+    pub(crate) fn series() -> Series {
         Series {
             patient: "p".into(),
             source: "test".into(),
@@ -49,6 +50,12 @@ mod tests {
             ..Default::default()
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::series;
+    use super::*;
 
     #[test]
     fn changes_are_checked_saved_and_read_back() {

@@ -5,7 +5,9 @@
 //! Endpoints: `GET /` (page), `GET /sketch.js`, `GET /api/series` (the history as JSON
 //! arrays), `GET /api/labels` (`{"values": [[index, reward], …]}`), `POST /api/labels`
 //! (`{"start": i, "values": [reward or null, …]}`, `Content-Type: application/json`:
-//! samples `i…` set, `null` erases).
+//! samples `i…` set, `null` erases), `GET /api/slider` (`{"enabled": …, "max": λ}`) and
+//! `POST /api/lambda` (`{"lambda": λ}`: moves the slider of the running controller named
+//! with `--controller-config`, answered with the controller's reply).
 //!
 //! Who may ask ([`Access`]): every request must name this server in its `Host` (so a page
 //! of another site that rebinds its DNS name to 127.0.0.1 is refused), must not come from
@@ -165,6 +167,20 @@ fn error_answer(e: &HttpError) -> Answer {
     json_answer(e.status, json!({ "error": e.message }))
 }
 
+/// The running controller the page's λ slider moves.
+#[derive(Debug, Clone)]
+pub struct SliderLink {
+    /// Its run's name (`run.name` of the run config).
+    pub run: String,
+    /// The largest λ the page offers (the policy's safe range's end).
+    pub max_lambda: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct LambdaChange {
+    lambda: f64,
+}
+
 /// What the server shares between its connections.
 struct Shared<'a> {
     access: &'a Access,
@@ -173,6 +189,7 @@ struct Shared<'a> {
     labels: Mutex<&'a mut LabelStore>,
     open: AtomicUsize,
     timeout: Duration,
+    slider: Option<SliderLink>,
 }
 
 impl Shared<'_> {
@@ -196,10 +213,51 @@ impl Shared<'_> {
                 )
             }
             ("POST", "/api/labels") => self.change(request, &mut labels()),
-            (_, "/" | "/index.html" | "/sketch.js" | "/api/series" | "/api/labels") => {
+            ("GET", "/api/slider") => json_answer(
+                200,
+                json!({ "enabled": self.slider.is_some(), "max": self.slider.as_ref().map_or(0.0, |l| l.max_lambda) }),
+            ),
+            ("POST", "/api/lambda") => self.move_slider(request),
+            (_, "/" | "/index.html" | "/sketch.js" | "/api/series" | "/api/labels" | "/api/slider" | "/api/lambda") => {
                 error_answer(&HttpError::new(405, format!("{} is not served for {}", request.method, request.path)))
             }
             _ => error_answer(&HttpError::new(404, format!("no page {}", request.path))),
+        }
+    }
+
+    /// Sends the page's λ to the linked controller and answers with its reply.
+    fn move_slider(&self, request: &Request) -> Answer {
+        let Some(link) = &self.slider else {
+            return error_answer(&HttpError::new(
+                409,
+                "no controller is linked: start trainer sketch with --controller-config RUN.toml",
+            ));
+        };
+        let lambda = match serde_json::from_slice::<LambdaChange>(&request.body) {
+            Ok(c) => c.lambda,
+            Err(e) => {
+                return error_answer(&HttpError::new(400, format!("not a λ change ({e}); send {{\"lambda\": λ}}")))
+            }
+        };
+        let sequence =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64);
+        match controller::service::send_lambda(&link.run, lambda, sequence, Duration::from_secs(5)) {
+            Ok(reply) if reply.taken == 1 => {
+                eprintln!("sketch: λ = {lambda} taken by run '{}' from tick {}", link.run, reply.from_tick);
+                json_answer(200, json!({ "taken": true, "lambda": reply.lambda, "from_tick": reply.from_tick }))
+            }
+            Ok(reply) => {
+                let message = format!(
+                    "λ = {lambda} refused by the controller (its log says why); it serves λ = {}",
+                    reply.lambda
+                );
+                eprintln!("sketch: {message}");
+                error_answer(&HttpError::new(409, message))
+            }
+            Err(e) => {
+                eprintln!("sketch: λ = {lambda}: {e:#}");
+                error_answer(&HttpError::new(504, format!("{e:#}")))
+            }
         }
     }
 
@@ -257,6 +315,17 @@ pub fn serve(listener: TcpListener, access: &Access, series: &Series, labels: &m
     serve_with_timeout(listener, access, series, labels, REQUEST_TIMEOUT)
 }
 
+/// [`serve`] with the page's λ slider linked to a running controller.
+pub fn serve_linked(
+    listener: TcpListener,
+    access: &Access,
+    series: &Series,
+    labels: &mut LabelStore,
+    slider: Option<SliderLink>,
+) -> anyhow::Result<()> {
+    serve_inner(listener, access, series, labels, REQUEST_TIMEOUT, slider)
+}
+
 /// [`serve`] with a given deadline per request.
 pub fn serve_with_timeout(
     listener: TcpListener,
@@ -265,6 +334,17 @@ pub fn serve_with_timeout(
     labels: &mut LabelStore,
     timeout: Duration,
 ) -> anyhow::Result<()> {
+    serve_inner(listener, access, series, labels, timeout, None)
+}
+
+fn serve_inner(
+    listener: TcpListener,
+    access: &Access,
+    series: &Series,
+    labels: &mut LabelStore,
+    timeout: Duration,
+    slider: Option<SliderLink>,
+) -> anyhow::Result<()> {
     let shared = Shared {
         access,
         series,
@@ -272,6 +352,7 @@ pub fn serve_with_timeout(
         labels: Mutex::new(labels),
         open: AtomicUsize::new(0),
         timeout,
+        slider,
     };
     std::thread::scope(|scope| {
         for stream in listener.incoming() {
@@ -346,6 +427,45 @@ mod tests {
         assert_eq!(status(&all, &[("host", "192.168.1.6:80")], "/"), 200);
         assert_eq!(status(&all, &[("host", "rebound.example:80")], "/"), 403);
         assert!(all.url().starts_with("http://127.0.0.1:80/?token=t"), "{}", all.url());
+    }
+
+    #[test]
+    fn the_lambda_slider_is_offered_only_with_a_linked_controller() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let series = crate::sketch::tests_support::series();
+        let mut store = LabelStore::open(&dir.path().join("labels.csv"), &series).expect("store");
+        let access = Access::with_token("127.0.0.1:8787".parse().expect("addr"), "t0k".into());
+        let shared = |slider: Option<SliderLink>, store: &mut LabelStore| {
+            let shared = Shared {
+                access: &access,
+                series: &series,
+                series_json: series.to_json(),
+                labels: Mutex::new(store),
+                open: AtomicUsize::new(0),
+                timeout: REQUEST_TIMEOUT,
+                slider,
+            };
+            let headers = [("host", "127.0.0.1:8787"), (TOKEN_HEADER, "t0k")];
+            let (status, _, body) = shared.answer(&request(&headers, "/api/slider"));
+            let slider_json = String::from_utf8(body).expect("utf8");
+            let post = Request {
+                method: "POST".into(),
+                body: br#"{"lambda": 1.5}"#.to_vec(),
+                ..request(&headers, "/api/lambda")
+            };
+            let (post_status, _, post_body) = shared.answer(&post);
+            (status, slider_json, post_status, String::from_utf8(post_body).expect("utf8"))
+        };
+        let (status, slider, post, body) = shared(None, &mut store);
+        assert_eq!((status, post), (200, 409));
+        assert!(slider.contains(r#""enabled":false"#), "{slider}");
+        assert!(body.contains("--controller-config"), "{body}");
+        // linked to a run whose controller is not there: the page says so, after the wait
+        let link = SliderLink { run: format!("t{}-no-controller", std::process::id()), max_lambda: 2.5 };
+        let (_, slider, post, body) = shared(Some(link), &mut store);
+        assert!(slider.contains(r#""enabled":true"#) && slider.contains(r#""max":2.5"#), "{slider}");
+        assert_eq!(post, 504, "{body}");
+        assert!(body.contains("no controller of run"), "{body}");
     }
 
     #[test]

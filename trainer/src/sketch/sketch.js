@@ -478,6 +478,24 @@ function events() {
   });
 }
 
+// The λ slider: shown when the server links a running controller; each release of the
+// slider sends the new λ, and the controller's answer (the tick it doses from, or why it
+// refused) is shown in the status line.
+async function slider() {
+  const s = await getJson("/api/slider");
+  if (!s.enabled) return;
+  const input = $("lambda"), shown = $("lambda-value");
+  input.max = String(s.max);
+  $("slider-box").hidden = false;
+  input.addEventListener("input", () => { shown.textContent = Number(input.value).toFixed(2); });
+  input.addEventListener("change", async () => {
+    const r = await api("/api/lambda", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ lambda: Number(input.value) }) });
+    const a = await r.json().catch(() => ({}));
+    $("status").className = r.ok ? "" : "bad";
+    $("status").textContent = r.ok ? "λ = " + a.lambda + " from tick " + a.from_tick : "λ not moved: " + (a.error || r.status);
+  });
+}
+
 async function main() {
   const started = performance.now();
   try {
@@ -494,6 +512,7 @@ async function main() {
     setView(a, a + DAY);
     events();
     status();
+    slider().catch((e) => { $("status").className = "bad"; $("status").textContent = "λ slider: " + e; });
     S.loadMs = performance.now() - started;
     document.body.dataset.ready = "1";
   } catch (e) {

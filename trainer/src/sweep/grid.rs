@@ -131,6 +131,11 @@ pub struct SweepFile {
     /// reward models do not depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub tune_critics: Option<TuneCritics>,
+    /// The tuning's method: `slider` (the default: one λ-conditioned actor for the whole
+    /// grid of λ, DECISIONS "The slider") or `paper` (SPEC §5's, one actor per λ with
+    /// π_priori's critics, as every sweep before the slider ran).
+    #[serde(default)]
+    pub tuning: Option<TuningMethod>,
     /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
     /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`; DECISIONS "The
     /// reward's offset"). It changes π_priori too, so such a sweep trains its own priors.
@@ -189,6 +194,16 @@ fn default_episodes() -> u32 {
 }
 fn default_days() -> u32 {
     10
+}
+
+/// The tuning's method a sweep file names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TuningMethod {
+    /// One λ-conditioned actor per trial (the default).
+    Slider,
+    /// SPEC §5's tuning, one actor per λ.
+    Paper,
 }
 
 impl SweepFile {
@@ -251,6 +266,9 @@ impl SweepFile {
     pub fn expand(&self, sweep_dir: &Path, profile: Profile) -> Vec<Trial> {
         let g = &self.grid;
         let mut train = self.train.clone().unwrap_or_else(|| TrainConfig::for_profile(profile));
+        if self.tuning == Some(TuningMethod::Paper) {
+            train = train.paper_tuning();
+        }
         if let Some(critics) = self.tune_critics {
             train.tune_critics = critics;
         }

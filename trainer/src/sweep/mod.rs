@@ -10,11 +10,13 @@ pub mod cache;
 pub mod curve;
 pub mod figures;
 pub mod grid;
+pub mod lambda_curve;
 pub mod paper;
 pub mod plots;
 pub mod pool;
 pub mod report;
 pub mod results;
+pub mod slider_tables;
 pub mod tables;
 pub mod trial;
 

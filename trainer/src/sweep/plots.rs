@@ -73,6 +73,19 @@ pub fn robustness(
     reference: Option<(&str, f64)>,
     log_x: bool,
 ) -> anyhow::Result<()> {
+    against(path, title, (x_label, "median reward (Σ −Magni risk)"), curves, reference, log_x)
+}
+
+/// Any measure against a factor (`labels`: the x and y axes' names), as [`robustness`] draws
+/// the reward.
+pub fn against(
+    path: &Path,
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    curves: &[Curve],
+    reference: Option<(&str, f64)>,
+    log_x: bool,
+) -> anyhow::Result<()> {
     font();
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -84,13 +97,7 @@ pub fn robustness(
     macro_rules! draw {
         ($chart:expr) => {{
             let mut chart = $chart;
-            chart
-                .configure_mesh()
-                .x_desc(x_label)
-                .y_desc("median reward (Σ −Magni risk)")
-                .label_style((FAMILY, 14))
-                .draw()
-                .map_err(err)?;
+            chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style((FAMILY, 14)).draw().map_err(err)?;
             if let Some((name, y)) = reference {
                 chart
                     .draw_series(LineSeries::new([(x0, y), (x1, y)], BLACK.mix(0.6).stroke_width(2)))

@@ -63,7 +63,11 @@ pub fn markdown_report(rows: &[ResultRow]) -> String {
     s.push_str(&pid_table(rows));
     s.push_str(&goals_table(rows));
     s.push_str(&case_tables(rows));
-    s.push_str(&bg_target_table(rows));
+    if crate::sweep::slider_tables::is_slider(rows) {
+        s.push_str(&crate::sweep::slider_tables::bg_target_table(rows));
+    } else {
+        s.push_str(&bg_target_table(rows));
+    }
     s.push_str(&run_table(rows));
     s
 }

@@ -127,10 +127,57 @@ fn row_of(t: &Trial, reward: f64, mean_cgm: f64) -> ResultRow {
 }
 
 /// The trials of a sweep file named "t" whose `[grid]` table is `grid`, expanded at the
-/// quick profile.
+/// quick profile with the paper's tuning.
 fn grid_trials(grid: &str) -> Vec<Trial> {
-    let file: SweepFile = toml::from_str(&format!("format_version = 1\nname = \"t\"\n[grid]\n{grid}")).expect("toml");
+    tuned_grid_trials("paper", grid)
+}
+
+/// [`grid_trials`] with the tuning `tuning` ("paper" or "slider").
+fn tuned_grid_trials(tuning: &str, grid: &str) -> Vec<Trial> {
+    let text = format!("format_version = 1\nname = \"t\"\ntuning = \"{tuning}\"\n[grid]\n{grid}");
+    let file: SweepFile = toml::from_str(&text).expect("toml");
     file.expand(Path::new("/x"), Profile::Quick)
+}
+
+/// A slider sweep's BG-target table: per patient and seed the safe range stops before the
+/// first harmful point, the chosen λ is the smallest safe one within ±5 mg/dL of the PID.
+#[test]
+fn the_slider_bg_target_table_picks_the_smallest_safe_lambda_that_reaches_the_target() {
+    let table = |harm: &dyn Fn(f64, &mut ResultRow)| {
+        let rows: Vec<ResultRow> = tuned_grid_trials(
+            "slider",
+            "patients = [\"adult#003\"]\nseeds = [0]\npreferences = [\"target100\"]\nlambdas = [0, 1, 2, 3, 4]\npid_targets = [100, 144]\n",
+        )
+        .iter()
+        .map(|t| {
+            let mut r = match (t.pid_target(), t.lambda()) {
+                (Some(100.0), _) => row_of(t, -30_000.0, 120.0),
+                (Some(_), _) => row_of(t, -22_000.0, 150.0),
+                (None, Some(l)) => row_of(t, -20_000.0 - 1_000.0 * l, 150.0 - 14.0 * l),
+                _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
+            };
+            if let Some(l) = t.lambda() {
+                harm(l, &mut r);
+            }
+            r
+        })
+        .collect();
+        assert!(crate::sweep::slider_tables::is_slider(&rows));
+        crate::sweep::tables::markdown_report(&rows)
+    };
+    // mean CGM 150, 136, 122, 108, 94: λ = 2 is the first within 5 of the PID's 120; λ = 4
+    // fails an episode, so the safe range ends at 3
+    let md = table(&|l, r| r.summary.failures = usize::from(l == 4.0));
+    assert!(
+        md.contains("| 100 | -30000 (mean BG 120.0) | -22000 (mean BG 122.0) | yes | 2 | 3 | 1 | 0 of 5 | 0 |"),
+        "{md}"
+    );
+    assert!(md.contains("| none | -22000 (mean BG 150.0) | -20000 (mean BG 150.0) |"), "{md}");
+    // a TBR above the PID's and π_priori's at λ = 2 ends the range at 1: the target is not
+    // reached safely, and the table says so at the safe point closest to it
+    let md = table(&|l, r| r.summary.metrics.tbr_pct = if l == 2.0 { 4.0 } else { 1.0 });
+    assert!(md.contains("| 100 | -30000 (mean BG 120.0) | -21000 (mean BG 136.0) | **no** | 1 | 1 | 1 |"), "{md}");
+    assert!(md.contains("target achieved on 0 of 1"), "{md}");
 }
 
 /// The BG-target table: λ > 0 per target, the "none" row from π_priori (one per patient

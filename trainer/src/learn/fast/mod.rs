@@ -11,13 +11,16 @@
 
 pub mod linalg;
 pub mod mlp;
+pub mod slider;
 
 use controller::checkpoint::Dense;
 use sim_server::controller::N_FEATURES;
 
+use crate::learn::config::Normaliser;
 use crate::learn::replay::Batch;
 use crate::learn::td3bc::{Losses, Networks, Td3BcConfig};
 use mlp::{Activations, Adam, Mlp, Scratch};
+use slider::SliderTraining;
 
 /// A network trained by the update: online weights, target weights, optimiser and buffers.
 #[derive(Debug, Clone)]
@@ -98,6 +101,21 @@ fn state_action(states: &[f32], actions: &[f32], out: &mut Vec<f32>) {
     }
 }
 
+/// The critics' input: `[s | a]`, or `[s | a | λ input]` for critics that read λ.
+fn critic_input(states: &[f32], actions: &[f32], lambda_inputs: Option<&[f32]>, out: &mut Vec<f32>) {
+    match lambda_inputs {
+        None => state_action(states, actions, out),
+        Some(l) => {
+            out.clear();
+            for ((s, a), l) in states.chunks_exact(N_FEATURES).zip(actions).zip(l) {
+                out.extend_from_slice(s);
+                out.push(*a);
+                out.push(*l);
+            }
+        }
+    }
+}
+
 /// The hand-written TD3+BC learner: π_priori mode (anchor: the data's action) or tuning
 /// mode (anchor: a frozen π_priori), exactly as [`crate::learn::td3bc::Agent::update`].
 #[derive(Debug, Clone)]
@@ -107,6 +125,10 @@ pub struct FastAgent {
     q1: Trained,
     q2: Trained,
     prior: Option<(Mlp, Activations)>,
+    /// The slider's tuning (λ-conditioned actor, critics of π_priori), if this is one.
+    slider: Option<SliderTraining>,
+    /// What the paper-method tuning divides the actor's Q term by.
+    normaliser: Normaliser,
     updates: u64,
     x: Vec<f32>,
     x_boot: Vec<f32>,
@@ -132,10 +154,61 @@ impl FastAgent {
             q1: Trained::new(Mlp { layers: nets.q1.clone() }),
             q2: Trained::new(Mlp { layers: nets.q2.clone() }),
             prior,
+            slider: None,
+            normaliser: Normaliser::MeanAbsQ,
             updates: 0,
             x: Vec::new(),
             x_boot: Vec::new(),
         }
+    }
+
+    /// This agent with the actor's Q term divided by `normaliser` (the paper's method;
+    /// SPEC's is [`Normaliser::MeanAbsQ`]).
+    pub fn with_normaliser(mut self, normaliser: Normaliser) -> Self {
+        self.normaliser = normaliser;
+        self
+    }
+
+    /// A slider learner (see [`slider`]): π_priori's actor `nets.actor` frozen as the
+    /// anchor, a conditioned actor that starts as π_priori exactly (its hidden layers are
+    /// π_priori's, λ's input weights and the output layer zero, so t = 0 everywhere), and
+    /// the critics `nets.q1`, `nets.q2`.
+    pub fn slider(config: Td3BcConfig, nets: &Networks, training: SliderTraining) -> Self {
+        let mut layers = nets.actor.clone();
+        let first = &mut layers[0];
+        assert_eq!(first.inputs, N_FEATURES, "π_priori reads the {N_FEATURES} features");
+        // weights are inputs × outputs row-major: λ's row goes last
+        first.inputs += 1;
+        first.weight.extend(std::iter::repeat_n(0.0, first.outputs));
+        if let Some(last) = layers.last_mut() {
+            last.weight.iter_mut().chain(last.bias.iter_mut()).for_each(|v| *v = 0.0);
+        }
+        let prior = Mlp { layers: nets.actor.clone() };
+        let mut critics = nets.clone();
+        if training.critics_read_lambda {
+            // λ's input row goes after the action's, zero: the critics start as they were
+            for q in [&mut critics.q1, &mut critics.q2] {
+                let first = &mut q[0];
+                assert_eq!(first.inputs, N_FEATURES + 1, "a critic reads the features and the action");
+                first.inputs += 1;
+                first.weight.extend(std::iter::repeat_n(0.0, first.outputs));
+            }
+        }
+        let mut agent = Self::from_networks(config, &critics, false);
+        agent.actor = Trained::new(Mlp { layers });
+        agent.prior = Some((prior, Activations::default()));
+        agent.slider = Some(training);
+        agent
+    }
+
+    /// The slider's training, if this is a slider learner.
+    pub fn slider_training(&self) -> Option<&SliderTraining> {
+        self.slider.as_ref()
+    }
+
+    /// π_priori's layers (a slider learner's anchor).
+    pub fn prior_layers(&self) -> Option<&[Dense]> {
+        self.prior.as_ref().map(|(net, _)| net.layers.as_slice())
     }
 
     /// The state a later [`Self::restore`] continues from (π_priori's frozen copy is not in
@@ -195,16 +268,28 @@ impl FastAgent {
     pub fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
         let c = &self.config;
         let n = b.n;
-        // Critic target: y = R⁽ⁿ⁾ + γ^m(1 − done)·min_j Q′_j(s_{t+m}, clip(π′(s_{t+m}) + ε)).
-        self.actor.target.forward(&b.bootstrap_states, n, &mut self.actor.target_acts);
-        let mut a_boot = self.actor.target_acts.tanh_output();
         if c.policy_noise > 0.0 {
             assert_eq!(b.noise.len(), n, "the batch carries one target-noise draw per row");
-            for (a, e) in a_boot.iter_mut().zip(&b.noise) {
-                *a = (*a + e).clamp(-1.0, 1.0);
-            }
         }
-        state_action(&b.bootstrap_states, &a_boot, &mut self.x_boot);
+        // Critic target: y = R⁽ⁿ⁾ + γ^m(1 − done)·min_j Q′_j(s_{t+m}, clip(π′(s_{t+m}) + ε)),
+        // with π′ for the slider either π_priori (its critics evaluate π_priori) or the
+        // slider's target actor at the row's λ (its critics read λ).
+        let lambdas = self.slider.as_ref().filter(|s| s.critics_read_lambda).map(|s| s.critic_lambdas(self.updates, n));
+        let a_boot = match (&self.slider, &lambdas) {
+            (Some(_), Some(lambdas)) => self.slider_target_actions(&b.bootstrap_states, lambdas, &b.noise.clone()),
+            (Some(_), None) => self.prior_actions(&b.bootstrap_states, n, &b.noise.clone()),
+            (None, _) => {
+                self.actor.target.forward(&b.bootstrap_states, n, &mut self.actor.target_acts);
+                let mut a_boot = self.actor.target_acts.tanh_output();
+                for (a, e) in a_boot.iter_mut().zip(&b.noise) {
+                    *a = (*a + e).clamp(-1.0, 1.0);
+                }
+                a_boot
+            }
+        };
+        let lambda_inputs = self.slider.as_ref().zip(lambdas.as_ref()).map(|(s, l)| s.lambda_inputs(l));
+        let c = &self.config;
+        critic_input(&b.bootstrap_states, &a_boot, lambda_inputs.as_deref(), &mut self.x_boot);
         let (q1, q2, x_boot) = (&mut self.q1, &mut self.q2, &self.x_boot);
         rayon::join(
             || q1.target.forward(x_boot, n, &mut q1.target_acts),
@@ -218,14 +303,15 @@ impl FastAgent {
             .collect();
 
         // Critic loss MSE(Q₁(s, a), y) + MSE(Q₂(s, a), y); each critic's own gradient.
-        state_action(&b.states, &b.actions, &mut self.x);
+        critic_input(&b.states, &b.actions, lambda_inputs.as_deref(), &mut self.x);
         let (x, lr) = (&self.x, c.critic_lr as f32);
         let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, &y, lr), || q2.critic_step(x, &y, lr));
         self.updates += 1;
 
         let mut actor_loss = None;
         if self.updates.is_multiple_of(c.policy_delay) {
-            actor_loss = Some(self.actor_step(b, q_weight) as f32);
+            let loss = if self.slider.is_some() { self.slider_actor_step(b) } else { self.actor_step(b, q_weight) };
+            actor_loss = Some(loss as f32);
         }
         Losses { critic: (mse1 + mse2) as f32, actor: actor_loss, mean_abs_q: mean_abs_q as f32 }
     }
@@ -254,14 +340,32 @@ impl FastAgent {
         q1.net.forward(&self.x, n, &mut q1.acts);
         let q = q1.acts.output();
         let (q_sum, q_abs) = q.iter().fold((0.0f64, 0.0f64), |(s, a), &v| (s + f64::from(v), a + f64::from(v.abs())));
-        let q_scale = ((q_abs / n as f64) as f32).max(1e-6);
         let bc: f64 = pi.iter().zip(&anchor).map(|(p, a)| f64::from((p - a) * (p - a))).sum::<f64>() / n as f64;
-        let loss = -q_weight * (q_sum / n as f64) / f64::from(q_scale) + bc;
-
-        // dL/dQ₁ is the same for every row; back through Q₁ to its action input only.
-        let d_q = vec![(-q_weight as f32) / (n as f32 * q_scale); n];
         let mut d_pi = vec![0.0f32; n];
-        q1.net.backward(&self.x, n, &q1.acts, &d_q, None, Some((N_FEATURES, &mut d_pi)), &mut q1.scratch);
+        let loss = match self.normaliser {
+            Normaliser::MeanAbsQ => {
+                let q_scale = ((q_abs / n as f64) as f32).max(1e-6);
+                // dL/dQ₁ is the same for every row; back through Q₁ to its action input only.
+                let d_q = vec![(-q_weight as f32) / (n as f32 * q_scale); n];
+                q1.net.backward(&self.x, n, &q1.acts, &d_q, None, Some((N_FEATURES, &mut d_pi)), &mut q1.scratch);
+                -q_weight * (q_sum / n as f64) / f64::from(q_scale) + bc
+            }
+            Normaliser::Slope => {
+                // ∂Q₁/∂a per row, then the Q term divided by its batch mean magnitude
+                q1.net.backward(
+                    &self.x,
+                    n,
+                    &q1.acts,
+                    &vec![1.0; n],
+                    None,
+                    Some((N_FEATURES, &mut d_pi)),
+                    &mut q1.scratch,
+                );
+                let norm = (d_pi.iter().map(|g| f64::from(g.abs())).sum::<f64>() / n as f64).max(1e-12);
+                d_pi.iter_mut().for_each(|g| *g *= (-q_weight / (n as f64 * norm)) as f32);
+                -q_weight * (q_sum / n as f64) / norm + bc
+            }
+        };
         // … plus the anchor term, through tanh.
         let d_z: Vec<f32> = d_pi
             .iter()

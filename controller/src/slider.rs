@@ -1,0 +1,164 @@
+//! PAINT's slider as a policy (DECISIONS "The slider"): one actor conditioned on λ that
+//! moves away from a frozen π_priori by a bounded, λ-proportional departure. What comes in:
+//! π_priori's normalised action p(s), the conditioned actor's tanh output t(s, λ) ∈ (−1, 1),
+//! λ and the raw CGM features; what goes out: the normalised action
+//!
+//!   a(s, λ) = clip(p(s) + ρ(λ)·t(s, λ), −1, 1),   ρ(λ) = radius_per_lambda · λ,
+//!
+//! with more insulin than π_priori refused while glucose is low or heading low (the
+//! low-glucose guard, as commercial pumps' predictive low-glucose suspend). So λ = 0 is
+//! π_priori exactly, and at any state and any λ the policy is within ρ(λ) of π_priori in
+//! normalised action units (half the pump's basal range is one unit). The trainer and the
+//! controller call the same functions, so training and serving cannot disagree.
+
+use serde::{Deserialize, Serialize};
+
+/// Minutes between the current reading and the centre of the state's most recent 30-minute
+/// CGM window (readings at t−30 … t−3 min, SPEC §3): the trend's baseline.
+const TREND_BASELINE_MINUTES: f64 = 16.5;
+
+/// How far ahead the guard extrapolates the CGM trend, minutes (Basal-IQ's horizon).
+const GUARD_HORIZON_MINUTES: f64 = 30.0;
+
+/// The slider's description in a checkpoint (`checkpoint.json`, `slider`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SliderSpec {
+    /// ρ per unit λ: the largest departure from π_priori at any state, normalised action
+    /// units per unit of λ.
+    pub radius_per_lambda: f64,
+    /// The largest λ the actor was tuned for (λ is drawn over (0, this] per batch row); the
+    /// actor reads λ / this as its last input.
+    pub lambda_max: f64,
+    /// Below this CGM, mg/dL, now or extrapolated 30 minutes ahead, the policy gives no more
+    /// insulin than π_priori.
+    pub low_guard_mg_dl: f64,
+    /// The largest λ found safe in closed loop on this patient's simulator (no failed
+    /// episode and a TBR no higher than the reference's at every λ up to it; `trainer
+    /// lambda-curve`). `None`: not checked yet, and nothing but λ = 0 is served.
+    #[serde(default)]
+    pub safe_lambda_max: Option<f64>,
+    /// π_priori's actor layer shapes (`prior_actor.bin`).
+    pub prior_layers: Vec<[usize; 2]>,
+}
+
+/// What is wrong with a λ asked of a slider policy.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LambdaError {
+    /// Not a number ≥ 0.
+    #[error("λ = {0} is not a number >= 0 (0 is π_priori)")]
+    Invalid(f64),
+    /// Beyond the range found safe.
+    #[error("λ = {asked} is beyond this policy's safe range 0..={safe} (found in closed loop on the patient's simulator); choose λ <= {safe}")]
+    BeyondSafe {
+        /// Asked.
+        asked: f64,
+        /// The range's end.
+        safe: f64,
+    },
+    /// The checkpoint has no slider (π_priori or a paper-method tuned actor).
+    #[error("this is a '{0}' checkpoint without a slider: its λ is fixed by its training; tune with the slider (`tuning = \"slider\"`) to move λ")]
+    NotASlider(String),
+    /// The safe range has not been found.
+    #[error("λ = {0}: this policy's safe range has not been checked in closed loop, so only λ = 0 (π_priori) is served; run `trainer lambda-curve --policy DIR` first")]
+    Unchecked(f64),
+}
+
+impl SliderSpec {
+    /// ρ(λ), normalised action units.
+    pub fn radius(&self, lambda: f64) -> f64 {
+        self.radius_per_lambda * lambda
+    }
+
+    /// The actor's λ input.
+    pub fn lambda_input(&self, lambda: f64) -> f32 {
+        (lambda / self.lambda_max) as f32
+    }
+
+    /// Whether `lambda` may be served: within the safe range found in closed loop.
+    pub fn check_servable(&self, lambda: f64) -> Result<(), LambdaError> {
+        if !(lambda.is_finite() && lambda >= 0.0) {
+            return Err(LambdaError::Invalid(lambda));
+        }
+        match self.safe_lambda_max {
+            _ if lambda == 0.0 => Ok(()),
+            None => Err(LambdaError::Unchecked(lambda)),
+            Some(safe) if lambda > safe + 1e-12 => Err(LambdaError::BeyondSafe { asked: lambda, safe }),
+            Some(_) => Ok(()),
+        }
+    }
+
+    /// Whether the guard holds at a state with this CGM and this mean CGM over the last
+    /// 30-minute window (features 0 and 1): the reading, or its trend extrapolated
+    /// [`GUARD_HORIZON_MINUTES`] ahead, is below the guard's threshold.
+    pub fn guarded(&self, cgm_mg_dl: f64, cgm_mean_0_30min_mg_dl: f64) -> bool {
+        let slope = (cgm_mg_dl - cgm_mean_0_30min_mg_dl) / TREND_BASELINE_MINUTES;
+        let ahead = cgm_mg_dl + GUARD_HORIZON_MINUTES * slope;
+        cgm_mg_dl < self.low_guard_mg_dl || ahead < self.low_guard_mg_dl
+    }
+
+    /// The normalised action from π_priori's `prior`, the actor's tanh output `t`, λ and
+    /// the guard; and whether `t` moved it (false where the clip or the guard decided).
+    pub fn compose(&self, prior: f32, t: f32, lambda: f64, guarded: bool) -> (f32, bool) {
+        let a = prior + self.radius(lambda) as f32 * t;
+        if guarded && a > prior {
+            return (prior, false);
+        }
+        if !(-1.0..=1.0).contains(&a) {
+            return (a.clamp(-1.0, 1.0), false);
+        }
+        (a, true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> SliderSpec {
+        SliderSpec {
+            radius_per_lambda: 0.1,
+            lambda_max: 5.0,
+            low_guard_mg_dl: 100.0,
+            safe_lambda_max: Some(2.0),
+            prior_layers: vec![],
+        }
+    }
+
+    #[test]
+    fn lambda_zero_is_the_prior_and_the_departure_is_bounded_by_the_radius() {
+        let s = spec();
+        for t in [-1.0f32, -0.3, 0.0, 0.7, 1.0] {
+            assert_eq!(s.compose(-0.4, t, 0.0, false).0, -0.4);
+            let (a, _) = s.compose(-0.4, t, 3.0, false);
+            assert!((a + 0.4).abs() <= 0.3 + 1e-6, "t {t}: a {a}");
+        }
+        // the clip keeps the pump's range
+        assert_eq!(s.compose(0.95, 1.0, 5.0, false), (1.0, false));
+    }
+
+    #[test]
+    fn the_guard_refuses_more_insulin_than_the_prior_when_low_or_heading_low() {
+        let s = spec();
+        assert!(s.guarded(95.0, 95.0), "low now");
+        // 130 now, 150 a quarter of an hour ago: 30 min ahead it reads about 94
+        assert!(s.guarded(130.0, 150.0), "heading low");
+        assert!(!s.guarded(130.0, 120.0), "high and rising");
+        assert_eq!(s.compose(-0.4, 0.8, 2.0, true), (-0.4, false), "no more insulin while guarded");
+        let (less, moved) = s.compose(-0.4, -0.8, 2.0, true);
+        assert!(moved && less < -0.4, "less insulin is always allowed");
+    }
+
+    #[test]
+    fn only_the_safe_range_is_served() {
+        let mut s = spec();
+        assert_eq!(s.check_servable(2.0), Ok(()));
+        assert_eq!(s.check_servable(0.0), Ok(()));
+        assert!(matches!(s.check_servable(2.5), Err(LambdaError::BeyondSafe { .. })));
+        assert!(matches!(s.check_servable(f64::NAN), Err(LambdaError::Invalid(_))));
+        s.safe_lambda_max = None;
+        assert_eq!(s.check_servable(0.0), Ok(()));
+        let e = s.check_servable(1.0).expect_err("unchecked").to_string();
+        assert!(e.contains("trainer lambda-curve"), "{e}");
+    }
+}

@@ -1,0 +1,141 @@
+//! The BG-target table of a slider sweep (each trial group one λ-conditioned actor, its λ
+//! grid points on one curve), by a rule fixed before the run: per patient and seed, the
+//! slider's safe range is found on the curve as `trainer lambda-curve` finds it
+//! ([`crate::sweep::lambda_curve::safe_range_end`], against the PID at the target and
+//! π_priori), and the chosen λ is the smallest in the safe range whose mean CGM is within
+//! ±5 mg/dL of the PID's at the target (otherwise the safe point closest to it). A target
+//! is achieved when the median over patients and seeds of the chosen points' mean CGM is
+//! within ±5 mg/dL of the PID's median and no chosen point fails an episode.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use crate::evaluate::PolicySummary;
+use crate::sweep::lambda_curve::{safe_range_end, SafeLimits};
+use crate::sweep::paper;
+use crate::sweep::results::ResultRow;
+use crate::sweep::tables::median;
+
+/// ±mg/dL of the PID's mean CGM that achieve a target (the paper's criterion).
+const ACHIEVED_MG_DL: f64 = 5.0;
+
+/// Whether rows come from slider tunings.
+pub fn is_slider(rows: &[ResultRow]) -> bool {
+    rows.iter().any(|r| r.trial.lambda().is_some() && r.trial.train.slider.is_some())
+}
+
+/// One patient and seed's pick on its curve.
+struct Pick<'a> {
+    /// The chosen point.
+    chosen: &'a PolicySummary,
+    lambda: f64,
+    /// The safe range's end.
+    safe_end: f64,
+    /// Failed episodes on any point of the safe range.
+    failed_in_range: usize,
+    pid: &'a PolicySummary,
+}
+
+/// The pick for one curve (points by λ, the first λ = 0) against its PID.
+fn pick<'a>(points: &[(f64, &'a PolicySummary)], pid: &'a PolicySummary) -> Option<Pick<'a>> {
+    let (_, prior) = points.first()?;
+    let safe_end = safe_range_end(points, SafeLimits::of(pid, prior));
+    let safe: Vec<(f64, &PolicySummary)> = points.iter().copied().filter(|(l, _)| *l <= safe_end).collect();
+    let gap = |s: &PolicySummary| (s.metrics.mean_cgm_mg_dl - pid.metrics.mean_cgm_mg_dl).abs();
+    let (lambda, chosen) = safe
+        .iter()
+        .copied()
+        .find(|(l, s)| *l > 0.0 && gap(s) <= ACHIEVED_MG_DL)
+        .or_else(|| safe.iter().copied().min_by(|a, b| gap(a.1).total_cmp(&gap(b.1))))?;
+    let failed_in_range = safe.iter().map(|(_, s)| s.failures).sum();
+    Some(Pick { chosen, lambda, safe_end, failed_in_range, pid })
+}
+
+/// The table (empty without slider rows and their PIDs).
+pub fn bg_target_table(rows: &[ResultRow]) -> String {
+    let mut table = String::new();
+    let (mut wins, mut n_rows, mut achieved_n, mut n_targets) = (0, 0, 0, 0);
+    let pid_of = |target: f64, patient: &str, seed: u64| {
+        rows.iter()
+            .find(|r| r.trial.pid_target() == Some(target) && r.trial.patient == patient && r.trial.seed == seed)
+            .map(|r| &r.summary)
+    };
+    let mut targets: Vec<(Option<f64>, f64, f64)> =
+        paper::BG_TARGETS.iter().map(|&(t, pid, paint)| (Some(t), pid, paint)).collect();
+    let none_at = targets.iter().position(|(t, _, _)| t.is_some_and(|t| t > paper::NONE_PID_TARGET)).unwrap_or(0);
+    targets.insert(none_at, (None, paper::NONE_ROW.0, paper::NONE_ROW.1));
+    for (target, paper_pid, paper_paint) in targets {
+        // every curve of this target's labels (the "none" row: each patient and seed's
+        // λ = 0, π_priori, from any target's curve)
+        let mut curves: BTreeMap<(String, u64), Vec<(f64, &PolicySummary)>> = BTreeMap::new();
+        for r in rows {
+            let (Some(pref), Some(l)) = (r.trial.preference(), r.trial.lambda()) else { continue };
+            let wanted = match target {
+                Some(t) => pref == format!("target{t}"),
+                None => pref.starts_with("target") && l == 0.0,
+            };
+            if wanted {
+                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, &r.summary));
+            }
+        }
+        let pid_target = target.unwrap_or(paper::NONE_PID_TARGET);
+        let picks: Vec<Pick> = curves
+            .iter_mut()
+            .filter_map(|((patient, seed), points)| {
+                points.sort_by(|a, b| a.0.total_cmp(&b.0));
+                points.dedup_by(|a, b| a.0 == b.0);
+                let pid = pid_of(pid_target, patient, *seed)?;
+                match target {
+                    Some(_) => pick(points, pid),
+                    None => Some(Pick { chosen: points[0].1, lambda: 0.0, safe_end: 0.0, failed_in_range: 0, pid }),
+                }
+            })
+            .collect();
+        if picks.is_empty() {
+            continue;
+        }
+        let med = |f: &dyn Fn(&Pick) -> f64| median(picks.iter().map(f).collect());
+        let (reward, bg) = (med(&|p| p.chosen.reward_median), med(&|p| p.chosen.metrics.mean_cgm_mg_dl));
+        let (pid_reward, pid_bg) = (med(&|p| p.pid.reward_median), med(&|p| p.pid.metrics.mean_cgm_mg_dl));
+        let failed: usize = picks.iter().map(|p| p.chosen.failures).sum();
+        let failed_in_range: usize = picks.iter().map(|p| p.failed_in_range).sum();
+        let episodes: usize = picks.iter().map(|p| p.chosen.episodes).sum();
+        n_rows += 1;
+        wins += usize::from(reward >= pid_reward);
+        let verdict = match target {
+            None => String::new(),
+            Some(_) => {
+                n_targets += 1;
+                let achieved = (bg - pid_bg).abs() <= ACHIEVED_MG_DL && failed == 0;
+                achieved_n += usize::from(achieved);
+                if achieved {
+                    "yes".into()
+                } else {
+                    "**no**".into()
+                }
+            }
+        };
+        let lambdas: Vec<String> = picks.iter().map(|p| format!("{}", p.lambda)).collect();
+        let ranges: Vec<String> = picks.iter().map(|p| format!("{}", p.safe_end)).collect();
+        let _ = writeln!(
+            table,
+            "| {} | {pid_reward:.0} (mean BG {pid_bg:.1}) | {reward:.0} (mean BG {bg:.1}) | {verdict} | {} | {} | {} | {failed} of {episodes} | {failed_in_range} | {paper_pid:.0} | {paper_paint:.0} |",
+            target.map_or("none".to_string(), |t| format!("{t}")),
+            lambdas.join(", "),
+            ranges.join(", "),
+            picks.len(),
+        );
+    }
+    if table.is_empty() {
+        return table;
+    }
+    let mut s = String::from(
+        "## BG targets on the slider (paper's table)\n\nRule, fixed before the run: per patient and seed, the slider's safe range runs from λ = 0 to the last point before the first that fails an episode, passes the worse of the PID's (at the target) and π_priori's median TBR, or falls below the worse of their median rewards; the chosen λ is the smallest in the safe range whose mean CGM is within ±5 mg/dL of the PID's at the target, otherwise the safe point closest to it. A target is achieved when the median (over patients and seeds) of the chosen points' mean CGM is within ±5 mg/dL of the PID's median and no chosen point failed an episode. λ and the safe range's end are listed per patient and seed (patients in alphabetical order, then seeds).\n\n| target | PID reward (ours) | PAINT reward (ours) | achieved | λ chosen | safe range to λ = | n | PAINT failed episodes | failed in the safe range | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    s.push_str(&table);
+    let _ = writeln!(
+        s,
+        "\nPAINT's reward ≥ the PID's on {wins} of {n_rows} rows (the paper: 6 of 7); target achieved on {achieved_n} of {n_targets} (the paper: 6 of 6).\n"
+    );
+    s
+}
