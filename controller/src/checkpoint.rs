@@ -558,7 +558,7 @@ pub(crate) mod tests {
     #[test]
     fn a_slider_checkpoint_round_trips_serves_the_prior_at_zero_and_refuses_beyond_its_safe_range() {
         let dir = tempfile::tempdir().expect("tmp");
-        let mut c = tiny_slider();
+        let c = tiny_slider();
         c.save(dir.path()).expect("save");
         assert!(dir.path().join(PRIOR_ACTOR_FILE).is_file());
         let mut back = Checkpoint::load(dir.path()).expect("load");
@@ -588,6 +588,5 @@ pub(crate) mod tests {
         std::fs::write(dir.path().join(PRIOR_ACTOR_FILE), [0u8; 8]).expect("damage");
         let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains(PRIOR_ACTOR_FILE), "{e}");
-        c.meta.slider = None;
     }
 }

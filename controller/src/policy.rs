@@ -114,10 +114,6 @@ pub fn build(spec: &PolicySpec, config: &ServeConfig, catalog: &Catalog) -> anyh
                     config.action_max_u_per_min(catalog, p)?,
                 )?;
             }
-            if let Some(slider) = &checkpoint.meta.slider {
-                // the λ it was saved with must be servable too
-                slider.check_servable(checkpoint.meta.lambda).map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", dir.display()))?;
-            }
             Box::new(CheckpointPolicy(checkpoint))
         }
     };

@@ -121,8 +121,13 @@ pub fn serve(
     catalog: &Catalog,
 ) -> anyhow::Result<ServiceSummary> {
     let (mut policy, slots) = build(spec, config, catalog)?;
-    if let Some(lambda) = lambda {
-        policy.set_lambda(lambda).map_err(|e| anyhow::anyhow!("--lambda: {e}"))?;
+    // a slider starts at --lambda, else at the λ it was saved with: either must be servable
+    match (lambda, policy.lambda()) {
+        (Some(lambda), _) => policy.set_lambda(lambda).map_err(|e| anyhow::anyhow!("--lambda: {e}"))?,
+        (None, Some(saved)) => policy.set_lambda(saved).map_err(|e| {
+            anyhow::anyhow!("{}: saved at {e}; serve it with --lambda L in its safe range", policy.name())
+        })?,
+        (None, None) => {}
     }
     let n = slots.len();
     let scheduled: Vec<f64> = slots.iter().map(|(p, _)| p.basal_u_per_min()).collect();

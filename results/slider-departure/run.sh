@@ -6,19 +6,13 @@
 # as a 40-epoch run). Paper preset, seed 0; π_priori and the reward models at the medium
 # profile (80 epochs; ≤ 500). Work in runs/slider-departure (not committed); the table is
 # written to results/slider-departure/departure.md.
-#   results/slider-departure/run.sh            (from the repository root, after a release build)
+#   [PATIENTS="adult#003 …"] results/slider-departure/run.sh   (from the repository root, after a release build; resumable)
 set -euo pipefail
 T=${CARGO_TARGET_DIR:-${TMPDIR:-/tmp}/paint-rs-target}/release
 W=runs/slider-departure
 OUT=results/slider-departure/departure.md
 mkdir -p "$W"
-{
-  echo "# Departure from π_priori at one λ (the slider, paper preset, seed 0)"
-  echo
-  echo "\`results/slider-departure/run.sh\` on $(git rev-parse --short HEAD) ($(date -u +%F))."
-  echo
-} > "$OUT"
-for patient in adolescent#006 adult#003 child#004; do
+for patient in ${PATIENTS:-adult#003 adolescent#006 child#004}; do
   p=${patient/\#/_}
   D=$W/$p/data
   [ -f "$D/dataset.json" ] || nice "$T/sim-server" generate --patients "$patient" --samples 100000 --seed 0 --sim-preset paper --out "$D" --force
@@ -30,15 +24,30 @@ for patient in adolescent#006 adult#003 child#004; do
     [ -f "$R/reward-model/reward_model.json" ] || nice "$T/trainer" train-reward --data "$D" --patient "$patient" --profile medium --labels "$R/labels.csv" --out "$R/reward-model"
     [ -f "$R/tuned/prior/checkpoint.json" ] || nice "$T/trainer" tune --data "$D" --patient "$patient" --profile medium \
       --prior "$W/$p/prior" --reward-model "$R/reward-model" --lambda 1 --starts fitted,prior,fresh --snapshots 40 --epochs 150 --out "$R/tuned"
-    {
+    [ -f "$R/departure.md" ] || {
       echo "## $patient, $pref"
       echo
       nice "$T/trainer" departure --data "$D" --patient "$patient" --prior "$W/$p/prior" --lambda 1,2.5,5 \
         "$R/tuned/fitted/epoch-40" "$R/tuned/fitted" "$R/tuned/prior/epoch-40" "$R/tuned/prior" "$R/tuned/fresh/epoch-40" "$R/tuned/fresh"
       echo
-    } >> "$OUT"
+    } > "$R/departure.md.part" && mv "$R/departure.md.part" "$R/departure.md"
   done
 done
+# the table: every (patient, preference) measured so far
+{
+  echo "# Departure from π_priori at one λ (the slider, paper preset, seed 0)"
+  echo
+  echo "\`results/slider-departure/run.sh\` on $(git rev-parse --short HEAD) ($(date -u +%F)). Rows: fitted (the default),"
+  echo "π_priori's and fresh critic starts, each after 40 and 150 tuning epochs; mean and largest"
+  echo "|π − π_priori| over the dataset's 100,000 states, normalised action units (1 = half the range)."
+  echo
+  for patient in adolescent#006 adult#003 child#004; do
+    for pref in target100 target180 tir2; do
+      f=$W/${patient/\#/_}/$pref/departure.md
+      if [ -f "$f" ]; then sed "s|$W/||g" "$f"; fi
+    done
+  done
+} > "$OUT"
 # the spread at each λ: largest over smallest mean departure across everything above
 for l in 1 2.5 5; do
   awk -F'|' -v l="$l" '$3 ~ "^ *"l" *$" && $4 ~ /yes/ { v = $6 + 0; if (min == "" || v < min) min = v; if (v > max) max = v; n++ }

@@ -19,6 +19,7 @@ type Figure = (String, String);
 pub fn figures(rows: &[ResultRow], out: &Path) -> anyhow::Result<Vec<Figure>> {
     let mut made = robustness_figures(rows, out)?;
     made.extend(profile_figures(rows, out)?);
+    made.extend(crate::sweep::slider_tables::curve_figures(rows, out)?);
     Ok(made)
 }
 

@@ -13,6 +13,7 @@ use std::fmt::Write as _;
 use crate::evaluate::PolicySummary;
 use crate::sweep::lambda_curve::{safe_range_end, SafeLimits};
 use crate::sweep::paper;
+use crate::sweep::plots::{against, Curve};
 use crate::sweep::results::ResultRow;
 use crate::sweep::tables::median;
 
@@ -138,4 +139,48 @@ pub fn bg_target_table(rows: &[ResultRow]) -> String {
         "\nPAINT's reward ≥ the PID's on {wins} of {n_rows} rows (the paper: 6 of 7); target achieved on {achieved_n} of {n_targets} (the paper: 6 of 6).\n"
     );
     s
+}
+
+/// Each patient and seed's λ-curve of each BG target as a PNG (mean CGM against λ, the
+/// safe range and beyond it in two colours, the PID at the target as a line), named
+/// `lambda-curve-PATIENT-sSEED-targetT.png`; (file, caption) per figure.
+pub fn curve_figures(rows: &[ResultRow], out: &std::path::Path) -> anyhow::Result<Vec<(String, String)>> {
+    if !is_slider(rows) {
+        return Ok(Vec::new());
+    }
+    let mut made = Vec::new();
+    for &(target, _, _) in &paper::BG_TARGETS {
+        let pref = format!("target{target}");
+        let mut curves: BTreeMap<(String, u64), Vec<(f64, &PolicySummary)>> = BTreeMap::new();
+        for r in rows.iter().filter(|r| r.trial.preference() == Some(pref.as_str())) {
+            if let Some(l) = r.trial.lambda() {
+                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, &r.summary));
+            }
+        }
+        for ((patient, seed), mut points) in curves {
+            let pid = rows
+                .iter()
+                .find(|r| r.trial.pid_target() == Some(target) && r.trial.patient == patient && r.trial.seed == seed);
+            let Some(pid) = pid.map(|r| &r.summary) else { continue };
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let Some((_, prior)) = points.first() else { continue };
+            let end = safe_range_end(&points, SafeLimits::of(pid, prior));
+            let point = |(l, s): &(f64, &PolicySummary)| {
+                let m = s.metrics.mean_cgm_mg_dl;
+                (*l, m, m, m)
+            };
+            let lines = [
+                Curve { name: "safe range".into(), points: points.iter().filter(|p| p.0 <= end).map(point).collect() },
+                Curve { name: "beyond it".into(), points: points.iter().filter(|p| p.0 > end).map(point).collect() },
+            ];
+            let lines: Vec<Curve> = lines.into_iter().filter(|c| !c.points.is_empty()).collect();
+            let file = format!("lambda-curve-{}-s{seed}-target{target}.png", patient.replace('#', "_"));
+            let title = format!("{patient}, seed {seed}, target {target}: mean CGM against λ");
+            let reference = format!("PID at {target} mg/dL");
+            let line = Some((reference.as_str(), pid.metrics.mean_cgm_mg_dl));
+            against(&out.join(&file), &title, ("λ", "mean CGM (mg/dL)"), &lines, line, false)?;
+            made.push((file, format!("{patient}, seed {seed}, target {target}: the slider's mean CGM against λ, the safe range to λ = {end}, the PID at {target} mg/dL as a line")));
+        }
+    }
+    Ok(made)
 }

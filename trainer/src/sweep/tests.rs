@@ -163,6 +163,11 @@ fn the_slider_bg_target_table_picks_the_smallest_safe_lambda_that_reaches_the_ta
         })
         .collect();
         assert!(crate::sweep::slider_tables::is_slider(&rows));
+        // each patient and target's λ-curve is drawn
+        let dir = tempfile::tempdir().expect("tmp");
+        let figures = crate::sweep::figures::figures(&rows, dir.path()).expect("figures");
+        assert_eq!(figures.len(), 1, "{figures:?}");
+        assert!(dir.path().join("lambda-curve-adult_003-s0-target100.png").is_file());
         crate::sweep::tables::markdown_report(&rows)
     };
     // mean CGM 150, 136, 122, 108, 94: λ = 2 is the first within 5 of the PID's 120; λ = 4
