@@ -72,7 +72,9 @@ pub struct LambdaCurve {
 }
 
 /// What a point of the safe range may not pass: the worse of the PID's (at the matching
-/// setting) and π_priori's TBR and median episode reward.
+/// setting) and π_priori's TBR, but never the 2019 consensus's 4 % (a PID that buys its
+/// target with more hypoglycaemia does not license it), and the worse of their median
+/// episode rewards.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafeLimits {
     /// Highest median TBR, %.
@@ -85,7 +87,7 @@ impl SafeLimits {
     /// The limits the PID and π_priori set.
     pub fn of(pid: &PolicySummary, prior: &PolicySummary) -> Self {
         Self {
-            tbr_pct: pid.metrics.tbr_pct.max(prior.metrics.tbr_pct),
+            tbr_pct: pid.metrics.tbr_pct.max(prior.metrics.tbr_pct).min(crate::evaluate::report::TBR_LIMIT_PCT),
             reward: pid.reward_median.min(prior.reward_median),
         }
     }
@@ -180,7 +182,7 @@ pub fn markdown(curve: &LambdaCurve, req: &LambdaCurveRequest) -> String {
     );
     let _ = writeln!(
         s,
-        "Safe range: λ ∈ [0, {:.3}] (rule: every λ up to it has no failed episode, a median TBR ≤ {:.2} % and a median reward ≥ {:.0}, the worse of the PID's at {} mg/dL and π_priori's). Medians over the episodes.\n",
+        "Safe range: λ ∈ [0, {:.3}] (rule: every λ up to it has no failed episode, a median TBR ≤ {:.2} % and a median reward ≥ {:.0}, the worse of the PID's at {} mg/dL and π_priori's, the TBR at most 4 %). Medians over the episodes.\n",
         curve.safe_lambda_max, curve.limits.tbr_pct, curve.limits.reward, curve.pid_target_mg_dl
     );
     let _ =
@@ -303,9 +305,10 @@ mod tests {
         worse[2].reward_median = -300.0;
         let points: Vec<(f64, &PolicySummary)> = [0.0, 1.0, 2.0, 3.0, 4.0].into_iter().zip(&worse).collect();
         assert_eq!(safe_range_end(&points, limits(3.0, -200.0)), 1.0);
-        // the limits are the worse of the PID's and π_priori's
+        // the limits are the worse of the PID's and π_priori's, the TBR at most 4 %
         let (mut pid, prior) = (summary(0, 1.4), summary(0, 0.0));
         pid.reward_median = -250.0;
         assert_eq!(SafeLimits::of(&pid, &prior), limits(1.4, -250.0));
+        assert_eq!(SafeLimits::of(&summary(0, 10.2), &prior).tbr_pct, 4.0, "a PID at TBR 10.2 % does not license it");
     }
 }
