@@ -285,10 +285,6 @@ pub fn tune(
             );
         }
     }
-    let (checkpoint, mut nets) = load_networks(prior_dir)?;
-    check_same_patient(&checkpoint, prior_dir, data)?;
-    let t = &data.transitions;
-    let norm = checkpoint.meta.normalization.clone();
     if let Some(slider) = &config.slider {
         let Some((_, first_dir)) = members.first() else { anyhow::bail!("no λ to tune: give at least one") };
         if let Some((lambda, _)) = members.iter().find(|(l, _)| l.get() > slider.lambda_max) {
@@ -303,6 +299,10 @@ pub fn tune(
         let summary = tune_slider(data, prior_dir, rewards, &[start], &[], config, seed, resume)?.remove(0);
         return write_members(first_dir, members, &summary);
     }
+    let (checkpoint, mut nets) = load_networks(prior_dir)?;
+    check_same_patient(&checkpoint, prior_dir, data)?;
+    let t = &data.transitions;
+    let norm = checkpoint.meta.normalization.clone();
     (nets.q1, nets.q2) = critics_start(config.tune_critics, data, rewards, &norm, &nets, config, seed);
     let replay = Replay::build(t, rewards, &norm, data.action, config.td3bc.returns());
     let members: Vec<Member> = members
