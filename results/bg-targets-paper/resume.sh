@@ -3,9 +3,10 @@
 # 150 tuning epochs, λ ∈ {0, 0.5, 1, 2.5, 5}) for seed 0 of the three median patients, on
 # the paper's demonstrator (sweeps/bg-targets.toml), and the sweeps queued after it (below;
 # seeds 1–2 among them). The sweep folder is runs/bg-targets-paper;
-# this folder keeps what a later session needs to go on: the rows (results.jsonl) and the
-# trained priors (priors/, 0.9 MB each), which seed the sweep's cache. `sync.sh` copies
-# them back here with the report. Runs under nice, from a copy of the release binary (a
+# this folder keeps what a later session needs to go on: the rows (results.jsonl), which
+# `sync.sh` copies back here with the report. Training state (priors, reward models, a job's
+# resume state) stays in the ignored runs/ folder: on a fresh checkout a lost one is trained
+# again. Runs under nice, from a copy of the release binary (a
 # rebuild of target/ must not change a running sweep).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -15,17 +16,6 @@ mkdir -p "$sweep/cache"
 . "$here/rows.sh"
 # the committed rows the sweep folder lacks (all of them on a fresh checkout): not rerun
 add_missing_rows "$here/results.jsonl" "$sweep/results.jsonl"
-for p in "$here"/priors/prior-* "$here"/inflight/cache/*; do
-  [ -e "$p" ] && [ ! -e "$sweep/cache/$(basename "$p")" ] && cp -r "$p" "$sweep/cache/"
-done
-# the training states of the jobs that were in flight when a session stopped
-# (save-inflight.sh), for a checkout without runs/
-for s in "$here"/inflight/trials/*/*-tune.resume; do
-  [ -e "$s" ] || continue
-  trials="runs/$(basename "$(dirname "$s")")/trials"
-  mkdir -p "$trials"
-  [ -e "$trials/$(basename "$s")" ] || cp -r "$s" "$trials/"
-done
 cargo build --release
 rev="$(git rev-parse --short=12 HEAD)$(git diff --quiet HEAD -- ipc-types sim-server controller trainer Cargo.toml Cargo.lock || echo +dirty)"
 bin="${TMPDIR:-/tmp}/paint-rs-bin/trainer-$rev"

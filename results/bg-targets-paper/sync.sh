@@ -1,5 +1,5 @@
 #!/bin/bash
-# Copies the sweep's rows and trained priors here and regenerates the report from them
+# Copies the sweep's rows here and regenerates the report from them
 # (TRAINER=path picks the trainer binary; default target/release/trainer).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -7,10 +7,6 @@ here=results/bg-targets-paper
 sweep=runs/bg-targets-paper
 . "$here/rows.sh"
 keep_rows "$sweep/results.jsonl" "$here/results.jsonl"
-mkdir -p "$here/priors"
-for p in "$sweep"/cache/prior-*; do
-  [ -d "$p" ] && [ -e "$p/.done" ] && rm -rf "$here/priors/$(basename "$p")" && cp -r "$p" "$here/priors/"
-done
 dirs=("$here")
 if [ -f runs/bg-targets-high-lambda-paper/results.jsonl ]; then
   mkdir -p "$here/high-lambda"

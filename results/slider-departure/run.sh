@@ -24,13 +24,13 @@ for patient in ${PATIENTS:-adult#003 adolescent#006 child#004}; do
     [ -f "$R/reward-model/reward_model.json" ] || nice "$T/trainer" train-reward --data "$D" --patient "$patient" --profile medium --labels "$R/labels.csv" --out "$R/reward-model"
     [ -f "$R/tuned/prior/checkpoint.json" ] || nice "$T/trainer" tune --data "$D" --patient "$patient" --profile medium \
       --prior "$W/$p/prior" --reward-model "$R/reward-model" --lambda 1 --starts fitted,prior,fresh --snapshots 40 --epochs 150 --out "$R/tuned"
-    [ -f "$R/departure.md" ] || {
+    if [ ! -f "$R/departure.md" ]; then {
       echo "## $patient, $pref"
       echo
       nice "$T/trainer" departure --data "$D" --patient "$patient" --prior "$W/$p/prior" --lambda 1,2.5,5 \
         "$R/tuned/fitted/epoch-40" "$R/tuned/fitted" "$R/tuned/prior/epoch-40" "$R/tuned/prior" "$R/tuned/fresh/epoch-40" "$R/tuned/fresh"
       echo
-    } > "$R/departure.md.part" && mv "$R/departure.md.part" "$R/departure.md"
+    } > "$R/departure.md.part" && mv "$R/departure.md.part" "$R/departure.md"; fi
   done
 done
 # the table: every (patient, preference) measured so far

@@ -77,7 +77,9 @@ impl CaseMetrics {
 }
 
 /// CGM and basal aligned on events: per offset from the event, the count, sum and sum of
-/// squares (so profiles of several episodes and trials pool exactly).
+/// squares (so profiles of several episodes and trials pool). Written with 9 significant
+/// digits (a sweep row's profiles are most of its size; the figures drawn from them need
+/// far fewer).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct EventProfile {
     /// Offset of the first entry from the event, steps (negative: before it).
@@ -85,13 +87,30 @@ pub struct EventProfile {
     /// Events seen at each offset.
     pub n: Vec<u32>,
     /// Σ CGM, mg/dL.
+    #[serde(serialize_with = "nine_digits")]
     pub cgm_sum: Vec<f64>,
     /// Σ CGM².
+    #[serde(serialize_with = "nine_digits")]
     pub cgm_sumsq: Vec<f64>,
     /// Σ basal, U/min.
+    #[serde(serialize_with = "nine_digits")]
     pub basal_sum: Vec<f64>,
     /// Σ basal².
+    #[serde(serialize_with = "nine_digits")]
     pub basal_sumsq: Vec<f64>,
+}
+
+/// `v` rounded to 9 significant digits.
+fn round_nine(v: f64) -> f64 {
+    if v.is_finite() {
+        format!("{v:.8e}").parse().unwrap_or(v)
+    } else {
+        v
+    }
+}
+
+fn nine_digits<S: serde::Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(values.iter().map(|&v| round_nine(v)))
 }
 
 impl EventProfile {
@@ -206,6 +225,27 @@ pub fn case_metrics(cgm: &[f64], basal: &[f64], carbs: &[f64]) -> CaseMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn profiles_are_written_to_nine_significant_digits() {
+        let p = EventProfile {
+            first_offset_steps: -2,
+            n: vec![3, 3],
+            cgm_sum: vec![19140.121113433604, 0.0],
+            cgm_sumsq: vec![1.2345678912345e8, -7.0],
+            basal_sum: vec![0.000012345678912345, 3.0],
+            basal_sumsq: vec![f64::MIN_POSITIVE, 1.0 / 3.0],
+        };
+        let text = serde_json::to_string(&p).expect("json");
+        assert!(text.contains("[19140.1211,0.0]"), "{text}");
+        assert!(text.contains("[123456789.0,-7.0]"), "{text}");
+        assert!(text.contains("0.0000123456789"), "{text}");
+        assert!(text.contains("0.333333333]"), "{text}");
+        let back: EventProfile = serde_json::from_str(&text).expect("json");
+        for (a, b) in p.cgm_sum.iter().chain(&p.basal_sum).zip(back.cgm_sum.iter().chain(&back.basal_sum)) {
+            assert!((a - b).abs() <= 1e-8 * a.abs(), "{a} {b}");
+        }
+    }
 
     #[test]
     fn case_metrics_follow_their_windows() {

@@ -105,6 +105,13 @@ pub struct SliderTuning {
     /// separately tuned member, the benchmark the conditioned actor is measured against.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fixed_lambda: Option<f64>,
+    /// How far the actor moves where the critic's slope is the batch's average, as a
+    /// fraction of the radius ρ(λ): the actor's loss per row over ρ² is
+    /// t² − 2·push·t·(∂Q₁/∂a)/mean|∂Q₁/∂a|, minimised at t = push·slope/mean slope.
+    /// Left out of the serialised config at its default, so that rows written before it
+    /// existed keep their trial ids.
+    #[serde(skip_serializing_if = "is_default_push")]
+    pub push: f64,
 }
 
 /// Whose value the slider's critics learn.
@@ -118,6 +125,12 @@ pub enum CriticPolicy {
     Prior,
 }
 
+const DEFAULT_PUSH: f64 = 0.5;
+
+fn is_default_push(push: &f64) -> bool {
+    *push == DEFAULT_PUSH
+}
+
 impl Default for SliderTuning {
     fn default() -> Self {
         Self {
@@ -127,6 +140,7 @@ impl Default for SliderTuning {
             critics: TuneCritics::Fitted,
             critic_policy: CriticPolicy::Slider,
             fixed_lambda: None,
+            push: DEFAULT_PUSH,
         }
     }
 }
@@ -150,6 +164,9 @@ impl SliderTuning {
             if !(l.is_finite() && l > 0.0 && l <= self.lambda_max) {
                 return Err(format!("[slider]: fixed_lambda = {l} must be in (0, lambda_max = {}]", self.lambda_max));
             }
+        }
+        if !(positive(self.push) && self.push <= 1.0) {
+            return Err(format!("[slider]: push = {} must be in (0, 1] (a fraction of the radius)", self.push));
         }
         if !(positive(self.radius_per_lambda) && positive(self.lambda_max) && positive(self.low_guard_mg_dl)) {
             return Err(format!(
@@ -220,13 +237,28 @@ impl TrainConfig {
         self
     }
 
-    /// `profile`'s configuration, or the file's (TOML) when one is given, checked.
+    /// `profile`'s configuration, or the file's (TOML) when one is given, checked. A file
+    /// names what it changes: every value it leaves out is its `profile`'s (else
+    /// `profile`'s), except the slider, which a file turns on by its `[slider]` table
+    /// (without one it runs the paper's tuning).
     pub fn resolve(profile: Profile, file: Option<&Path>) -> anyhow::Result<Self> {
         let Some(path) = file else { return Ok(Self::for_profile(profile)) };
         let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
-        let config: Self = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let config = Self::from_toml(profile, &text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         config.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         Ok(config)
+    }
+
+    /// A config file's text over its profile's values (see `resolve`).
+    fn from_toml(profile: Profile, text: &str) -> Result<Self, String> {
+        let file: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let profile = match file.get("profile") {
+            Some(v) => v.clone().try_into::<Profile>().map_err(|e| format!("profile: {e}"))?,
+            None => profile,
+        };
+        let mut merged = toml::Table::try_from(Self::for_profile(profile).paper_tuning()).map_err(|e| e.to_string())?;
+        merge(&mut merged, file);
+        merged.try_into::<Self>().map_err(|e| e.to_string())
     }
 
     /// Checks every value.
@@ -236,6 +268,18 @@ impl TrainConfig {
             slider.validate()?;
         }
         self.reward_model.validate()
+    }
+}
+
+/// `over`'s values into `base`, table by table.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
     }
 }
 
@@ -326,6 +370,24 @@ mod tests {
         assert!(text.contains("profile = \"medium\""), "{text}");
         assert_eq!(toml::from_str::<TrainConfig>(&text).expect("toml"), medium);
         assert_eq!(<Profile as clap::ValueEnum>::from_str("medium", false), Ok(Profile::Medium));
+    }
+
+    #[test]
+    fn a_config_file_changes_only_what_it_names_over_its_profile() {
+        let paper = TrainConfig::for_profile(Profile::Paper);
+        let c = TrainConfig::from_toml(Profile::Quick, "profile = \"paper\"\n[slider]\npush = 1.0\n").expect("toml");
+        assert_eq!((c.prior_epochs, c.tune_epochs, &c.reward_model), (300, 150, &paper.reward_model));
+        assert_eq!(c.slider.as_ref().map(|s| s.push), Some(1.0));
+        assert_eq!(c.slider.as_ref().map(|s| s.radius_per_lambda), Some(0.1));
+        // no profile in the file: the command line's; no [slider]: the paper's tuning
+        let c = TrainConfig::from_toml(Profile::Medium, "tune_epochs = 7\n").expect("toml");
+        assert_eq!((c.profile, c.prior_epochs, c.tune_epochs, c.slider.is_none()), (Profile::Medium, 80, 7, true));
+        assert_eq!(c.reward_model, paper.reward_model);
+        for bad in ["tune_epoch = 7\n", "profile = \"fast\"\n", "[slider]\nradius = 1\n"] {
+            assert!(TrainConfig::from_toml(Profile::Quick, bad).is_err(), "{bad}");
+        }
+        let e = TrainConfig::from_toml(Profile::Quick, "[slider]\npush = 2.0\n").expect("toml").validate();
+        assert!(e.expect_err("push 2").contains("push"));
     }
 
     #[test]

@@ -389,6 +389,7 @@ pub fn tune_slider(
         seed: seed ^ SLIDER_LAMBDA_SEED,
         critics_read_lambda: slider.critic_policy == crate::learn::config::CriticPolicy::Slider,
         fixed_lambda: slider.fixed_lambda,
+        push: slider.push,
     };
     let mut epochs: Vec<usize> = snapshots.iter().copied().filter(|&e| e > 0 && e < config.tune_epochs).collect();
     epochs.push(config.tune_epochs);

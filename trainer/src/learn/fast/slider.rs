@@ -38,6 +38,8 @@ pub struct SliderTraining {
     /// Every row at this λ instead of drawn over the range: a member tuned for one λ, the
     /// conditioned actor's benchmark.
     pub fixed_lambda: Option<f64>,
+    /// t where the critic's slope is the batch's average (`SliderTuning::push`, ½).
+    pub push: f64,
 }
 
 /// Mixed into the counter of the critic step's λ draws (the actor step's are apart).
@@ -122,7 +124,7 @@ impl FastAgent {
     }
 
     /// The slider's actor step (see the module's doc): returns the offset-free loss
-    /// mean(t² − t·(∂Q₁/∂a)/mean|∂Q₁/∂a|) over the rows the actor moves.
+    /// mean(t² − 2·push·t·(∂Q₁/∂a)/mean|∂Q₁/∂a|) over the rows the actor moves.
     pub(super) fn slider_actor_step(&mut self, b: &Batch) -> f64 {
         let n = b.n;
         let slider = self.slider.clone().expect("a slider learner");
@@ -151,13 +153,14 @@ impl FastAgent {
         let mut slope = vec![0.0f32; n];
         q1.net.backward(&self.x, n, &q1.acts, &vec![1.0; n], None, Some((N_FEATURES, &mut slope)), &mut q1.scratch);
         let norm = (slope.iter().map(|g| f64::from(g.abs())).sum::<f64>() / n as f64).max(1e-12) as f32;
+        let push = slider.push as f32;
         let (mut loss, mut rows) = (0.0f64, 0usize);
         let d_z: Vec<f32> = (0..n)
             .map(|i| {
                 if !moved[i] {
                     return 0.0;
                 }
-                let g = slope[i] / norm;
+                let g = 2.0 * push * slope[i] / norm;
                 loss += f64::from(t[i] * t[i] - t[i] * g);
                 rows += 1;
                 (2.0 * t[i] - g) / n as f32 * (1.0 - t[i] * t[i])
@@ -211,6 +214,7 @@ mod tests {
             seed: 3,
             critics_read_lambda,
             fixed_lambda: None,
+            push: 0.5,
         }
     }
 
