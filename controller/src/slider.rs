@@ -1,4 +1,4 @@
-//! PAINT's slider as a policy (DECISIONS "The slider"): one actor conditioned on λ that
+//! PAINT's slider as a policy (docs/decisions/0033-the-slider.md): one actor conditioned on λ that
 //! moves away from a frozen π_priori by a bounded, λ-proportional departure. What comes in:
 //! π_priori's normalised action p(s), the conditioned actor's tanh output t(s, λ) ∈ (−1, 1),
 //! λ and the raw CGM features; what goes out: the normalised action

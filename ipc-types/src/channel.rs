@@ -385,7 +385,7 @@ pub fn receive<P: core::fmt::Debug + ZeroCopySend>(
 /// A blocked wait also pays the wake-up of both processes, so once both block, each
 /// one's wait can stay above the budget although neither peer computes for that long: a
 /// VM's slow spell of wake-ups (≈ 200 µs each) once left a whole collection at 430 µs a
-/// tick against ≈ 40 (DECISIONS, "Three processes"). So on two ticks of every
+/// tick against ≈ 40 (docs/decisions/0004-three-processes.md). So on two ticks of every
 /// [`SPIN_PROBE_EVERY`] both peers spin [`SPIN_PROBE_FACTOR`] × the budget whatever their
 /// last wait (the simulator waiting for that tick's doses, the controller for that tick's
 /// observations): the first probe catches the blocked peer's answer without a wake-up of

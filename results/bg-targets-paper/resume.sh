@@ -26,9 +26,9 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # one wait for a model the other is training). The main chain: this table, then issue 16's
 # item 4 on SPEC's demonstrator (sweeps/bg-targets-spec.toml and common-goals-spec.toml,
 # adult#003 seed 0; rows in results/bg-targets-spec/ and results/common-goals-spec/), then
-# the table with fresh tuning critics (sweeps/bg-targets-fresh-critics.toml, DECISIONS "The
-# tuning's critics"), which since 2026-12-21 waits behind seeds 1–2 of this table (issue 16,
-# item 3c: the paper's protocol is three seeds). The side chain: the paper's common goals (sweeps/common-goals.toml,
+# the table with fresh tuning critics (sweeps/bg-targets-fresh-critics.toml,
+# docs/decisions/0029-the-tunings-critics.md), which since 2026-12-21 waits behind seeds 1–2
+# of this table (issue 16, item 3c: the paper's protocol is three seeds). The side chain: the paper's common goals (sweeps/common-goals.toml,
 # rows in results/common-goals-paper/); then issue 16's item 3b at the `medium` profile (80
 # π_priori and 40 tuning epochs, the paper's reward model): both case studies, the three
 # robustness curves (both case studies again at λ = 25 and 100 after the second) and the nine strategies (rows in results/<name>-medium/); then the
@@ -39,7 +39,7 @@ cp target/release/trainer "$bin.new.$$" && mv -f "$bin.new.$$" "$bin"
 # of the item-3b sweeps (`medium_seeds12`, since 2026-12-23), sharing their folders. Seeds 1–2 (issue 16, item 3c) run in folders of their own (rows in $here/seeds-1-2/
 # and results/common-goals-paper/seeds-1-2/), so the seed-0 reports stay seed 0's until all
 # three seeds are in. A job in flight at a stop goes on from its
-# training state (README, "trainer sweep").
+# training state (docs/GUIDE.md, "Sweeps").
 side() { # sweep file, folder, saved rows[, profile[, seeds]]
   mkdir -p "$2"
   [ -e "$2/cache" ] || ln -s "$(pwd)/$sweep/cache" "$2/cache"

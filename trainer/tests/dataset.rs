@@ -92,6 +92,21 @@ fn bad_datasets_are_clear_errors() {
     let e = format!("{:#}", load_patient(dir.path(), "child#004").expect_err("nan"));
     assert!(e.contains("child_004.csv") && e.contains("line 6") && e.contains("s_cgm_mg_dl"), "{e}");
 
+    // a CGM of −5 mg/dL or a bolus of 500 U: physically impossible, refused with line and column
+    let file = dir.path().join("adult_003.csv");
+    let original = std::fs::read_to_string(&file).expect("csv");
+    for (column, value) in [("cgm_mg_dl", "-5"), ("bolus_u", "500"), ("carbs_g", "-1")] {
+        let mut lines: Vec<String> = original.lines().map(str::to_owned).collect();
+        let at = lines[0].split(',').position(|c| c == column).expect(column);
+        let mut fields: Vec<String> = lines[9].split(',').map(str::to_owned).collect();
+        fields[at] = value.into();
+        lines[9] = fields.join(",");
+        std::fs::write(&file, lines.join("\n") + "\n").expect("write");
+        let e = format!("{:#}", load_patient(dir.path(), "adult#003").expect_err(column));
+        assert!(e.contains("line 10") && e.contains(column) && e.contains("physical range"), "{e}");
+    }
+    std::fs::write(&file, &original).expect("write");
+
     let empty = tempfile::tempdir().expect("tmp");
     let e = load_patient(empty.path(), "adult#003").expect_err("no sidecar").to_string();
     assert!(e.contains("dataset.json") && e.contains("not a dataset folder"), "{e}");

@@ -5,8 +5,8 @@
 //!
 //! Training in f32 amplifies rounding: burn started from its own weights perturbed by half
 //! an ulp (6e-8 relative, at random) ends 200 updates about 6e-4 away from itself in
-//! relative L2 on an AVX-512 CPU, 1.1e-3 on an AVX2 one (docs/DECISIONS.md, "The TD3+BC
-//! engine"). No second implementation can be closer to burn than that, so the tests pin
+//! relative L2 on an AVX-512 CPU, 1.1e-3 on an AVX2 one (docs/decisions/0010-the-td3bc-engine.md).
+//! No second implementation can be closer to burn than that, so the tests pin
 //! the fast update to burn at 1e-4 where the rounding has not yet grown (every loss over
 //! the first 100 updates), every weight tensor after 100 updates to 1e-4 or, where burn's
 //! own spread has already passed that (1.8e-4 in tuning mode on the AVX2 CPU), to within

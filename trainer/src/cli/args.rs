@@ -332,8 +332,8 @@ pub enum Command {
     Dataset(DatasetArgs),
     /// How strongly λ acts on checkpoints' critics over a dataset's states: mean Q₁ and
     /// |Q₁| at the policy's actions (SPEC's normaliser), the offset-free mean |Q₁ − mean Q₁|,
-    /// the slope mean |∂Q₁/∂a| and the push slope / mean |Q₁| (DECISIONS, "The tuning's
-    /// critics").
+    /// the slope mean |∂Q₁/∂a| and the push slope / mean |Q₁|
+    /// (docs/decisions/0029-the-tunings-critics.md).
     CriticScale {
         /// Dataset folder (`trainer dataset` or `sim-server generate`).
         #[arg(long)]

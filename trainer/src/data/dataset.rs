@@ -335,6 +335,14 @@ fn column_positions(names: &[&str]) -> std::result::Result<Vec<usize>, String> {
     }
 }
 
+/// A CGM reading's physical range, mg/dL: SPEC's episodes end outside [10, 1000] mg/dL,
+/// and sensors report 39–500.
+const CGM_RANGE: (f64, f64, &str) = (10.0, 1000.0, "mg/dL");
+/// A step's carbohydrate, g (no meal is larger).
+const CARBS_RANGE: (f64, f64, &str) = (0.0, 1000.0, "g");
+/// A step's bolus, U (pumps stop at 25–35 U a bolus).
+const BOLUS_RANGE: (f64, f64, &str) = (0.0, 100.0, "U");
+
 /// Loads `patient`'s transitions from dataset folder `dir`.
 pub fn load_patient(dir: &Path, patient: &str) -> Result<Transitions> {
     let sidecar = load_sidecar(dir)?;
@@ -461,9 +469,19 @@ fn read_patient<'s>(
         t.next_state.push(features(&next_at)?);
         t.terminated.push(terminated);
         t.truncated.push(truncated);
-        t.cgm_mg_dl.push(num(cgm_at)? as f32);
-        t.carbs_g.push(num(carbs_at)? as f32);
-        t.bolus_u.push(num(bolus_at)? as f32);
+        let within = |i: usize, (low, high, unit): (f64, f64, &str)| -> Result<f64> {
+            let v = num(i)?;
+            if !(low..=high).contains(&v) {
+                return Err(cell(format!(
+                    "column {} is {v} {unit}, outside its physical range [{low}, {high}]; fix the row or regenerate the dataset",
+                    name_of(i)
+                )));
+            }
+            Ok(v)
+        };
+        t.cgm_mg_dl.push(within(cgm_at, CGM_RANGE)? as f32);
+        t.carbs_g.push(within(carbs_at, CARBS_RANGE)? as f32);
+        t.bolus_u.push(within(bolus_at, BOLUS_RANGE)? as f32);
     }
     if (t.len() as u64) < entry.rows {
         return Err(DatasetError::Truncated { path: file, promised: entry.rows, found: t.len() });

@@ -196,6 +196,21 @@ fn number(r: &Value, key: &str) -> Result<Option<f64>, String> {
     }
 }
 
+/// The largest reading any CGM reports, mg/dL (sensors stop at 400–500; SPEC's episodes end
+/// at a BG of 1000): checked on each record's raw value and again after a mmol/L conversion.
+const MAX_SGV_MG_DL: f64 = 1000.0;
+
+/// The largest physically meaningful value of a treatment's field (a record beyond it is a
+/// typo or a unit mix-up, refused rather than dosed from): a bolus or a pump's rate past
+/// every pump's limit (boluses ≤ 25–35 U, basal ≤ 30–35 U/h), a meal past any meal.
+const PHYSICAL_MAX: [(&str, f64, &str); 5] = [
+    ("insulin", 100.0, "U"),
+    ("carbs", 1000.0, "g"),
+    ("absolute", 50.0, "U/h"),
+    ("rate", 50.0, "U/h"),
+    ("relative", 50.0, "U/h"),
+];
+
 /// Parses the entries export: the readings (UTC ms, mg/dL), sorted and de-duplicated.
 pub fn parse_entries(text: &str, source: &str, units: Units) -> anyhow::Result<(Vec<(i64, f64)>, ImportReport)> {
     parse_entries_in(text, source, units, &jiff::tz::TimeZone::UTC)
@@ -228,6 +243,9 @@ pub fn parse_entries_in(
         if sgv <= 0.0 {
             return Err(bad(format!("'sgv' is {sgv}; a glucose reading must be positive")));
         }
+        if sgv > MAX_SGV_MG_DL {
+            return Err(bad(format!("'sgv' is {sgv}, above any meter's range ({MAX_SGV_MG_DL} mg/dL)")));
+        }
         let time = match number(r, "date").map_err(bad)? {
             Some(ms) => ms.round() as i64,
             None => match r.get("dateString").and_then(Value::as_str) {
@@ -256,7 +274,11 @@ pub fn parse_entries_in(
     report.units = if mmol { "mmol/L" } else { "mg/dL" };
     if mmol {
         for r in &mut raw {
+            let mmol_l = r.1;
             r.1 *= MG_DL_PER_MMOL_L;
+            if r.1 > MAX_SGV_MG_DL {
+                bail!("{source}: a reading of {mmol_l} mmol/L at {} is above any meter's range", format_iso_utc(r.0));
+            }
         }
     } else if max <= AUTO_MMOL_MAX {
         bail!("{source}: every reading is at most {max}, which looks like mmol/L; pass --units mmol/l (or auto)");
@@ -296,6 +318,10 @@ pub fn parse_treatments_in(
         let nonnegative = |key: &str| -> anyhow::Result<Option<f64>> {
             match number(r, key).map_err(bad)? {
                 Some(v) if v < 0.0 => Err(bad(format!("'{key}' is {v}; it cannot be negative"))),
+                Some(v) if PHYSICAL_MAX.iter().any(|&(k, max, _)| k == key && v > max) => {
+                    let (_, max, unit) = PHYSICAL_MAX.iter().find(|(k, ..)| *k == key).expect("listed");
+                    Err(bad(format!("'{key}' is {v} {unit}, more than any pump or meal ({max} {unit})")))
+                }
                 v => Ok(v),
             }
         };
@@ -662,6 +688,7 @@ mod tests {
             (r#"[{"sgv":120}]"#.to_owned(), "record 0", "no 'date'"),
             (r#"{"sgv":120}"#.to_owned(), "entries.json", "JSON array"),
             (format!(r#"[{{"sgv":-5,"date":{T0}}}]"#), "record 0", "positive"),
+            (format!(r#"[{{"sgv":120,"date":{T0}}},{{"sgv":1200,"date":{T0}}}]"#), "record 1", "above any meter"),
             ("[1,".to_owned(), "entries.json", "not valid JSON"),
         ];
         for (text, place, why) in cases {
@@ -678,6 +705,17 @@ mod tests {
             parse_treatments(r#"[{"insulin":-1,"created_at":"2024-03-01T10:00:00Z"}]"#, "t.json").expect_err("neg")
         );
         assert!(e.contains("negative"), "{e}");
+        for (key, v) in [("insulin", 150), ("carbs", 5000), ("absolute", 80)] {
+            let t = format!(r#"[{{"{key}":{v},"created_at":"2024-03-01T10:00:00Z"}}]"#);
+            let e = format!("{:#}", parse_treatments(&t, "t.json").expect_err(&t));
+            assert!(e.contains("record 0") && e.contains(key) && e.contains("more than any"), "{e}");
+        }
+        // a mmol/L export over the meter's range is refused after the conversion
+        let e = format!(
+            "{:#}",
+            parse_entries(&format!(r#"[{{"sgv":60,"date":{T0}}}]"#), "e.json", Units::MmolL).expect_err("mmol")
+        );
+        assert!(e.contains("60 mmol/L") && e.contains("above any meter"), "{e}");
     }
 
     #[test]

@@ -32,7 +32,8 @@ use controller::checkpoint::Checkpoint;
 pub const STEPS_10_DAYS: f64 = 4_800.0;
 
 /// τ of the fitted Q's target: ten times TD3+BC's 0.005, since the policy is fixed (the
-/// recorded doses' estimate, the one whose truth is known, stays within 2 % of it; DECISIONS).
+/// recorded doses' estimate, the one whose truth is known, stays within 2 % of it;
+/// docs/decisions/0032-learning-from-records-and-judging-the-judge.md).
 pub const FQE_TAU: f64 = 0.05;
 
 /// Updates the fitted Q needs whatever the data's size: the target moves at τ per update and

@@ -45,7 +45,7 @@ pub struct TrainConfig {
     /// configuration reads, and hashes, as before; the slider has its own, `slider.critics`).
     #[serde(skip_serializing_if = "TuneCritics::is_prior")]
     pub tune_critics: TuneCritics,
-    /// The slider's tuning (DECISIONS "The slider"), every profile's default: one actor
+    /// The slider's tuning (docs/decisions/0033-the-slider.md), every profile's default: one actor
     /// conditioned on λ, departing from π_priori by at most `radius_per_lambda`·λ, its Q
     /// term divided by mean |∂Q/∂a|, its critics evaluating π_priori. Absent (a config file
     /// without `[slider]`, a sweep with `tuning = "paper"`): the paper's tuning, one actor
@@ -86,7 +86,7 @@ pub struct SliderTuning {
     /// units (1 unit = half the action range): 0.1, so λ = 5, the paper's largest, bounds
     /// the departure at 0.5 units and moves the policy by about 0.25 units where the
     /// critic's slope is average — the departures at which the measured critic starts
-    /// reached target 100 (DECISIONS "The tuning's critics", λ·push/2 ≈ 0.12–0.2).
+    /// reached target 100 (docs/decisions/0029-the-tunings-critics.md, λ·push/2 ≈ 0.12–0.2).
     pub radius_per_lambda: f64,
     /// The largest λ tuned (drawn uniformly over (0, this] per batch row): the paper's grid's 5.
     pub lambda_max: f64,
@@ -179,7 +179,7 @@ impl SliderTuning {
 }
 
 /// Where PAINT's tuning starts its critics. SPEC §5: from π_priori's, which learnt the
-/// Magni reward's value and re-learn the labels' (DECISIONS "The tuning's critics").
+/// Magni reward's value and re-learn the labels' (docs/decisions/0029-the-tunings-critics.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TuneCritics {

@@ -12,7 +12,8 @@
 //! no bootstrap" alone makes dying the best outcome when every reward is negative (the
 //! Magni reward always is): the critic learns that a trajectory into a fatal low costs a few
 //! steps' risk where living costs risk/(1 − γ), and π_priori learns to kill — child#004's
-//! curve diverged to failing every episode that way (docs/DECISIONS.md). The tail is the
+//! curve diverged to failing every episode that way
+//! (docs/decisions/0011-the-critics-target-at-a-termination.md). The tail is the
 //! evaluation's own rule, "an episode that terminates early counts its remaining steps at
 //! the terminal step's risk, so failing is never rewarded" (SPEC §3), in discounted form.
 

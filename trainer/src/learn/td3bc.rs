@@ -60,8 +60,8 @@ pub struct Td3BcConfig {
     pub reward_scale: f64,
     /// What happens to the rewards before that division: nothing (ours, the default, not
     /// written into a config's JSON so that cache keys stay) or standardised over the
-    /// dataset (the authors' `reward_scale · (r − mean)/sd`; DECISIONS "The reward's
-    /// offset").
+    /// dataset (the authors' `reward_scale · (r − mean)/sd`;
+    /// docs/decisions/0030-the-rewards-offset.md).
     #[serde(skip_serializing_if = "RewardNorm::is_none")]
     pub reward_norm: RewardNorm,
 }

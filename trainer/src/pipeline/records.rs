@@ -217,7 +217,8 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         learnt.rows, learnt.from_utc, learnt.to_utc, judged.rows, judged.from_utc, judged.to_utc
     );
     // the profile's updates, not its epochs: a few weeks of records are a fraction of the
-    // 100,000 transitions the epochs were chosen on (DECISIONS "Learning from records")
+    // 100,000 transitions the epochs were chosen on
+    // (docs/decisions/0032-learning-from-records-and-judging-the-judge.md)
     let config = scaled_to_rows(&req.config, h0);
     let prior_dir = req.out.join("prior");
     let prior = timed(&mut times.prior_s, || {

@@ -127,18 +127,20 @@ pub struct SweepFile {
     #[serde(default)]
     pub train: Option<TrainConfig>,
     /// Where the tunings' critics start, over the profile's (or `[train]`'s) config:
-    /// `prior` (SPEC), `fresh` or `fitted` (DECISIONS "The tuning's critics"). π_priori and the
-    /// reward models do not depend on it, so a sweep on the same cache reuses them.
+    /// `prior` (SPEC), `fresh` or `fitted` (docs/decisions/0029-the-tunings-critics.md).
+    /// π_priori and the reward models do not depend on it, so a sweep on the same cache
+    /// reuses them.
     #[serde(default)]
     pub tune_critics: Option<TuneCritics>,
     /// The tuning's method: `slider` (the default: one λ-conditioned actor for the whole
-    /// grid of λ, DECISIONS "The slider") or `paper` (SPEC §5's, one actor per λ with
+    /// grid of λ, docs/decisions/0033-the-slider.md) or `paper` (SPEC §5's, one actor per λ with
     /// π_priori's critics, as every sweep before the slider ran).
     #[serde(default)]
     pub tuning: Option<TuningMethod>,
     /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
-    /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`; DECISIONS "The
-    /// reward's offset"). It changes π_priori too, so such a sweep trains its own priors.
+    /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`;
+    /// docs/decisions/0030-the-rewards-offset.md). It changes π_priori too, so such a sweep
+    /// trains its own priors.
     #[serde(default)]
     pub reward_norm: Option<crate::learn::td3bc::RewardNorm>,
     /// The simulation preset the `[sim]` table starts from (`spec`, the default, or

@@ -13,7 +13,7 @@ use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
 use crate::sweep::trial::{check_one_job, group_jobs, has_tuning_state, job_key, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
-/// time, measured in docs/DECISIONS.md ("Sweep jobs"), and every stage of a job but
+/// time, measured in docs/decisions/0017-sweep-jobs.md, and every stage of a job but
 /// TD3+BC (data, labels, the reward model, evaluation) runs on one thread anyway.
 pub const THREADS_PER_JOB: usize = 1;
 

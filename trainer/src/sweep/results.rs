@@ -47,7 +47,7 @@ pub const REVISION: &str = env!("PAINT_REVISION");
 /// The widest vector instructions this CPU offers the kernels that choose theirs at run time
 /// (gemm's and pulp's): `x86-64-v4` (AVX-512), `x86-64-v3` (AVX2 and FMA) or the target's
 /// baseline. Kernels of another width sum in another order, so a build's trained numbers
-/// follow this level, not the CPU model (DECISIONS, "An AVX2 CPU").
+/// follow this level, not the CPU model (docs/decisions/0015-an-avx2-cpu.md).
 pub fn simd_level() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     {

@@ -1,4 +1,4 @@
-//! PAINT's tuning with the slider (DECISIONS "The slider"): one actor conditioned on λ,
+//! PAINT's tuning with the slider (docs/decisions/0033-the-slider.md): one actor conditioned on λ,
 //! trained for every λ of the slider's range at once, departing from a frozen π_priori by
 //! at most ρ(λ) (`controller::slider`). What changes against the paper's tuning:
 //!
@@ -6,7 +6,7 @@
 //!   action, and bootstrap from the slider's target actor at that λ), so a departure's value
 //!   counts the departures that follow it; or, with `critics_read_lambda` off, π_priori
 //!   (one target for every λ: one bounded step of improvement on π_priori, which measured
-//!   compounds in closed loop, DECISIONS "The slider").
+//!   compounds in closed loop, docs/decisions/0033-the-slider.md).
 //! - **λ's pull is offset-free.** The Q term is divided by the batch's mean |∂Q₁/∂a|, not by
 //!   mean |Q₁|: adding a constant to Q or scaling it changes nothing. With the departure
 //!   written a − π_priori = ρ(λ)·t, the loss per row over ρ² is t² − t·(∂Q₁/∂a)/mean|∂Q₁/∂a|,
