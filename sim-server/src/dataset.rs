@@ -335,7 +335,7 @@ impl CsvTransitionWriter {
             path: path.to_path_buf(),
             staged,
             out: BufWriter::with_capacity(capacity, file),
-            patient: patient.to_owned(),
+            patient: csv_field(patient),
             line: String::with_capacity(2048),
             rows: 0,
             episodes: 0,
@@ -486,7 +486,18 @@ impl CsvTransitionWriter {
     }
 }
 
-/// Formats `t` of `patient` onto `line`.
+/// `text` as one CSV field, quoted by the `csv` crate's rules where it must be (a comma, a
+/// quote or a line break in it); unchanged otherwise.
+pub fn csv_field(text: &str) -> String {
+    let mut w =
+        csv::WriterBuilder::new().has_headers(false).terminator(csv::Terminator::Any(b'\n')).from_writer(vec![]);
+    w.write_field(text).and_then(|()| w.write_record(None::<&[u8]>)).expect("a write to memory");
+    let bytes = w.into_inner().expect("a flush to memory");
+    let field = String::from_utf8(bytes).expect("UTF-8 in, UTF-8 out");
+    field.strip_suffix('\n').unwrap_or(&field).to_owned()
+}
+
+/// Formats `t` of `patient` (a CSV field, quoted where it must be) onto `line`.
 fn push_row(line: &mut String, patient: &str, t: Row<'_>) {
     line.push_str(patient);
     line.push(',');
@@ -517,6 +528,34 @@ impl TransitionSink for CsvTransitionWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_patient_name_is_quoted_where_csv_needs_it_and_reads_back() {
+        assert_eq!(csv_field("adult#003"), "adult#003");
+        assert_eq!(csv_field("Doe, J"), "\"Doe, J\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        let tmp = tempfile::tempdir().expect("tmp");
+        let path = tmp.path().join("doe.csv");
+        let mut w = CsvTransitionWriter::create_streaming(&path, "Doe, J").expect("create");
+        let state = [0.0f64; crate::controller::N_FEATURES];
+        let row = Row {
+            episode: 0,
+            step: 0,
+            state: &state,
+            action_u_per_min: 0.01,
+            reward: -1.5,
+            next_state: &state,
+            terminated: false,
+            truncated: true,
+            raw: [120.0, 121.0, 0.0, 0.01, 0.0],
+        };
+        w.write_row(row).expect("row");
+        w.finish().expect("finish");
+        let mut r = csv::Reader::from_path(&path).expect("read");
+        let record = r.records().next().expect("a row").expect("csv");
+        assert_eq!(&record[0], "Doe, J");
+        assert_eq!(record.len(), columns().len());
+    }
 
     #[test]
     fn a_write_removes_only_its_own_paths_stale_partials() {

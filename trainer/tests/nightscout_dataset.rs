@@ -230,6 +230,18 @@ fn the_builder_reads_schedules_temps_suspends_smbs_and_switches() {
         let mode = |p: &Path| std::fs::metadata(p).expect("meta").permissions().mode() & 0o777;
         assert_eq!((mode(&out), mode(&out.join("me.csv")), mode(&out.join("dataset.json"))), (0o700, 0o600, 0o600));
     }
+    // a name with a comma is quoted where the rows hold it, and the dataset and its labels read back
+    let doe = tmp.path().join("doe");
+    let o =
+        dataset(&["--weight-kg", "70", "--max-basal", "2", "--min-episode-steps", "10", "--patient", "Doe, J"], &doe);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let d = trainer::data::load_patient(&doe, "Doe, J").expect("a quoted name reads back");
+    assert_eq!((d.patient.as_str(), d.len()), ("Doe, J", t.len()));
+    let labels_file = tmp.path().join("doe-labels.csv");
+    let doe_label = trainer::labels::LabelRow { patient: "Doe, J".into(), ..label("2024-03-10T05:00:00Z", 0.5) };
+    trainer::labels::write_labels(&labels_file, true, &[doe_label]).expect("write labels");
+    let back = trainer::labels::read_labels(&labels_file, false).expect("read labels");
+    assert_eq!(back[0].patient, "Doe, J");
     // a second run does not overwrite the person's dataset
     let o = run();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("already holds a dataset"));

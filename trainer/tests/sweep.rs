@@ -141,12 +141,19 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
 
     // the Slurm array, run here by looping over its task ids: one task per job (the PAINT
     // trials of one preference, λ = 0 and 1, are one job; each PID trial is its own)
-    let c = tmp.path().join("c");
+    let c = tmp.path().join("c, a space and #1");
     let o =
         ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
     assert!(o.contains("6 trial configs"), "{o}");
     let script = std::fs::read_to_string(c.join("sweep.sbatch")).expect("script");
     assert!(script.contains("#SBATCH --array=0-3") && script.contains("trial"), "{script}");
+    assert!(script.contains(&format!("< '{}'/jobs/", c.display())), "the folder is quoted: {script}");
+    let escaped = c.display().to_string().replace('#', "\\#");
+    assert!(script.contains(&format!("#SBATCH --output=\"{escaped}/slurm-")), "sbatch's quoting: {script}");
+    let quote = tmp.path().join("it's");
+    let o =
+        Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&quote).output().expect("emit");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("a quote or a line break"));
     let job_sizes: Vec<usize> = (0..4)
         .map(|k| std::fs::read_to_string(c.join(format!("jobs/{k}.txt"))).expect("job list").lines().count())
         .collect();

@@ -116,7 +116,8 @@ pub fn write_labels(path: &Path, with_time: bool, rows: &[LabelRow]) -> Result<(
     for l in rows {
         // with the column, a row without a time keeps an empty cell (read back as no time)
         let time = if with_time { format!("{},", l.time.as_deref().unwrap_or("")) } else { String::new() };
-        text.push_str(&format!("{},{},{},{time}{}\n", l.patient, l.episode, l.step, l.reward));
+        let patient = sim_server::dataset::csv_field(&l.patient);
+        text.push_str(&format!("{patient},{},{},{time}{}\n", l.episode, l.step, l.reward));
     }
     write_private_atomically(path, text.as_bytes())
         .map_err(|source| LabelsError::Write { path: path.to_path_buf(), source })

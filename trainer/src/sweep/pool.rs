@@ -66,12 +66,26 @@ pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::R
         sim_server::dataset::write_atomically(&jobs_dir.join(format!("{k}.txt")), list.as_bytes())?;
     }
     let script = dir.join("sweep.sbatch");
+    for path in [dir, trainer_exe] {
+        if path.to_string_lossy().contains(['\'', '"', '\n']) {
+            anyhow::bail!(
+                "{}: a path with a quote or a line break cannot be written into a Slurm script; use another folder",
+                path.display()
+            );
+        }
+    }
+    // single-quoted for the shell; in a #SBATCH line sbatch groups by double quotes, takes a
+    // backslash as an escape and an unescaped `#` as a comment (src/sbatch/opt.c)
+    let quoted = |p: &Path| format!("'{}'", p.display());
+    let sbatch_output =
+        format!("\"{}/slurm-%A_%a.out\"", dir.display().to_string().replace('\\', "\\\\").replace('#', "\\#"));
     let text = format!(
-        "#!/bin/bash\n#SBATCH --job-name=paint-{name}\n#SBATCH --array=0-{last}\n#SBATCH --cpus-per-task={THREADS_PER_JOB}\n#SBATCH --output={dir}/slurm-%A_%a.out\n# One PAINT-rs job per array task: the trials listed in jobs/<task>.txt (those that differ only\n# in λ, tuned as one ensemble); rows go to {dir}/{RESULTS_FILE}.\n# Merge with: trainer sweep-report {dir} --out REPORT_DIR\nset -euo pipefail\nexport RAYON_NUM_THREADS={THREADS_PER_JOB}\nmapfile -t trials < \"{dir}/jobs/${{SLURM_ARRAY_TASK_ID}}.txt\"\n# --claim: the task takes its job's claim, as a local pool's job does (another process on\n# this folder running the job is waited for; the trials it leaves without a row run here).\nexec \"{exe}\" trial --claim \"${{trials[@]}}\"\n",
+        "#!/bin/bash\n#SBATCH --job-name=paint-{name}\n#SBATCH --array=0-{last}\n#SBATCH --cpus-per-task={THREADS_PER_JOB}\n#SBATCH --output={sbatch_output}\n# One PAINT-rs job per array task: the trials listed in jobs/<task>.txt (those that differ only\n# in λ, tuned as one ensemble); rows go to {dir}/{RESULTS_FILE}.\n# Merge with: trainer sweep-report {dir} --out REPORT_DIR\nset -euo pipefail\nexport RAYON_NUM_THREADS={THREADS_PER_JOB}\nmapfile -t trials < {dir_q}/jobs/\"${{SLURM_ARRAY_TASK_ID}}\".txt\n# --claim: the task takes its job's claim, as a local pool's job does (another process on\n# this folder running the job is waited for; the trials it leaves without a row run here).\nexec {exe} trial --claim \"${{trials[@]}}\"\n",
         name = trials.first().map_or("sweep", |t| t.sweep.as_str()),
         last = jobs.len().saturating_sub(1),
         dir = dir.display(),
-        exe = trainer_exe.display(),
+        dir_q = quoted(dir),
+        exe = quoted(trainer_exe),
     );
     sim_server::dataset::write_atomically(&script, text.as_bytes())?;
     Ok(script)
