@@ -60,7 +60,7 @@ enum Command {
         out: PathBuf,
         /// Simulation preset: spec (SPEC §1–3, the default) or paper (the demonstrator the
         /// paper's numbers came from); --config replaces it.
-        #[arg(long, conflicts_with = "config")]
+        #[arg(long, conflicts_with = "config", value_parser = clap::builder::PossibleValuesParser::new(sim_server::config::PRESETS))]
         sim_preset: Option<String>,
         /// Simulation config (TOML); default: the built-in defaults of SPEC §1–3.
         #[arg(long)]

@@ -245,7 +245,8 @@ pub enum Command {
         /// Restrict the grid to these seeds (comma-separated).
         #[arg(long, value_delimiter = ',')]
         seeds: Option<Vec<u64>>,
-        /// Instead of running: `--emit slurm DIR` writes one config per trial and a job-array script into DIR.
+        /// Instead of running: `--emit slurm DIR` writes one config per trial and a job-array script into DIR
+        /// (ENGINE: slurm, the one engine there is).
         #[arg(long, num_args = 2, value_names = ["ENGINE", "DIR"])]
         emit: Option<Vec<String>>,
     },
@@ -296,7 +297,7 @@ pub enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Simulation preset of the data and the evaluation: spec or paper.
-        #[arg(long, default_value = "spec")]
+        #[arg(long, default_value = "spec", value_parser = clap::builder::PossibleValuesParser::new(sim_server::config::PRESETS))]
         sim_preset: String,
         /// Output folder (resumed when it holds a curve.csv).
         #[arg(long, default_value = "runs/prior-curve")]
@@ -469,7 +470,7 @@ pub struct PipelineArgs {
     /// Simulation preset of the generated data without --data: paper (the default: the
     /// demonstrator the paper's numbers came from) or spec (SPEC §1–2's bolus calculator);
     /// with --check-in-simulator, the simulated patient's (default spec).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(sim_server::config::PRESETS))]
     pub sim_preset: Option<String>,
     /// Epoch budget.
     #[arg(long, value_enum, default_value = "quick")]
