@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::write_atomically;
+use crate::atomic::write_atomically;
 use crate::{Result, SimError};
 
 /// A file's length and content digest, as recorded in the metadata that commits it.
@@ -71,7 +71,7 @@ impl Hasher {
 
 /// The staging name of `path`: `NAME.next`.
 pub fn staged_path(path: &Path) -> PathBuf {
-    crate::dataset::with_suffix(path, ".next")
+    crate::atomic::with_suffix(path, ".next")
 }
 
 /// Stages `bytes` as `path`'s next version (`NAME.next`, written atomically) and returns

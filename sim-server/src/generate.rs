@@ -34,9 +34,6 @@ pub struct GenerateRequest {
 /// The sidecar's name for the demonstrator policy.
 pub const DEMONSTRATOR: &str = "pid-demonstrator (SPEC §2)";
 
-/// Seed derivation, as written in the sidecar.
-pub const SEED_DERIVATION: &str = "ChaCha8 per (run seed, patient row index 0-29, copy, episode, stream); streams: 1 scenario, 2 sensor, 3 bolus, 4 compression lows, 5 demonstrator; seed = splitmix64 chain (sim-server/src/rng.rs)";
-
 /// Runs the demonstrator and writes the dataset; returns the sidecar written.
 pub fn generate(catalog: &Catalog, request: &GenerateRequest, progress: &(dyn Fn(u64) + Sync)) -> Result<Sidecar> {
     if request.samples == 0 {

@@ -2,6 +2,7 @@
 //! PAINT's virtual patients (meals, bolus calculator, sensor artefacts), the PID
 //! demonstrator, state features, risk and metrics, and the parallel cohort engine.
 
+pub mod atomic;
 pub mod bench;
 pub mod bolus;
 pub mod cohort;

@@ -4,6 +4,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
 use crate::data::Transitions;
@@ -38,7 +39,7 @@ pub struct Batch {
     /// Normalised states s_{t+m} bootstrapped from `[n, F]`.
     pub bootstrap_states: Vec<f32>,
     /// Target-policy smoothing noise ε `[n]` (clipped; empty when the config has none),
-    /// drawn by [`crate::learn::td3bc::Td3BcConfig::target_noise`].
+    /// drawn by `Td3BcConfig::target_noise` (td3bc.rs).
     pub noise: Vec<f32>,
 }
 
@@ -52,7 +53,7 @@ pub struct ReturnSpec {
     /// Rewards are divided by this,
     pub reward_scale: f64,
     /// after this rule.
-    pub norm: crate::learn::td3bc::RewardNorm,
+    pub norm: RewardNorm,
 }
 
 impl Replay {
@@ -113,5 +114,38 @@ impl Replay {
     pub fn sample(&self, batch_size: usize, rng: &mut ChaCha8Rng) -> Batch {
         let idx: Vec<usize> = (0..batch_size).map(|_| rng.random_range(0..self.len)).collect();
         self.batch(&idx)
+    }
+}
+
+/// How rewards are put on the critics' scale before the division by `reward_scale`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardNorm {
+    /// The rewards as they are (Magni, or the labels in [−1, 1]): a critic's value carries
+    /// the reward's mean as an offset, which sets mean|Q| and so λ's strength.
+    #[default]
+    None,
+    /// (r − mean)/sd over the dataset's rewards (sd 0 counts as 1): every reward has mean 0
+    /// and SD 1 before the division, Magni's and the labels' alike.
+    Standardise,
+}
+
+impl RewardNorm {
+    pub(crate) fn is_none(&self) -> bool {
+        *self == Self::None
+    }
+
+    /// `rewards` under this rule (before the division by the reward scale).
+    pub fn apply(self, rewards: &[f32]) -> Vec<f32> {
+        match self {
+            Self::None => rewards.to_vec(),
+            Self::Standardise => {
+                let n = rewards.len().max(1) as f64;
+                let mean = rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
+                let var = rewards.iter().map(|&r| (f64::from(r) - mean).powi(2)).sum::<f64>() / n;
+                let sd = if var > 0.0 { var.sqrt() } else { 1.0 };
+                rewards.iter().map(|&r| ((f64::from(r) - mean) / sd) as f32).collect()
+            }
+        }
     }
 }

@@ -25,8 +25,8 @@ use rand_distr::{Distribution as _, StandardNormal};
 use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
-use crate::learn::fast::FastAgent;
 use crate::learn::nets::{devices, matrix, seeded_init, values, Actor, Mlp, TwinCritic};
+pub use crate::learn::replay::RewardNorm;
 use crate::learn::replay::{Batch, Replay, ReturnSpec};
 
 /// TD3+BC hyperparameters (SPEC §5: the paper's appendix table).
@@ -64,39 +64,6 @@ pub struct Td3BcConfig {
     /// docs/decisions/0030-the-rewards-offset.md).
     #[serde(skip_serializing_if = "RewardNorm::is_none")]
     pub reward_norm: RewardNorm,
-}
-
-/// How rewards are put on the critics' scale before the division by `reward_scale`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RewardNorm {
-    /// The rewards as they are (Magni, or the labels in [−1, 1]): a critic's value carries
-    /// the reward's mean as an offset, which sets mean|Q| and so λ's strength.
-    #[default]
-    None,
-    /// (r − mean)/sd over the dataset's rewards (sd 0 counts as 1): every reward has mean 0
-    /// and SD 1 before the division, Magni's and the labels' alike.
-    Standardise,
-}
-
-impl RewardNorm {
-    fn is_none(&self) -> bool {
-        *self == Self::None
-    }
-
-    /// `rewards` under this rule (before the division by the reward scale).
-    pub fn apply(self, rewards: &[f32]) -> Vec<f32> {
-        match self {
-            Self::None => rewards.to_vec(),
-            Self::Standardise => {
-                let n = rewards.len().max(1) as f64;
-                let mean = rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
-                let var = rewards.iter().map(|&r| (f64::from(r) - mean).powi(2)).sum::<f64>() / n;
-                let sd = if var > 0.0 { var.sqrt() } else { 1.0 };
-                rewards.iter().map(|&r| ((f64::from(r) - mean) / sd) as f32).collect()
-            }
-        }
-    }
 }
 
 impl Default for Td3BcConfig {
@@ -197,7 +164,7 @@ impl Networks {
     }
 }
 
-/// A TD3+BC learner: the hand-written one that trains ([`FastAgent`]) or burn's reference
+/// A TD3+BC learner: the hand-written one that trains ([`crate::learn::fast::FastAgent`]) or burn's reference
 /// ([`Agent`]).
 pub trait Learner {
     /// Hyperparameters.
@@ -217,19 +184,6 @@ impl Learner for Agent {
     }
     fn networks(&self) -> Networks {
         Networks { actor: self.actor.net.to_dense(), q1: self.critic.q1.to_dense(), q2: self.critic.q2.to_dense() }
-    }
-}
-
-impl Learner for FastAgent {
-    fn config(&self) -> &Td3BcConfig {
-        FastAgent::config(self)
-    }
-    fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
-        FastAgent::update(self, b, q_weight)
-    }
-    fn networks(&self) -> Networks {
-        let (q1, q2) = self.critic_layers();
-        Networks { actor: self.actor_layers().to_vec(), q1: q1.to_vec(), q2: q2.to_vec() }
     }
 }
 

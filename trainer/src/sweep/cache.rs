@@ -6,22 +6,10 @@ use std::fs::File;
 use std::path::Path;
 
 use anyhow::Context;
-use serde::Serialize;
 use sim_server::SimConfig;
 
+pub use crate::sweep::trial::hash_of;
 use crate::sweep::trial::{PaintArm, Trial};
-
-/// FNV-1a 64 of a value's JSON (serde_json writes struct fields in declaration order, so
-/// the same config always gives the same key).
-pub fn hash_of<T: Serialize>(value: &T) -> String {
-    let text = serde_json::to_string(value).expect("config serialises");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
-}
 
 /// Cache key of a dataset: patient, seed, size and the simulation config.
 pub fn data_key(patient: &str, seed: u64, samples: u64, sim: &SimConfig) -> String {

@@ -10,6 +10,7 @@ pub mod cache;
 pub mod curve;
 pub mod figures;
 pub mod grid;
+pub mod job;
 pub mod lambda_curve;
 pub mod paper;
 pub mod plots;
@@ -24,7 +25,8 @@ pub mod trial;
 mod tests;
 
 pub use grid::{SweepFile, SweepFileError};
+pub use job::{run_job, run_trial};
 pub use pool::{emit_slurm, run_local};
 pub use report::report;
 pub use results::{read_results, ResultRow, RESULTS_FILE};
-pub use trial::{group_jobs, job_key, run_job, run_trial, Arm, PaintArm, Trial};
+pub use trial::{group_jobs, job_key, Arm, PaintArm, Trial};

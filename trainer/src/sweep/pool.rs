@@ -9,8 +9,9 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 
 use crate::sweep::cache::prior_key;
+use crate::sweep::job::check_one_job;
 use crate::sweep::results::{read_results, RESULTS_FILE, REVISION};
-use crate::sweep::trial::{check_one_job, group_jobs, has_tuning_state, job_key, Trial};
+use crate::sweep::trial::{group_jobs, has_tuning_state, job_key, Trial};
 
 /// Threads per job: one. Two one-thread jobs side by side against one two-thread job at a
 /// time, measured in docs/decisions/0017-sweep-jobs.md, and every stage of a job but

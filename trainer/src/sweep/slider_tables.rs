@@ -10,12 +10,12 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+use crate::evaluate::median;
 use crate::evaluate::PolicySummary;
 use crate::sweep::lambda_curve::{safe_range_end, SafeLimits};
 use crate::sweep::paper;
 use crate::sweep::plots::{against, Curve};
 use crate::sweep::results::ResultRow;
-use crate::sweep::tables::median;
 
 /// ±mg/dL of the PID's mean CGM that achieve a target (the paper's criterion).
 const ACHIEVED_MG_DL: f64 = 5.0;
@@ -95,7 +95,7 @@ pub fn bg_target_table(rows: &[ResultRow]) -> String {
         if picks.is_empty() {
             continue;
         }
-        let med = |f: &dyn Fn(&Pick) -> f64| median(picks.iter().map(f).collect());
+        let med = |f: &dyn Fn(&Pick) -> f64| median(&mut picks.iter().map(f).collect::<Vec<_>>());
         let (reward, bg) = (med(&|p| p.chosen.reward_median), med(&|p| p.chosen.metrics.mean_cgm_mg_dl));
         let (pid_reward, pid_bg) = (med(&|p| p.pid.reward_median), med(&|p| p.pid.metrics.mean_cgm_mg_dl));
         let failed: usize = picks.iter().map(|p| p.chosen.failures).sum();

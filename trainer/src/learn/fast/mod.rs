@@ -18,7 +18,7 @@ use sim_server::controller::N_FEATURES;
 
 use crate::learn::config::Normaliser;
 use crate::learn::replay::Batch;
-use crate::learn::td3bc::{Losses, Networks, Td3BcConfig};
+use crate::learn::td3bc::{Learner, Losses, Networks, Td3BcConfig};
 use mlp::{Activations, Adam, Mlp, Scratch};
 use slider::SliderTraining;
 
@@ -440,5 +440,18 @@ impl Fqe {
         let mut acts = Activations::default();
         self.q.net.forward(&x, actions.len(), &mut acts);
         acts.output().to_vec()
+    }
+}
+
+impl Learner for FastAgent {
+    fn config(&self) -> &Td3BcConfig {
+        FastAgent::config(self)
+    }
+    fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
+        FastAgent::update(self, b, q_weight)
+    }
+    fn networks(&self) -> Networks {
+        let (q1, q2) = self.critic_layers();
+        Networks { actor: self.actor_layers().to_vec(), q1: q1.to_vec(), q2: q2.to_vec() }
     }
 }
