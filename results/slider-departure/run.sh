@@ -48,8 +48,12 @@ done
     done
   done
 } > "$OUT"
-# the spread at each λ: largest over smallest mean departure across everything above
+# the spread at each λ: largest over smallest mean departure, per patient (the issue's
+# dimensions: preferences, critic starts, tuning lengths) and across everything above
 for l in 1 2.5 5; do
-  awk -F'|' -v l="$l" '$3 ~ "^ *"l" *$" && $4 ~ /yes/ { v = $6 + 0; if (min == "" || v < min) min = v; if (v > max) max = v; n++ }
-    END { if (n) printf "λ = %s: mean departure %.4f … %.4f units over %d policies, ratio %.2f\n\n", l, min, max, n, max / min }' "$OUT" >> "$OUT"
+  for who in adolescent_006 adult_003 child_004 ""; do
+    awk -F'|' -v l="$l" -v who="$who" '$3 ~ "^ *"l" *$" && $4 ~ /yes/ && index($2, who) { v = $6 + 0; if (min == "" || v < min) min = v; if (v > max) max = v; n++ }
+      END { if (n) printf "λ = %s, %s: mean departure %.4f … %.4f units over %d policies, ratio %.2f\n\n", l, (who == "" ? "every patient" : who), min, max, n, max / min }' "$OUT"
+  done >> "$OUT.spread"
 done
+cat "$OUT.spread" >> "$OUT" && rm "$OUT.spread"
