@@ -1,0 +1,26 @@
+"""PAINT-rs from Python: the UVA/Padova simulator (simglucose 0.2.11's model, exact) as
+gymnasium environments, and PAINT datasets as numpy arrays.
+
+    import gymnasium as gym
+    import paint_rs  # registers the environments
+
+    env = gym.make("paint/T1D-v0", patient="adult#003")
+    envs = paint_rs.T1DVectorEnv(patients=["adult#003", "child#004"])
+    data = paint_rs.load_dataset("runs/pipeline/data")
+"""
+
+import gymnasium as gym
+
+from ._native import FEATURE_NAMES, N_FEATURES, generate_dataset
+from .dataset import load_dataset
+from .envs import T1DEnv, T1DVectorEnv
+
+__all__ = ["T1DEnv", "T1DVectorEnv", "load_dataset", "generate_dataset", "FEATURE_NAMES", "N_FEATURES"]
+
+if "paint/T1D-v0" not in gym.registry:
+    gym.register(
+        id="paint/T1D-v0",
+        entry_point="paint_rs.envs:T1DEnv",
+        vector_entry_point="paint_rs.envs:T1DVectorEnv",
+        disable_env_checker=False,
+    )
