@@ -5,8 +5,24 @@
 # adult#003, seed 0) for 10, 20, 40 and 80 epochs (TIR 2: 10 and 40) at λ = 1 and 5, SPEC's critic start;
 # each budget a separate run (a run's batches do not depend on its length), then one
 # closed-loop evaluation of all of them beside the PID at 144 and at the preference's target.
-# RUN holds a `trainer pipeline` folder (default runs/pipeline); TRAINER the binary.
+# Work goes to runs/tuning-epochs/<preference>/ (not committed; the target-180 labels and
+# reward model are trained there, TIR 2 uses RUN's reward model; each training is skipped
+# where its folder has `done`); results/tuning-epochs/ holds the tables of its eval folders
+# (target180.md, tir2.md and their CSVs).
+#
+# Usage (from the repository root, after `cargo build --release`; no parameters):
+#   [RUN=runs/pipeline] [TRAINER=target/release/trainer] scripts/probes/tuning-epochs.sh
+#   RUN      a `trainer pipeline` folder (default runs/pipeline) with data, prior and
+#            reward-model
+#   TRAINER  the binary
+# About an hour beside two sweeps.
 set -euo pipefail
+usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
+case "${1:-}" in
+  '') ;;
+  -h | --help) usage; exit 0 ;;
+  *) usage >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/../.."
 bin=${TRAINER:-target/release/trainer}
 run=${RUN:-runs/pipeline}

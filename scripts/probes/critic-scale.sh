@@ -1,11 +1,23 @@
 #!/bin/bash
 # How strongly λ acts on the critics of the probes' policies (`trainer critic-scale`):
 # adult#003, the paper preset's seed-0 data, every state of it. The checkpoints are the
-# probes' (run them first: results/critics-probe/run.sh and run4.sh,
-# results/reward-norm-probe/run.sh, run2.sh and run3.sh); the sweeps keep no tuned
-# checkpoints. Then π_priori of each patient (the BG-target sweeps' cache). Writes scale.md
-# here. Seconds.
+# probes' (run them first: scripts/probes/critics-probe.sh prior-vs-fresh and fitted-paper,
+# scripts/probes/reward-norm-probe.sh medium, paper and paper-fine); the sweeps keep no tuned
+# checkpoints. Then π_priori of each patient (the BG-target sweeps' cache), and SPEC's
+# start at the paper profile (the tuned trials of runs/bg-targets-paper-seeds12). Writes
+# results/critic-scale/scale.md (and prints it). Reading:
+# docs/decisions/0029-the-tunings-critics.md, bullet "Measured on the critics themselves".
+#
+# Usage (from the repository root, after `cargo build --release`; no parameters):
+#   [TRAINER=target/release/trainer] scripts/probes/critic-scale.sh
+# Seconds.
 set -euo pipefail
+usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
+case "${1:-}" in
+  '') ;;
+  -h | --help) usage; exit 0 ;;
+  *) usage >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/../.."
 bin=${TRAINER:-target/release/trainer}
 data=runs/bg-targets-paper/cache/data-548712b884b52b6a

@@ -1,11 +1,25 @@
 #!/bin/bash
-# How much of each case study's labels the reward model can explain, against a BG target's:
-# the variance of the simulated labels (`trainer label`, 10,000 labels, seed 0, the sweeps'
-# segments) and the held-out MSE of the reward model trained on them (`trainer train-reward
-# --profile paper`, seed 0: the sweeps' model), so R² = 1 − MSE / variance; and the share of
-# labels above the floor (−1 after the min–max scaling). Reads the datasets of
-# runs/bg-targets-paper/cache (the BG-target sweep's); ≈ 10 min on one core.
+# How much of each case study's labels the reward model can explain, against a BG target's
+# (issue 16, item 3b): the variance of the simulated labels (`trainer label`, 10,000 labels,
+# seed 0, the sweeps' segments) and the held-out MSE of the reward model trained on them
+# (`trainer train-reward --profile paper`, seed 0: the sweeps' model), so R² = 1 − MSE /
+# variance; and the share of labels above the floor (−1 after the min–max scaling). Target
+# 100, meal and compression for each of the paper's three patients on the paper preset's
+# seed-0 data (the compression labels on the data with compression lows). Reads the
+# datasets of runs/bg-targets-paper/cache (the BG-target sweep's); works in
+# ${TMPDIR:-/tmp}/paint-rs-case-labels; prints the Markdown table on stdout, the table of
+# results/case-labels/r2.md. Reading: docs/decisions/0031-the-case-studies-labels.md.
+#
+# Usage (from the repository root, after `cargo build --release`; no parameters):
+#   [TRAINER=target/release/trainer] scripts/probes/case-labels.sh > results/case-labels/r2.md
+# ≈ 10 min on one core.
 set -euo pipefail
+usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
+case "${1:-}" in
+  '') ;;
+  -h | --help) usage; exit 0 ;;
+  *) usage >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/../.."
 bin=${TRAINER:-target/release/trainer}
 c=runs/bg-targets-paper/cache
