@@ -135,6 +135,11 @@ fn start(slot: u32, p: &Arc<PatientParams>, seed: u64, world: &Arc<World>) -> Vi
     VirtualPatient::new(slot, Arc::clone(p), seed, Arc::clone(world))
 }
 
+/// One environment per patient, environment i seeded by `seed + i`.
+fn starts(patients: &[Arc<PatientParams>], seed: u64, world: &Arc<World>) -> Vec<VirtualPatient> {
+    patients.iter().enumerate().map(|(i, p)| start(i as u32, p, seed.wrapping_add(i as u64), world)).collect()
+}
+
 /// What one step returns beside the observation.
 #[derive(Debug, Clone, Copy, Default)]
 struct Outcome {
@@ -289,7 +294,7 @@ impl VecSimulator {
         }
         let setup = setup(preset, episode_days, cgm_noise, observation, reward)?;
         let patients = patients.iter().map(|p| patient(p)).collect::<PyResult<Vec<_>>>()?;
-        let envs = patients.iter().enumerate().map(|(i, p)| start(i as u32, p, i as u64, &setup.world)).collect();
+        let envs = starts(&patients, 0, &setup.world);
         let ended = vec![false; patients.len()];
         Ok(Self { setup, patients, envs, ended })
     }
@@ -297,13 +302,7 @@ impl VecSimulator {
     /// Starts every environment's episode, environment i seeded by `seed + i`; returns the
     /// observations, shape (n, observation size).
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let world = &self.setup.world;
-        self.envs = self
-            .patients
-            .iter()
-            .enumerate()
-            .map(|(i, p)| start(i as u32, p, seed.wrapping_add(i as u64), world))
-            .collect();
+        self.envs = starts(&self.patients, seed, &self.setup.world);
         self.ended.iter_mut().for_each(|e| *e = false);
         self.observations(py)
     }

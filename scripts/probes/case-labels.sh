@@ -14,13 +14,8 @@
 #   [TRAINER=target/release/trainer] scripts/probes/case-labels.sh > results/case-labels/r2.md
 # ≈ 10 min on one core.
 set -euo pipefail
-usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
-case "${1:-}" in
-  '') ;;
-  -h | --help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
-esac
-cd "$(dirname "$0")/../.."
+. "$(dirname "$0")/lib.sh"
+probe_start "" "$@"
 bin=${TRAINER:-target/release/trainer}
 c=runs/bg-targets-paper/cache
 out=${TMPDIR:-/tmp}/paint-rs-case-labels; mkdir -p "$out"

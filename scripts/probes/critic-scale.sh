@@ -12,13 +12,8 @@
 #   [TRAINER=target/release/trainer] scripts/probes/critic-scale.sh
 # Seconds.
 set -euo pipefail
-usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
-case "${1:-}" in
-  '') ;;
-  -h | --help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
-esac
-cd "$(dirname "$0")/../.."
+. "$(dirname "$0")/lib.sh"
+probe_start "" "$@"
 bin=${TRAINER:-target/release/trainer}
 data=runs/bg-targets-paper/cache/data-548712b884b52b6a
 c=runs/critics-probe r=runs/reward-norm-probe

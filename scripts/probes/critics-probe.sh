@@ -40,13 +40,8 @@
 # fresh and fitted train the reward models of the targets in $targets (default "100 120",
 # taken from the environment where it is set there, as the old scripts did).
 set -euo pipefail
-usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
-case "${1:-}" in
-  prior-vs-fresh | fresh | fitted | fitted-paper | readme-config) ;;
-  -h | --help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
-esac
-cd "$(dirname "$0")/../.."
+. "$(dirname "$0")/lib.sh"
+probe_start "prior-vs-fresh fresh fitted fitted-paper readme-config" "$@"
 
 # The shared set-up of the first four variants (formerly common.sh), called after they set
 # $critics: the paper-preset adult#003 data and π_priori of the BG-target sweep's cache, the

@@ -35,13 +35,8 @@
 #               episodes, and how wide is it? Also tunes the paper variant's target-180
 #               λ = 2.5 and 5 again with this reward model; evaluation-run3.md; 26 min.
 set -euo pipefail
-usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
-case "${1:-}" in
-  medium | paper | paper-fine) ;;
-  -h | --help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
-esac
-cd "$(dirname "$0")/../.."
+. "$(dirname "$0")/lib.sh"
+probe_start "medium paper paper-fine" "$@"
 
 # The shared set-up (formerly common.sh): the data, $out, and the two reward models.
 common() {

@@ -17,13 +17,8 @@
 #   TRAINER  the binary
 # About an hour beside two sweeps.
 set -euo pipefail
-usage() { sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; }
-case "${1:-}" in
-  '') ;;
-  -h | --help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
-esac
-cd "$(dirname "$0")/../.."
+. "$(dirname "$0")/lib.sh"
+probe_start "" "$@"
 bin=${TRAINER:-target/release/trainer}
 run=${RUN:-runs/pipeline}
 out=runs/tuning-epochs; mkdir -p $out

@@ -318,11 +318,13 @@ pub fn parse_treatments_in(
         let nonnegative = |key: &str| -> anyhow::Result<Option<f64>> {
             match number(r, key).map_err(bad)? {
                 Some(v) if v < 0.0 => Err(bad(format!("'{key}' is {v}; it cannot be negative"))),
-                Some(v) if PHYSICAL_MAX.iter().any(|&(k, max, _)| k == key && v > max) => {
-                    let (_, max, unit) = PHYSICAL_MAX.iter().find(|(k, ..)| *k == key).expect("listed");
-                    Err(bad(format!("'{key}' is {v} {unit}, more than any pump or meal ({max} {unit})")))
-                }
-                v => Ok(v),
+                Some(v) => match PHYSICAL_MAX.iter().find(|&&(k, max, _)| k == key && v > max) {
+                    Some((_, max, unit)) => {
+                        Err(bad(format!("'{key}' is {v} {unit}, more than any pump or meal ({max} {unit})")))
+                    }
+                    None => Ok(Some(v)),
+                },
+                None => Ok(None),
             }
         };
         let rate = match nonnegative("absolute")? {
