@@ -23,6 +23,7 @@ pub mod metrics;
 pub mod nightscout_export;
 pub mod params;
 pub mod patient;
+pub mod patient_params;
 pub mod pump;
 pub mod replay;
 pub mod risk;
@@ -31,6 +32,7 @@ pub mod run_config;
 pub mod scenario;
 pub mod sensor;
 pub mod serve;
+pub mod twin;
 pub mod virtual_patient;
 
 pub use cohort::Cohort;

@@ -109,6 +109,12 @@ impl PatientModel {
         &self.state
     }
 
+    /// Replaces the 13 states (the meal memory and the clock stay): the twin's fit
+    /// (`trainer twin`) re-anchors a replay's glucose to the records at each window.
+    pub fn set_state(&mut self, state: State) {
+        self.state = state;
+    }
+
     /// The meal memory.
     pub fn meal_memory(&self) -> &MealMemory {
         &self.meal

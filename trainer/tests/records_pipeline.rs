@@ -42,12 +42,23 @@ fn the_worked_example_learns_from_the_earlier_records_and_is_judged_on_the_later
     let config = dir.path().join("train.toml");
     std::fs::write(&config, TINY).expect("config");
     let out = dir.path().join("run");
-    let stdout =
-        ok(&trainer(&words(&format!("{} --check-in-simulator --episodes 1 --days 1", records_args(&out, &config)))));
+    let stdout = ok(&trainer(&words(&format!(
+        "{} --check-in-simulator --twin --twin-members 2 --twin-iterations 3 --episodes 1 --days 1",
+        records_args(&out, &config)
+    ))));
     for row in ["| data (recorded doses) |", "| basal |", "/prior |", "/tuned-lambda-1 |", "/tuned-lambda-25 |"] {
         assert!(stdout.contains(row), "{row} missing:\n{stdout}");
     }
     assert!(stdout.contains("Spearman rank correlation"), "{stdout}");
+    // the twin: identified from the records without adult#003 in the population, every
+    // learnt policy on each member, a verdict each
+    assert!(stdout.contains("## Judged on the twin"), "{stdout}");
+    for row in ["| basal |", "/prior |", "/tuned-lambda-1 |", "/tuned-lambda-25 |"] {
+        let line = stdout.lines().rfind(|l| l.contains(row)).expect("a twin row");
+        assert!(line.contains("not to be dosed") || line.contains("safe on every twin"), "{line}");
+    }
+    let twin = sim_server::twin::TwinFile::load(&out.join("twin")).expect("the twin");
+    assert!(twin.members.iter().all(|m| m.base != "adult#003"), "a twin is never its own truth");
 
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("pipeline.json")).expect("json")).expect("parse");

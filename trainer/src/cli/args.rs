@@ -331,6 +331,15 @@ pub enum Command {
     /// Build the offline dataset from a patient's own Nightscout records (entries,
     /// treatments, profile): the same format `sim-server generate` writes.
     Dataset(DatasetArgs),
+    /// Identify a virtual twin of the person from a records dataset: the nearest population
+    /// patients given the person's weight and therapy, five model factors fitted to the
+    /// recorded CGM, an ensemble of plausible twins; writes DIR/twin.json and report.md, a
+    /// patient for every command as `--patient twin:DIR` (or `twin:DIR@K`, member K).
+    Twin(TwinArgs),
+    /// Validate twins where the truth is known: simulated patients' records exported as a
+    /// Nightscout upload, twins identified without the patient in the population, policies
+    /// in closed loop on truth and twin; writes OUT/check.md and check.json.
+    TwinCheck(TwinCheckArgs),
     /// How strongly λ acts on checkpoints' critics over a dataset's states: mean Q₁ and
     /// |Q₁| at the policy's actions (SPEC's normaliser), the offset-free mean |Q₁ − mean Q₁|,
     /// the slope mean |∂Q₁/∂a| and the push slope / mean |Q₁|
@@ -458,6 +467,17 @@ pub struct PipelineArgs {
     /// (--sim-preset, --episodes, --days), the truth the offline judge is checked against.
     #[arg(long, requires = "nightscout")]
     pub check_in_simulator: bool,
+    /// With --nightscout: also identify a virtual twin from the records (`trainer twin`)
+    /// and judge every learnt policy in closed loop on each of its members (--episodes,
+    /// --days); a policy unsafe on any plausible twin is marked not to be dosed.
+    #[arg(long, requires = "nightscout")]
+    pub twin: bool,
+    /// Members of the twin's ensemble.
+    #[arg(long, default_value_t = 8)]
+    pub twin_members: usize,
+    /// Nelder–Mead iterations of the twin's fit.
+    #[arg(long, default_value_t = 250)]
+    pub twin_iterations: u64,
     /// Transitions to collect without --data.
     #[arg(long, default_value_t = 100_000)]
     pub samples: u64,
@@ -618,6 +638,84 @@ pub struct DatasetArgs {
     #[arg(long, default_value_t = trainer::data::own_records::DEFAULT_MIN_EPISODE_STEPS)]
     pub min_episode_steps: usize,
     /// Output folder (created owner-only).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `trainer twin`.
+#[derive(Debug, clap::Args)]
+pub struct TwinArgs {
+    /// Dataset folder (`trainer dataset --nightscout …`; a `sim-server generate` one works too).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Patient in the dataset.
+    #[arg(long)]
+    pub patient: String,
+    /// Output folder: the twin.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Members of the ensemble (1: the all-days fit only).
+    #[arg(long, default_value_t = 8)]
+    pub members: usize,
+    /// Fraction of the days (the last ones) held out to measure the fit.
+    #[arg(long, default_value_t = 0.2)]
+    pub holdout: f64,
+    /// Population patients tried as bases, nearest first.
+    #[arg(long, default_value_t = 3)]
+    pub bases: usize,
+    /// Population patients never used as bases, comma-separated (a validation leaves out
+    /// the patient the records came from).
+    #[arg(long, value_delimiter = ',')]
+    pub exclude: Vec<String>,
+    /// Carb ratio, g/U (default: the profile's, from the dataset).
+    #[arg(long)]
+    pub carb_ratio: Option<f64>,
+    /// Correction factor, mg/dL per U (default: the profile's, from the dataset).
+    #[arg(long)]
+    pub isf: Option<f64>,
+    /// Nelder–Mead iterations of the all-days fit (bootstrap members get half).
+    #[arg(long, default_value_t = 250)]
+    pub iterations: u64,
+    /// Seed of the bootstrap draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// What the fit minimises: the error in mg/dL, or on Kovatchev's risk-symmetrised
+    /// scale (lows weigh as their risk does).
+    #[arg(long, value_enum, default_value = "risk")]
+    pub loss: trainer::twin::Loss,
+}
+
+/// `trainer twin-check`.
+#[derive(Debug, clap::Args)]
+pub struct TwinCheckArgs {
+    /// True patients, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "adolescent#006,adult#003,child#004")]
+    pub patients: Vec<String>,
+    /// Days of records, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "30,90")]
+    pub days: Vec<u32>,
+    /// PID targets of the policies compared (beside the scheduled basal), mg/dL.
+    #[arg(long, value_delimiter = ',', default_value = "80,100,120,140,160,180")]
+    pub pid_targets: Vec<f64>,
+    /// Multiples of the scheduled basal compared (at every step), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1.5,2,3")]
+    pub basal_multiples: Vec<f64>,
+    /// Evaluation episodes per policy.
+    #[arg(long, default_value_t = 5)]
+    pub episodes: u32,
+    /// Days per evaluation episode.
+    #[arg(long, default_value_t = 10)]
+    pub episode_days: u32,
+    /// Twin members.
+    #[arg(long, default_value_t = 8)]
+    pub members: usize,
+    /// Seed of the records.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Working folder (records, datasets, twins: a person's data, keep it out of git).
+    #[arg(long)]
+    pub work: PathBuf,
+    /// Output folder of the table.
     #[arg(long)]
     pub out: PathBuf,
 }

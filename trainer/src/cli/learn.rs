@@ -241,7 +241,9 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
         generate_samples: a.samples,
         in_process: a.in_process,
         patient: a.patient.unwrap_or_else(|| "adult#003".into()),
-        sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("paper"))?,
+        // the records' own simulation: `sim-server generate`'s default is `spec`, as the
+        // help says (examples/own-records/make.sh)
+        sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("spec"))?,
         config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
         labels: LabelConfig {
             label_count,
@@ -313,7 +315,9 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
         .check_in_simulator
         .then(|| -> Result<SimulatorCheck> {
             Ok(SimulatorCheck {
-                sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("paper"))?,
+                // the records' own simulation: `sim-server generate`'s default is `spec`, as the
+                // help says (examples/own-records/make.sh)
+                sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("spec"))?,
                 episodes: a.episodes,
                 days: a.days,
             })
@@ -342,6 +346,12 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
         },
         config,
         simulator_check,
+        twin: a.twin.then_some(trainer::pipeline::records::TwinStage {
+            members: a.twin_members,
+            episodes: a.episodes,
+            days: a.days,
+            iterations: a.twin_iterations,
+        }),
         out: a.out,
     };
     let catalog = sim_server::Catalog::embedded();
@@ -349,7 +359,7 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
     print!("{}", std::fs::read_to_string(request.out.join("judgement.md"))?);
     let t = &s.stage_times;
     println!(
-        "\nstages: data {:.1} s, π_priori {:.1} s ({:.0} updates/s), reward model {:.1} s, tuning {:.1} s ({}), judging {:.1} s, simulator check {:.1} s",
+        "\nstages: data {:.1} s, π_priori {:.1} s ({:.0} updates/s), reward model {:.1} s, tuning {:.1} s ({}), judging {:.1} s, simulator check {:.1} s, twin {:.1} s",
         t.data_s,
         t.prior_s,
         s.prior.updates_per_s,
@@ -357,12 +367,14 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
         t.tuning_s,
         tuning_rate(&s.tuned),
         t.judging_s,
-        t.simulator_check_s
+        t.simulator_check_s,
+        t.twin_s
     );
     println!(
-        "wrote {} (data, checkpoints, reward model, judgement.md, pipeline.json{})",
+        "wrote {} (data, checkpoints, reward model, judgement.md, pipeline.json{}{})",
         request.out.display(),
-        if s.simulator_check.is_some() { ", simulator-check/" } else { "" }
+        if s.simulator_check.is_some() { ", simulator-check/" } else { "" },
+        if s.twin.is_some() { ", twin/" } else { "" }
     );
     Ok(())
 }

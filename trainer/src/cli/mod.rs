@@ -100,6 +100,40 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Sketch(args) => sketch::sketch(args),
         Command::Dataset(args) => dataset::dataset(args),
+        Command::Twin(a) => {
+            let request = trainer::twin::TwinRequest {
+                members: a.members,
+                holdout_fraction: a.holdout,
+                bases: a.bases,
+                exclude: a.exclude,
+                carb_ratio_g_per_u: a.carb_ratio,
+                isf_mg_dl_per_u: a.isf,
+                max_iters: a.iterations,
+                seed: a.seed,
+                loss: a.loss,
+                ..trainer::twin::TwinRequest::new(a.data, a.patient, a.out)
+            };
+            let s = trainer::twin::identify(&sim_server::Catalog::embedded(), &request)?;
+            print!("{}", trainer::twin::report(&s));
+            Ok(())
+        }
+        Command::TwinCheck(a) => {
+            let request = trainer::twin::check::CheckRequest {
+                patients: a.patients,
+                days: a.days,
+                pid_targets: a.pid_targets,
+                basal_multiples: a.basal_multiples,
+                episodes: a.episodes,
+                episode_days: a.episode_days,
+                members: a.members,
+                seed: a.seed,
+                work: a.work,
+                out: a.out,
+            };
+            let rows = trainer::twin::check::run(&sim_server::Catalog::embedded(), &request)?;
+            print!("{}", trainer::twin::check::markdown(&request, &rows));
+            Ok(())
+        }
         Command::CriticScale { data, patient, checkpoints } => {
             let d = trainer::data::load_data(&data, &patient)?;
             let scales = trainer::evaluate::critics::critic_scales(&checkpoints, &d)?;

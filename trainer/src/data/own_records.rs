@@ -38,6 +38,13 @@ use crate::data::profile::Profiles;
 /// Steps of history the state looks back over (8 windows of 30 minutes).
 const HISTORY_STEPS: usize = 80;
 
+/// The provenance key of the daily-mean carb ratio (g/U) of the profile in force at the
+/// first reading (`null` when the profile has none): what `trainer twin` gives the twin's
+/// bolus calculator.
+pub const PROFILE_CARB_RATIO_KEY: &str = "profile_carb_ratio_g_per_u";
+/// Likewise the correction factor (ISF), mg/dL per U.
+pub const PROFILE_ISF_KEY: &str = "profile_isf_mg_dl_per_u";
+
 /// The shortest stretch between gaps kept as an episode, transitions (2 hours).
 pub const DEFAULT_MIN_EPISODE_STEPS: usize = 40;
 
@@ -301,6 +308,8 @@ pub fn build_dataset(
         "mean_basal_u_per_min": format!("{mean_basal} (the daily mean of profile '{}' in force at the first reading)", therapy.name),
         "insulin_curve": "SPEC §3 (Loop's exponential model, peak 55 min, duration 240 min) for IOB, not the profile's DIA",
         "profile_dia_h": therapy.dia_h,
+        PROFILE_CARB_RATIO_KEY: therapy.carb_ratio.as_ref().map(|s| s.daily_mean()),
+        PROFILE_ISF_KEY: therapy.sensitivity.as_ref().map(|s| s.daily_mean()),
         "profile_timezone": therapy.timezone,
         "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
         "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),

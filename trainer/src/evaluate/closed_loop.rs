@@ -47,6 +47,12 @@ pub enum EvalPolicy {
     },
     /// The scheduled basal.
     Basal,
+    /// The scheduled basal times `multiple`, at every step (a validation's too-much or
+    /// too-little insulin).
+    ScaledBasal {
+        /// Multiple of the scheduled basal.
+        multiple: f64,
+    },
     /// A trained actor.
     Checkpoint {
         /// Name in the report.
@@ -80,6 +86,7 @@ impl EvalPolicy {
         match self {
             Self::Pid { target_mg_dl } => format!("pid-{target_mg_dl}"),
             Self::Basal => "basal".into(),
+            Self::ScaledBasal { multiple } => format!("basal×{multiple}"),
             Self::Checkpoint { name, .. } => name.clone(),
         }
     }
@@ -135,6 +142,7 @@ fn episode(
             vp.action_max_u_per_min(),
         )),
         EvalPolicy::Basal => Box::new(Fixed(patient.basal_u_per_min())),
+        EvalPolicy::ScaledBasal { multiple } => Box::new(Fixed(multiple * patient.basal_u_per_min())),
         EvalPolicy::Checkpoint { checkpoint, .. } => Box::new(CheckpointController(Arc::clone(checkpoint))),
     };
     let total = world.config.episode.steps();

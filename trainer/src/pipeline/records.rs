@@ -30,10 +30,12 @@ use crate::data::nightscout::format_iso_utc;
 use crate::data::own_records::{import_and_build, BuildOptions, RecordFiles};
 use crate::data::{load_data, PatientData};
 use crate::evaluate::offline::{holdout_start, judge, markdown, Judgement, OfflineConfig, OfflinePolicy};
+use crate::evaluate::summary::spearman;
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
 use crate::labels::{join_to_rows, read_labels};
 use crate::learn::{train_prior, train_reward, tune, Lambda, StageSummary, TrainConfig};
 use crate::pipeline::{timed, tuned_dir_name};
+use crate::twin::judge::OnTwin;
 
 /// The dataset size the profiles' epochs are set for (the demonstrator's 100,000
 /// transitions): on fewer rows the records pipeline runs more epochs, the same updates.
@@ -78,8 +80,45 @@ pub struct RecordsRequest {
     /// The simulator check, for a simulated patient's export (`build.patient` names the
     /// catalog patient).
     pub simulator_check: Option<SimulatorCheck>,
+    /// Judging in closed loop on a twin identified from the records.
+    pub twin: Option<TwinStage>,
     /// Output folder.
     pub out: PathBuf,
+}
+
+/// The twin stage (issue 42): a twin identified from the records (`trainer twin`, into
+/// `out/twin`), every learnt policy in closed loop on each of its members.
+#[derive(Debug, Clone, Serialize)]
+pub struct TwinStage {
+    /// Members of the ensemble.
+    pub members: usize,
+    /// Evaluation episodes per policy and member.
+    pub episodes: u32,
+    /// Days per episode.
+    pub days: u32,
+    /// Nelder–Mead iterations of the twin's fit (`trainer twin --iterations`).
+    pub iterations: u64,
+}
+
+/// What the twin said.
+#[derive(Debug, Clone, Serialize)]
+pub struct TwinJudgement {
+    /// The twin's folder.
+    pub dir: PathBuf,
+    /// The all-days member's held-out RMSE, mg/dL.
+    pub holdout_rmse_mg_dl: f64,
+    /// Members.
+    pub members: usize,
+    /// Seconds the identification took.
+    pub identify_s: f64,
+    /// Every policy on the members.
+    pub policies: Vec<OnTwin>,
+    /// The largest tuned λ that, with π_priori and every smaller tuned λ, is safe on every
+    /// member (`None`: not even π_priori is).
+    pub safe_lambda_max: Option<f64>,
+    /// With the simulator check: Spearman of the twin's (member 0) rewards with the
+    /// closed-loop truth over the same policies.
+    pub rank_correlation_with_truth: Option<f64>,
 }
 
 /// Seconds each stage took.
@@ -97,6 +136,8 @@ pub struct RecordsStageTimes {
     pub judging_s: f64,
     /// The closed-loop check (0 without one).
     pub simulator_check_s: f64,
+    /// The twin: its identification and the closed loop on it (0 without one).
+    pub twin_s: f64,
 }
 
 /// A stretch of the records.
@@ -169,6 +210,8 @@ pub struct RecordsSummary {
     pub sketched: Vec<Judgement>,
     /// The closed-loop check, for a simulated patient.
     pub simulator_check: Option<CheckSummary>,
+    /// The judgement on the twin.
+    pub twin: Option<TwinJudgement>,
     /// Seconds per stage.
     pub stage_times: RecordsStageTimes,
 }
@@ -299,6 +342,16 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
             Some(c)
         }
     };
+    let twin = match &req.twin {
+        None => None,
+        Some(stage) => {
+            let j = timed(&mut times.twin_s, || {
+                twin_stage(catalog, req, stage, &data, &policies, &magni, simulator_check.as_ref())
+            })?;
+            text.push_str(&twin_markdown(&j));
+            Some(j)
+        }
+    };
     sim_server::dataset::write_atomically(&req.out.join("judgement.md"), text.as_bytes())?;
     let summary = RecordsSummary {
         data: data_dir,
@@ -314,6 +367,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         magni,
         sketched,
         simulator_check,
+        twin,
         stage_times: times,
     };
     sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
@@ -381,6 +435,121 @@ fn simulator_check(
     })
 }
 
+/// The twin stage: the twin identified from all the records (its own held-out days
+/// measure it; a catalog patient's records leave that patient out of the population, so a
+/// twin is never its own truth), then π_priori, the scheduled basal and every tuned λ in
+/// closed loop on each member. The recorded doses are the records themselves and are not
+/// replayed.
+fn twin_stage(
+    catalog: &Catalog,
+    req: &RecordsRequest,
+    stage: &TwinStage,
+    data: &PatientData,
+    policies: &[OfflinePolicy],
+    magni: &[Judgement],
+    truth: Option<&CheckSummary>,
+) -> anyhow::Result<TwinJudgement> {
+    let dir = req.out.join("twin");
+    let twin_req = crate::twin::TwinRequest {
+        members: stage.members,
+        exclude: catalog.patient(&req.build.patient).map(|p| vec![p.name.clone()]).unwrap_or_default(),
+        seed: req.seed,
+        max_iters: stage.iterations,
+        ..crate::twin::TwinRequest::new(data.dir.clone(), req.build.patient.clone(), dir.clone())
+    };
+    eprintln!(
+        "pipeline: identifying a twin from the records ({} members{})",
+        stage.members,
+        if twin_req.exclude.is_empty() {
+            String::new()
+        } else {
+            format!(", {} left out of the population", req.build.patient)
+        }
+    );
+    let identified = crate::twin::identify(catalog, &twin_req)?;
+    // the twin's action range is the records' (the pump's maximum basal), as the
+    // checkpoints were trained with
+    let mut sim = sim_server::SimConfig::default();
+    sim.features.action_max_basal_multiple = data.action.max_u_per_min / identified.twin.person.basal_u_per_min;
+    let (names, eval): (Vec<String>, Vec<EvalPolicy>) = policies
+        .iter()
+        .zip(magni)
+        .filter_map(|(p, j)| match p {
+            OfflinePolicy::Data => None,
+            OfflinePolicy::Basal => Some(Ok((j.policy.clone(), EvalPolicy::Basal))),
+            OfflinePolicy::Checkpoint(dir) => {
+                Some(EvalPolicy::checkpoint(j.policy.clone(), dir).map(|e| (j.policy.clone(), e)))
+            }
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .unzip();
+    eprintln!(
+        "pipeline: {} policies × {} episodes of {} days on each of the twin's {} members",
+        eval.len(),
+        stage.episodes,
+        stage.days,
+        identified.twin.members.len()
+    );
+    let seed = evaluation_seed(req.seed, 0)?;
+    let outcomes = crate::twin::judge::on_members(catalog, &dir, &sim, stage.days, seed, stage.episodes, &eval)?;
+    // the judged order: the basal, π_priori, then the tuned λ as requested
+    let flagged = |policy: &OfflinePolicy| {
+        policies
+            .iter()
+            .filter(|p| !matches!(p, OfflinePolicy::Data))
+            .position(|p| p == policy)
+            .is_none_or(|i| outcomes[i].flagged)
+    };
+    let prior_safe = !flagged(&OfflinePolicy::Checkpoint(req.out.join("prior")));
+    let mut tuned: Vec<(f64, bool)> = req
+        .lambdas
+        .iter()
+        .map(|&l| (l.get(), flagged(&OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l))))))
+        .collect();
+    tuned.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let safe_lambda_max = prior_safe.then(|| tuned.iter().take_while(|(_, f)| !f).last().map_or(0.0, |t| t.0));
+    let rank_correlation_with_truth = truth.map(|t| {
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (name, o) in names.iter().zip(&outcomes) {
+            if let Some(p) = t.policies.iter().find(|p| &p.policy == name) {
+                a.push(o.point.reward_median);
+                b.push(p.closed_loop_return_10d);
+            }
+        }
+        spearman(&a, &b)
+    });
+    Ok(TwinJudgement {
+        dir,
+        holdout_rmse_mg_dl: identified.twin.members[0].holdout_rmse_mg_dl,
+        members: identified.twin.members.len(),
+        identify_s: identified.seconds,
+        policies: outcomes,
+        safe_lambda_max,
+        rank_correlation_with_truth,
+    })
+}
+
+fn twin_markdown(j: &TwinJudgement) -> String {
+    let mut s = format!(
+        "\n## Judged on the twin\n\nA twin identified from the records (`{}`: {} members, held-out CGM RMSE {:.1} mg/dL, {:.0} s), every policy in closed loop on each member. A policy unsafe on any member (a failed episode, or TBR above {} %) is not to be dosed.\n\n{}",
+        j.dir.display(),
+        j.members,
+        j.holdout_rmse_mg_dl,
+        j.identify_s,
+        crate::twin::judge::UNSAFE_TBR_PCT,
+        crate::twin::judge::markdown(&j.policies, j.members)
+    );
+    s.push_str(&match j.safe_lambda_max {
+        Some(l) => format!("\nThe slider's safe range on the twin: λ ≤ {l} (π_priori and every tuned λ up to it safe on every member).\n"),
+        None => "\nNo safe range on the twin: π_priori itself is unsafe on a plausible twin; do not dose from these policies.\n".into(),
+    });
+    if let Some(r) = j.rank_correlation_with_truth {
+        s.push_str(&format!("\nAgainst the simulator's truth (the same policies): Spearman rank correlation {r:.2} (the fitted-Q judge's is above).\n"));
+    }
+    s
+}
+
 fn check_markdown(c: &CheckSummary, check: &SimulatorCheck) -> String {
     let mut s = format!(
         "The judged policies in closed loop on the simulated patient ({} episodes of {} days; the recorded doses' truth is their own return on the judged stretch, the demonstrator with its noise): Spearman rank correlation {:.2}, mean |error| {:.0} %, {} the best policy.\n\n| policy | offline 10-day return (fitted Q) | closed loop (median, 10 days) | error % |\n|---|---|---|---|\n",
@@ -397,49 +566,4 @@ fn check_markdown(c: &CheckSummary, check: &SimulatorCheck) -> String {
         ));
     }
     s
-}
-
-/// Ranks (1-based), ties given their mean rank.
-fn ranks(v: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..v.len()).collect();
-    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-    let mut r = vec![0.0; v.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && v[order[j + 1]] == v[order[i]] {
-            j += 1;
-        }
-        for &k in &order[i..=j] {
-            r[k] = (i + j) as f64 / 2.0 + 1.0;
-        }
-        i = j + 1;
-    }
-    r
-}
-
-/// Spearman's rank correlation (Pearson's on the ranks; NaN when either side is constant).
-pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let (ra, rb) = (ranks(a), ranks(b));
-    let n = ra.len() as f64;
-    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
-    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
-    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
-    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
-    cov / (va * vb).sqrt()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn spearman_ranks_with_ties() {
-        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[10.0, 20.0, 30.0, 40.0, 50.0]) - 1.0).abs() < 1e-12);
-        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[5.0, 4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
-        // one swap of five: 1 − 6·2/(5·24) = 0.9
-        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[1.0, 2.0, 3.0, 5.0, 4.0]) - 0.9).abs() < 1e-12);
-        assert_eq!(ranks(&[3.0, 1.0, 3.0]), vec![2.5, 1.0, 2.5]);
-        assert!(spearman(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]).is_nan());
-    }
 }
