@@ -4,10 +4,11 @@
 //! (member K of the ensemble of plausible twins; 0 is the all-days fit).
 //!
 //! A twin is a *base* patient of the population table with the person's own body weight,
-//! scheduled basal, carb ratio and correction factor, and nine model parameters scaled by
-//! fitted factors ([`Fitted`]): endogenous glucose production, hepatic and peripheral insulin
-//! sensitivity, gastric emptying, carbohydrate absorption and bioavailability, subcutaneous
-//! insulin absorption and the speed of insulin action. Everything the records do not inform stays the
+//! scheduled basal, carb ratio and correction factor, and eleven model parameters scaled
+//! by fitted factors ([`Fitted`]): endogenous glucose production, hepatic and peripheral
+//! insulin sensitivity, gastric emptying, carbohydrate absorption and bioavailability,
+//! subcutaneous insulin absorption, the speed of insulin action, insulin-independent
+//! glucose uptake and glucose's own suppression of production. Everything the records do not inform stays the
 //! base's. The basal plasma insulin `Ib` and the initial state are recomputed as the steady
 //! state under the person's basal ([`steady_state`]), so a twin rests where its own
 //! physiology and basal put it, as every table patient does.

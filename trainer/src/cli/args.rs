@@ -332,7 +332,7 @@ pub enum Command {
     /// treatments, profile): the same format `sim-server generate` writes.
     Dataset(DatasetArgs),
     /// Identify a virtual twin of the person from a records dataset: the nearest population
-    /// patients given the person's weight and therapy, five model factors fitted to the
+    /// patients given the person's weight and therapy, eleven model factors fitted to the
     /// recorded CGM, an ensemble of plausible twins; writes DIR/twin.json and report.md, a
     /// patient for every command as `--patient twin:DIR` (or `twin:DIR@K`, member K).
     Twin(TwinArgs),

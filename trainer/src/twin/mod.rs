@@ -4,11 +4,13 @@
 //! 1. **The person** — body weight, scheduled basal, carb ratio, correction factor, total
 //!    daily insulin — from the dataset (`trainer dataset --nightscout …`) and its profile.
 //! 2. **Bases** — the population patients nearest the person in those facts (log scale);
-//!    each gets the person's facts and a fit ([`replay`]): nine factors ([`FITTED`]) on
-//!    endogenous production, hepatic and peripheral insulin sensitivity, gastric emptying,
-//!    carbohydrate absorption and bioavailability, insulin absorption and action, chosen by Nelder–Mead (argmin) to minimise the squared error of the
-//!    replayed glucose against the recorded CGM over the training days. The base with the
-//!    lowest training error is kept.
+//!    each gets the person's facts and a fit ([`replay`]): eleven factors ([`FITTED`])
+//!    on endogenous production, hepatic and peripheral insulin sensitivity, gastric
+//!    emptying, carbohydrate absorption and bioavailability, insulin absorption and action,
+//!    insulin-independent uptake and glucose's own effect on the liver, chosen by
+//!    Nelder–Mead (argmin) to minimise the squared error of the replayed glucose against
+//!    the recorded CGM over the training days (on Kovatchev's risk-symmetric scale by
+//!    default, [`Loss`]). The base with the lowest training error is kept.
 //! 3. **The ensemble** — the data's uncertainty as plausible twins: member 0 is the fit on
 //!    all training days, members 1… refit on the training days resampled with replacement
 //!    (a bootstrap over days, which keeps each day's autocorrelated errors together), and
