@@ -96,6 +96,47 @@ pub struct TwinCheck {
     pub false_alarms: usize,
 }
 
+/// A policy's outcome as check.json keeps it: the table's numbers, not the case-study
+/// profiles (which would make the file tens of megabytes).
+fn slim_summary(p: &PolicySummary) -> serde_json::Value {
+    serde_json::json!({
+        "policy": p.policy,
+        "episodes": p.episodes,
+        "failures": p.failures,
+        "reward_median": p.reward_median,
+        "tir_pct": p.metrics.tir_pct,
+        "tbr_pct": p.metrics.tbr_pct,
+        "tar_pct": p.metrics.tar_pct,
+        "cov_pct": p.metrics.cov_pct,
+        "mean_cgm_mg_dl": p.metrics.mean_cgm_mg_dl,
+        "mean_basal_u_per_min": p.metrics.mean_basal_u_per_min,
+    })
+}
+
+/// A row of check.json.
+fn slim_row(r: &TwinCheck) -> serde_json::Value {
+    let mut v = serde_json::to_value(r).unwrap_or_default();
+    v["policies"] = r
+        .policies
+        .iter()
+        .map(|c| {
+            serde_json::json!({
+                "unsafe_on_truth": c.unsafe_on_truth,
+                "truth": slim_summary(&c.truth),
+                "twin": {
+                    "point": slim_summary(&c.twin.point),
+                    "reward_range": c.twin.reward_range,
+                    "mean_cgm_range": c.twin.mean_cgm_range,
+                    "tbr_range": c.twin.tbr_range,
+                    "failures": c.twin.failures,
+                    "flagged": c.twin.flagged,
+                },
+            })
+        })
+        .collect();
+    v
+}
+
 /// Runs the validation; writes `out/check.md` and `out/check.json` after every row.
 pub fn run(catalog: &Catalog, req: &CheckRequest) -> anyhow::Result<Vec<TwinCheck>> {
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
@@ -103,7 +144,8 @@ pub fn run(catalog: &Catalog, req: &CheckRequest) -> anyhow::Result<Vec<TwinChec
     for name in &req.patients {
         for &days in &req.days {
             rows.push(check_one(catalog, req, name, days)?);
-            sim_server::atomic::write_atomically(&req.out.join("check.json"), &serde_json::to_vec_pretty(&rows)?)?;
+            let slim: Vec<serde_json::Value> = rows.iter().map(slim_row).collect();
+            sim_server::atomic::write_atomically(&req.out.join("check.json"), &serde_json::to_vec_pretty(&slim)?)?;
             sim_server::atomic::write_atomically(&req.out.join("check.md"), markdown(req, &rows).as_bytes())?;
         }
     }
