@@ -59,6 +59,15 @@ fn the_worked_example_learns_from_the_earlier_records_and_is_judged_on_the_later
     }
     let twin = sim_server::twin::TwinFile::load(&out.join("twin")).expect("the twin");
     assert!(twin.members.iter().all(|m| m.base != "adult#003"), "a twin is never its own truth");
+    // and a patient for `trainer evaluate`, the records' checkpoints matching it
+    let evaluated = ok(&trainer(&words(&format!(
+        "evaluate --data {} --patient twin:{}@1 --policy basal --policy checkpoint:{} --episodes 1 --days 1 --out {}",
+        out.join("data").display(),
+        out.join("twin").display(),
+        out.join("prior").display(),
+        dir.path().join("on-twin").display()
+    ))));
+    assert!(evaluated.contains("| basal | 1 |") && evaluated.contains("/prior | 1 |"), "{evaluated}");
 
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("pipeline.json")).expect("json")).expect("parse");

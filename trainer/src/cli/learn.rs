@@ -118,13 +118,22 @@ pub fn evaluate(
     seed: u64,
     out: &Path,
 ) -> Result<()> {
-    let d = load_data(data, patient)?;
+    // a twin (`twin:DIR[@K]`) is evaluated for the person of the dataset it was fitted on,
+    // with the records' action range (the pump's maximum basal, as the checkpoints have it)
+    let twin =
+        sim_server::twin::parse_name(patient).map(|(dir, _)| sim_server::twin::TwinFile::load(&dir)).transpose()?;
+    let d = load_data(data, twin.as_ref().map_or(patient, |t| t.person.name.as_str()))?;
+    let mut sim = d.sim.clone();
+    if let Some(t) = &twin {
+        sim.features.action_max_basal_multiple = d.action.max_u_per_min / t.person.basal_u_per_min;
+    }
     let policies =
         policies.iter().map(|p| EvalPolicy::resolve(p, d.sim.demonstrator.target_mg_dl)).collect::<Result<Vec<_>>>()?;
     let eval_seed = evaluation_seed(seed, d.data_seed)?;
     let catalog = sim_server::Catalog::embedded();
-    let results = run_evaluation(&catalog, &d.sim, days, &d.transitions.patient, eval_seed, episodes, &policies)?;
-    let title = format!("{}: {episodes} episodes of {days} days on evaluation seed {eval_seed}", d.transitions.patient);
+    let name = if twin.is_some() { patient } else { d.transitions.patient.as_str() };
+    let results = run_evaluation(&catalog, &sim, days, name, eval_seed, episodes, &policies)?;
+    let title = format!("{name}: {episodes} episodes of {days} days on evaluation seed {eval_seed}");
     let summaries = write_report(out, &title, &results)?;
     print!("{}", markdown(&title, &summaries));
     println!("\nwrote {}/evaluation.csv and evaluation.md", out.display());
