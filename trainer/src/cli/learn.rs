@@ -250,9 +250,7 @@ pub fn pipeline(a: PipelineArgs) -> Result<()> {
         generate_samples: a.samples,
         in_process: a.in_process,
         patient: a.patient.unwrap_or_else(|| "adult#003".into()),
-        // the records' own simulation: `sim-server generate`'s default is `spec`, as the
-        // help says (examples/own-records/make.sh)
-        sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("spec"))?,
+        sim: sim_server::SimConfig::preset(a.sim_preset.as_deref().unwrap_or("paper"))?,
         config: TrainConfig::resolve(a.profile, a.config.as_deref())?,
         labels: LabelConfig {
             label_count,
