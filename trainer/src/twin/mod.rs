@@ -356,11 +356,16 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
     let seed_index_of = |base: &PatientParams| catalog.patient(&person.name).map_or(base.index, |p| p.index);
     let train_w: Vec<f64> = (0..n_windows).map(|w| if w < n_train { 1.0 } else { 0.0 }).collect();
     let hold_w: Vec<f64> = (0..n_windows).map(|w| if w < n_train { 0.0 } else { 1.0 }).collect();
-    let rmse = |o: &Objective<'_>, z: &[f64], weights: &[f64]| {
-        if weights.iter().all(|&w| w == 0.0) {
-            return f64::NAN;
-        }
-        Objective { weights, loss: Loss::MgDl, ..*o }.mse(z).sqrt()
+    // the training and held-out RMSE (mg/dL) of a candidate, from one replay of every window
+    let all_windows = vec![true; n_windows];
+    let rmse_pair = |o: &Objective<'_>, z: &[f64]| {
+        let errors = o.params(z).and_then(|p| replay.errors(&p, &all_windows));
+        let rmse = |weights: &[f64]| match &errors {
+            _ if weights.iter().all(|&w| w == 0.0) => f64::NAN,
+            Some(e) => weighted_mse(e, weights, Loss::MgDl).sqrt(),
+            None => INFEASIBLE.sqrt(),
+        };
+        (rmse(&train_w), rmse(&hold_w))
     };
     let zero = vec![0.0; FITTED.len()];
     let mut bases = Vec::new();
@@ -374,13 +379,14 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
             loss: req.loss,
         };
         let (z, iters) = fit(&o, &zero, 0.3, req.max_iters)?;
+        let (unfitted, fitted) = (rmse_pair(&o, &zero), rmse_pair(&o, &z));
         let b = BaseFit {
             base: base.name.clone(),
             distance: *d,
-            unfitted_train_rmse_mg_dl: rmse(&o, &zero, &train_w),
-            unfitted_holdout_rmse_mg_dl: rmse(&o, &zero, &hold_w),
-            train_rmse_mg_dl: rmse(&o, &z, &train_w),
-            holdout_rmse_mg_dl: rmse(&o, &z, &hold_w),
+            unfitted_train_rmse_mg_dl: unfitted.0,
+            unfitted_holdout_rmse_mg_dl: unfitted.1,
+            train_rmse_mg_dl: fitted.0,
+            holdout_rmse_mg_dl: fitted.1,
             log_factors: z,
             evaluations: iters,
         };
@@ -412,12 +418,15 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
             bases[best].holdout_rmse_mg_dl
         );
     }
-    let member = |z: &[f64], days: String| Member {
-        base: base.name.clone(),
-        factors: FITTED.iter().zip(z).map(|(&p, &v)| (p, v.exp())).collect(),
-        days,
-        train_rmse_mg_dl: rmse(&o, z, &train_w),
-        holdout_rmse_mg_dl: rmse(&o, z, &hold_w),
+    let member = |z: &[f64], days: String| {
+        let (train_rmse_mg_dl, holdout_rmse_mg_dl) = rmse_pair(&o, z);
+        Member {
+            base: base.name.clone(),
+            factors: FITTED.iter().zip(z).map(|(&p, &v)| (p, v.exp())).collect(),
+            days,
+            train_rmse_mg_dl,
+            holdout_rmse_mg_dl,
+        }
     };
     let mut members = vec![member(&z0, "all training days".into())];
     for k in 1..req.members {
