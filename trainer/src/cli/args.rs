@@ -180,6 +180,26 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Which way a slider moves the dose and what pulls it there, per CGM band of a
+    /// dataset's states: the mean signed departure from π_priori at each --lambda, its
+    /// critic's slope in the dose, and the reward model's slope in the dose at the recorded
+    /// doses (with --reward-model).
+    Direction {
+        /// Dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Patient in the dataset.
+        #[arg(long)]
+        patient: String,
+        /// λ (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "1,2.5,5")]
+        lambda: Vec<f64>,
+        /// The reward model the slider was tuned on (its folder).
+        #[arg(long)]
+        reward_model: Option<PathBuf>,
+        /// The slider's checkpoint.
+        checkpoint: PathBuf,
+    },
     /// How far tuned policies depart from their π_priori over a dataset's states: mean and
     /// largest |π − π_priori| in normalised action units (a slider policy at each --lambda).
     Departure {

@@ -63,6 +63,12 @@ fn run(cli: Cli) -> Result<()> {
         Command::LambdaCurve { data, patient, policy, pid_target, points, episodes, days, seed, out } => {
             learn::lambda_curve(&data, &patient, &policy, pid_target, points, episodes, days, seed, out)
         }
+        Command::Direction { data, patient, lambda, reward_model, checkpoint } => {
+            let d = trainer::data::load_data(&data, &patient)?;
+            let rows = trainer::evaluate::direction::direction(&checkpoint, &d, &lambda, reward_model.as_deref())?;
+            print!("{}", trainer::evaluate::direction::markdown(&rows));
+            Ok(())
+        }
         Command::Departure { data, patient, prior, lambda, checkpoints } => {
             let d = trainer::data::load_data(&data, &patient)?;
             let rows = trainer::evaluate::departure::departures(&d, &prior, &checkpoints, &lambda)?;

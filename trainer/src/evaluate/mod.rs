@@ -7,6 +7,7 @@ pub mod case;
 pub mod closed_loop;
 pub mod critics;
 pub mod departure;
+pub mod direction;
 pub mod offline;
 pub mod pid_table;
 pub mod report;

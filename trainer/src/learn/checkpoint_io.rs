@@ -66,15 +66,22 @@ pub fn load_networks(dir: &Path) -> anyhow::Result<(Checkpoint, Networks)> {
     if checkpoint.meta.slider.is_some() {
         bail!("{}: this is a slider policy (a λ-conditioned actor), not a π_priori; tune from the π_priori it was tuned from (its `training.prior`)", dir.display());
     }
+    let (q1, q2) = load_critics(&checkpoint, dir)?;
+    let nets = Networks { actor: checkpoint.actor.layers.clone(), q1, q2 };
+    Ok((checkpoint, nets))
+}
+
+/// The two critics' layers of the checkpoint `checkpoint`, read from its folder `dir` (a
+/// slider policy's critics read λ beside the action).
+pub fn load_critics(checkpoint: &Checkpoint, dir: &Path) -> anyhow::Result<(Vec<Dense>, Vec<Dense>)> {
     let shapes = &checkpoint.meta.critic_layers;
     if shapes.is_empty() {
         bail!("{}: the checkpoint holds no critics (critic_layers is empty); it cannot be tuned", dir.display());
     }
     let both: Vec<[usize; 2]> = shapes.iter().chain(shapes).copied().collect();
-    let mut dense = read_layers_verified(&dir.join(CRITIC_FILE), &both, checkpoint.meta.files.get(CRITIC_FILE))?;
-    let q2 = dense.split_off(shapes.len());
-    let nets = Networks { actor: checkpoint.actor.layers.clone(), q1: dense, q2 };
-    Ok((checkpoint, nets))
+    let mut q1 = read_layers_verified(&dir.join(CRITIC_FILE), &both, checkpoint.meta.files.get(CRITIC_FILE))?;
+    let q2 = q1.split_off(shapes.len());
+    Ok((q1, q2))
 }
 
 /// Checks the π_priori in `dir` before a tuning starts from it: one without critics, or

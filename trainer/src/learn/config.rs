@@ -112,6 +112,28 @@ pub struct SliderTuning {
     /// existed keep their trial ids.
     #[serde(skip_serializing_if = "is_default_push")]
     pub push: f64,
+    /// Which slope the actor follows: `q1` (Q₁'s, TD3's actor critic; the default) or
+    /// `agreement` (the twin critics' mean slope, weighted per state by how far the two
+    /// agree: 2·g₁·g₂/(g₁² + g₂²) where they share a sign, 0 where they do not, so that the
+    /// actor stays at π_priori where its critics do not know which way the dose helps).
+    /// Left out of the serialised config at its default (trial ids unchanged).
+    #[serde(skip_serializing_if = "is_default_step")]
+    pub step: SliderStep,
+}
+
+/// Which critic slope the slider's actor follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SliderStep {
+    /// Q₁'s slope.
+    #[default]
+    Q1,
+    /// The twin critics' mean slope, weighted by their agreement.
+    Agreement,
+}
+
+fn is_default_step(step: &SliderStep) -> bool {
+    *step == SliderStep::Q1
 }
 
 /// Whose value the slider's critics learn.
@@ -141,6 +163,7 @@ impl Default for SliderTuning {
             critic_policy: CriticPolicy::Slider,
             fixed_lambda: None,
             push: DEFAULT_PUSH,
+            step: SliderStep::Q1,
         }
     }
 }

@@ -291,6 +291,22 @@ impl RewardModel {
         Ok(predict_raw(&self.net, &x, &self.dev).into_iter().map(|v| v.clamp(-1.0, 1.0)).collect())
     }
 
+    /// The model's slope in the dose, ∂r̂/∂a per normalised action unit, at every
+    /// transition's recorded dose (central difference of ±`step` units, unclipped): what
+    /// the critics learn as the immediate reward's dependence on the dose.
+    pub fn dose_slopes(&self, t: &Transitions, step: f32) -> Vec<f32> {
+        let inputs = ModelInputs::of(t, &self.meta.normalization, self.meta.action);
+        let at = |shift: f32| {
+            let mut x = inputs.state_action_rows();
+            for a in x.iter_mut().skip(N_FEATURES).step_by(INPUTS) {
+                *a += shift;
+            }
+            predict_raw(&self.net, &x, &self.dev)
+        };
+        let (up, down) = (at(step), at(-step));
+        up.iter().zip(&down).map(|(u, d)| (u - d) / (2.0 * step)).collect()
+    }
+
     /// Whether the model was trained on another dataset than `t`: its state statistics (fitted
     /// on its training data) against `t`'s, which for one dataset are the same numbers. A
     /// reward model of another dataset (another demonstrator, seed or stretch of records) labels

@@ -390,6 +390,7 @@ pub fn tune_slider(
         critics_read_lambda: slider.critic_policy == crate::learn::config::CriticPolicy::Slider,
         fixed_lambda: slider.fixed_lambda,
         push: slider.push,
+        agreement: slider.step == crate::learn::config::SliderStep::Agreement,
     };
     let mut epochs: Vec<usize> = snapshots.iter().copied().filter(|&e| e > 0 && e < config.tune_epochs).collect();
     epochs.push(config.tune_epochs);

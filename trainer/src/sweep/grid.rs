@@ -137,6 +137,12 @@ pub struct SweepFile {
     /// π_priori's critics, as every sweep before the slider ran).
     #[serde(default)]
     pub tuning: Option<TuningMethod>,
+    /// Which critic slope the slider's actor follows, over the profile's (or `[train]`'s)
+    /// config: `q1` (the default) or `agreement` (the twin critics' agreed slope,
+    /// docs/decisions/0038-the-sliders-direction.md). π_priori and the reward models do
+    /// not depend on it, so a sweep on the same cache reuses them.
+    #[serde(default)]
+    pub slider_step: Option<crate::learn::config::SliderStep>,
     /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
     /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`;
     /// docs/decisions/0030-the-rewards-offset.md). It changes π_priori too, so such a sweep
@@ -255,6 +261,11 @@ impl SweepFile {
             t.validate().map_err(|e| format!("[train]: {e}"))?;
         }
         self.sim.validate().map_err(|e| format!("[sim]: {e}"))?;
+        let paper_tuning =
+            self.tuning == Some(TuningMethod::Paper) || self.train.as_ref().is_some_and(|t| t.slider.is_none());
+        if self.slider_step.is_some() && paper_tuning {
+            return Err("slider_step is a setting of the slider's tuning, and this file tunes the paper's way: drop slider_step or the paper tuning".into());
+        }
         if self.expand(Path::new("."), Profile::Quick).is_empty() {
             return Err(
                 "the grid is empty: it needs patients and seeds, and preferences with lambdas (PAINT trials) or pid_targets".into()
@@ -273,6 +284,9 @@ impl SweepFile {
         }
         if let Some(critics) = self.tune_critics {
             train.tune_critics = critics;
+        }
+        if let (Some(step), Some(slider)) = (self.slider_step, train.slider.as_mut()) {
+            slider.step = step;
         }
         if let Some(norm) = self.reward_norm {
             train.td3bc.reward_norm = norm;

@@ -13,6 +13,7 @@ pub mod grid;
 pub mod job;
 pub mod lambda_curve;
 pub mod paper;
+pub mod pid_search;
 pub mod plots;
 pub mod pool;
 pub mod report;

@@ -141,6 +141,80 @@ pub fn bg_target_table(rows: &[ResultRow]) -> String {
     s
 }
 
+/// The common goals on the slider (`sweeps/common-goals-slider.toml`'s rule, fixed before
+/// its run): the PID search's best target by the paper's rule; per patient and seed the
+/// slider's safe range against the PID at that target and π_priori, and in it the point
+/// with the best metric (ties: the smaller λ); a goal achieved when the median of the
+/// chosen points' metric is beyond the PID's best and no chosen point failed an episode.
+pub fn goals_table(rows: &[ResultRow]) -> String {
+    let mut table = String::new();
+    for search in crate::sweep::pid_search::goal_searches(rows) {
+        let (p, goal, metric) = (&search.pref, search.goal(), search.metric);
+        let better = |a: f64, b: f64| search.better(a, b);
+        let (pid_t, pid_m, pid_r) = search.pid;
+        let mut curves: BTreeMap<(String, u64), Vec<(f64, &ResultRow)>> = BTreeMap::new();
+        for &r in &search.paint_rows {
+            if let Some(l) = r.trial.lambda() {
+                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, r));
+            }
+        }
+        let mut picks: Vec<(f64, f64, &ResultRow)> = Vec::new(); // (λ, safe end, chosen)
+        for ((patient, seed), points) in &mut curves {
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            points.dedup_by(|a, b| a.0 == b.0);
+            let pid_row = rows
+                .iter()
+                .find(|r| r.trial.pid_target() == Some(pid_t) && r.trial.patient == *patient && r.trial.seed == *seed);
+            let (Some(pid_row), Some(&(first, prior))) = (pid_row, points.first()) else { continue };
+            if first != 0.0 {
+                continue; // no π_priori point to anchor the safe range
+            }
+            let summaries: Vec<(f64, &PolicySummary)> = points.iter().map(|(l, r)| (*l, &r.summary)).collect();
+            let end = safe_range_end(&summaries, SafeLimits::of(&pid_row.summary, &prior.summary));
+            let chosen = points.iter().filter(|(l, _)| *l <= end).copied().reduce(|a, b| {
+                if better(metric(b.1), metric(a.1)) {
+                    b
+                } else {
+                    a
+                }
+            });
+            if let Some((l, r)) = chosen {
+                picks.push((l, end, r));
+            }
+        }
+        if picks.is_empty() {
+            continue;
+        }
+        let med = |f: &dyn Fn(&ResultRow) -> f64| median(&mut picks.iter().map(|p| f(p.2)).collect::<Vec<_>>());
+        let (m, reward) = (med(&|r| metric(r)), med(&|r| r.summary.reward_median));
+        let failed: usize = picks.iter().map(|p| p.2.summary.failures).sum();
+        let episodes: usize = picks.iter().map(|p| p.2.summary.episodes).sum();
+        let achieved = if better(m, pid_m) && failed == 0 { "yes" } else { "**no**" };
+        let list = |f: &dyn Fn(&(f64, f64, &ResultRow)) -> f64| {
+            picks.iter().map(|p| format!("{}", f(p))).collect::<Vec<_>>().join(", ")
+        };
+        let paper = paper::GOALS.iter().find(|g| g.0 == goal).map_or((f64::NAN, f64::NAN), |g| (g.1, g.2));
+        let _ = writeln!(
+            table,
+            "| {p} | {goal} % | {pid_t} | {pid_m:.1} | {pid_r:.0} | {m:.1} | {reward:.0} | {achieved} | {} | {} | {} | {failed} of {episodes} | {:.0} | {:.0} |",
+            list(&|p| p.0),
+            list(&|p| p.1),
+            picks.len(),
+            paper.0,
+            paper.1,
+        );
+    }
+    if table.is_empty() {
+        return table;
+    }
+    let mut s = String::from(
+        "## Common goals on the slider (paper's rule for the PID)\n\nRule, fixed before the run: the PID search's best is the target with the best median metric (highest TIR, lowest TBR, lowest CoV) among those whose median reward is above −35,000, medians over the patients and seeds of the goal's rows. Per patient and seed, the slider's safe range runs from λ = 0 to the last point before the first that fails an episode, passes the worse of the PID's (at the search's best target) and π_priori's median TBR (at most 4 %), or falls below the worse of their median rewards; the chosen λ is the point of the safe range with the best metric (ties: the smaller λ). A goal is achieved when the median of the chosen points' metric is beyond the PID search's best and no chosen point failed an episode. λ and the safe range's end are listed per patient and seed (patients in alphabetical order, then seeds).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT metric | PAINT reward | achieved | λ chosen | safe range to λ = | n | PAINT failed episodes | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    s.push_str(&table);
+    s.push('\n');
+    s
+}
+
 /// Each patient and seed's λ-curve of each BG target as a PNG (mean CGM against λ, the
 /// safe range and beyond it in two colours, the PID at the target as a line), named
 /// `lambda-curve-PATIENT-sSEED-targetT.png`; (file, caption) per figure.

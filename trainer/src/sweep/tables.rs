@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 
 use crate::sweep::paper;
+use crate::sweep::pid_search::{goal_searches, patient_seed, patients_and_seeds};
 use crate::sweep::results::ResultRow;
 use crate::sweep::trial::PaintArm;
 
@@ -61,7 +62,11 @@ pub fn markdown_report(rows: &[ResultRow]) -> String {
     let mut s = String::from("# Sweep report\n\nMedians over patients, seeds and episodes of each trial's median reward (Σ −Magni risk per episode) and metrics; `n` = trials; with several trials the reward's range over them (patients × seeds) follows in brackets; failed episodes (terminated early) are summed over the trials.\n\n");
     s.push_str(&preference_tables(rows));
     s.push_str(&pid_table(rows));
-    s.push_str(&goals_table(rows));
+    if crate::sweep::slider_tables::is_slider(rows) {
+        s.push_str(&crate::sweep::slider_tables::goals_table(rows));
+    } else {
+        s.push_str(&goals_table(rows));
+    }
     s.push_str(&case_tables(rows));
     if crate::sweep::slider_tables::is_slider(rows) {
         s.push_str(&crate::sweep::slider_tables::bg_target_table(rows));
@@ -208,16 +213,6 @@ fn pid_table(rows: &[ResultRow]) -> String {
         s.push('\n');
     }
     s
-}
-
-/// A row's patient and seed.
-fn patient_seed(r: &ResultRow) -> (String, u64) {
-    (r.trial.patient.clone(), r.trial.seed)
-}
-
-/// The patients and seeds `rows` cover.
-fn patients_and_seeds(rows: &[&ResultRow]) -> std::collections::BTreeSet<(String, u64)> {
-    rows.iter().map(|r| patient_seed(r)).collect()
 }
 
 /// One λ of a BG-target row: PAINT's trials at it and the PID's over the same patients and
@@ -451,51 +446,15 @@ pub const COMPRESSION_NAMES: [&str; 2] = ["compression", "compressionlows"];
 /// the PID targets whose median reward is above −35,000) against PAINT's best λ (the best
 /// median reward among the λ whose metric beats the PID's).
 fn goals_table(rows: &[ResultRow]) -> String {
-    let mut prefs: Vec<String> = rows
-        .iter()
-        .filter_map(|r| r.trial.preference().map(str::to_owned))
-        .filter(|p| ["tir", "tbr", "cov"].iter().any(|g| p.starts_with(g)))
-        .collect();
-    prefs.sort();
-    prefs.dedup();
-    let mut targets: Vec<f64> = rows.iter().filter_map(|r| r.trial.pid_target()).collect();
-    targets.sort_by(f64::total_cmp);
-    targets.dedup();
-    if prefs.is_empty() || targets.len() < 2 {
+    let searches = goal_searches(rows);
+    if searches.is_empty() {
         return String::new();
     }
-    let on_pid = patients_and_seeds(&rows.iter().filter(|r| r.trial.pid_target().is_some()).collect::<Vec<_>>());
     let mut s = String::from("## Common goals (paper's rule)\n\nPID: the target (of those swept) with the best metric among those whose median reward is above −35,000, over the patients and seeds of the preference's PAINT rows. PAINT: among the λ whose median metric beats that PID's, the best median reward (else the best metric).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT λ | PAINT metric | PAINT reward | PID (paper) | PAINT (paper) | PAINT failed episodes |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
-    for p in prefs {
-        let goal = &p[..3];
-        let (metric, higher): (fn(&ResultRow) -> f64, bool) = match goal {
-            "tir" => (|r| r.summary.metrics.tir_pct, true),
-            "tbr" => (|r| r.summary.metrics.tbr_pct, false),
-            _ => (|r| r.summary.metrics.cov_pct, false),
-        };
-        let better = |a: f64, b: f64| if higher { a > b } else { a < b };
-        // like with like: the PID target search over the patients and seeds the
-        // preference's PAINT rows cover (mid-sweep the PID rows cover more)
-        let paint_rows: Vec<&ResultRow> = rows
-            .iter()
-            .filter(|r| r.trial.preference() == Some(p.as_str()) && on_pid.contains(&patient_seed(r)))
-            .collect();
-        let covered = patients_and_seeds(&paint_rows);
-        let pid = targets
-            .iter()
-            .filter_map(|&t| {
-                let sel: Vec<&ResultRow> = rows
-                    .iter()
-                    .filter(|r| r.trial.pid_target() == Some(t) && covered.contains(&patient_seed(r)))
-                    .collect();
-                if sel.is_empty() {
-                    return None;
-                }
-                let reward = median(sel.iter().map(|r| r.summary.reward_median).collect());
-                (reward > -35_000.0).then(|| (t, median(sel.iter().map(|r| metric(r)).collect()), reward))
-            })
-            .reduce(|a, b| if better(b.1, a.1) { b } else { a });
-        let Some((pid_t, pid_m, pid_r)) = pid else { continue };
+    for search in &searches {
+        let (p, goal, metric, paint_rows) = (&search.pref, search.goal(), search.metric, &search.paint_rows);
+        let better = |a: f64, b: f64| search.better(a, b);
+        let (pid_t, pid_m, pid_r) = search.pid;
         let mut lambdas: Vec<f64> = paint_rows.iter().filter_map(|r| r.trial.lambda()).collect();
         lambdas.sort_by(f64::total_cmp);
         lambdas.dedup();

@@ -291,6 +291,57 @@ fn the_goal_table_takes_the_pid_of_the_patients_paint_covers() {
     );
 }
 
+/// The common goals on the slider: the PID search's best target by the paper's rule (the
+/// best TIR among rewards above −35,000), per patient and seed the best TIR in the safe
+/// range against the PID at that target, achieved only beyond the PID and without a failure.
+#[test]
+fn the_slider_goal_table_picks_the_best_metric_in_each_safe_range() {
+    let table = |harm: &dyn Fn(&str, f64, &mut ResultRow)| {
+        let rows: Vec<ResultRow> = tuned_grid_trials(
+            "slider",
+            "patients = [\"adult#003\", \"child#004\"]\nseeds = [0]\npreferences = [\"tir3\"]\nlambdas = [0, 1, 2, 3]\npid_targets = [100, 120, 140]\n",
+        )
+        .iter()
+        .map(|t| {
+            // the PID at 100 has the best TIR but a reward below −35,000: 120 is the best
+            let (reward, tir) = match (t.pid_target(), t.lambda()) {
+                (Some(100.0), _) => (-40_000.0, 90.0),
+                (Some(120.0), _) => (-30_000.0, 80.0),
+                (Some(_), _) => (-21_000.0, 70.0),
+                (None, Some(l)) => (-20_000.0 - 1_000.0 * l, 70.0 + 5.0 * l),
+                _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
+            };
+            let mut r = row_of(t, reward, 150.0);
+            r.summary.metrics.tir_pct = tir;
+            if let Some(l) = t.lambda() {
+                harm(&t.patient, l, &mut r);
+            }
+            r
+        })
+        .collect();
+        crate::sweep::tables::markdown_report(&rows)
+    };
+    // TIR 70, 75, 80, 85 over λ 0…3: the safe range runs to 3 on both, the best is λ = 3
+    let md = table(&|_, _, _| {});
+    assert!(md.contains("## Common goals on the slider"), "{md}");
+    assert!(md.contains("| tir3 | tir % | 120 | 80.0 | -30000 | 85.0 | -23000 | yes | 3, 3 | 3, 3 | 2 | 0 of 10 | -34489 | -24180 |"), "{md}");
+    // child#004 fails an episode at λ = 2: its range ends at 1 (75 %), the median of 85 and
+    // 75 is 80, not beyond the PID's 80
+    let md = table(&|p, l, r| r.summary.failures = usize::from(p == "child#004" && l == 2.0));
+    assert!(
+        md.contains("| tir3 | tir % | 120 | 80.0 | -30000 | 80.0 | -22000 | **no** | 3, 1 | 3, 1 | 2 | 0 of 10 |"),
+        "{md}"
+    );
+    // a tie keeps the smaller λ (λ = 2 and 3 equal on adult#003)
+    let md = table(&|p, l, r| {
+        if p == "adult#003" && l == 3.0 {
+            r.summary.metrics.tir_pct = 80.0;
+        }
+    });
+    assert!(md.contains("| 2, 3 | 3, 3 |"), "{md}");
+    assert!(!md.contains("## Common goals (paper's rule)"), "the paper tuning's goal table is not the slider's");
+}
+
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
 #[test]
 fn report_tables_and_figures_from_rows() {
@@ -498,6 +549,32 @@ fn cache_keys_change_when_and_only_when_a_relevant_value_does() {
     assert_ne!(prior_key(&standardised), prior_key(&t));
     assert_eq!(reward_key(&standardised), reward_key(&t));
     assert!(!serde_json::to_string(&t).expect("json").contains("reward_norm"));
+}
+
+/// `slider_step` changes the slider's actor only: the same data, π_priori and reward
+/// models (one cache), other trial ids, and files without it keep theirs.
+#[test]
+fn a_slider_step_changes_the_tuning_and_nothing_before_it() {
+    use crate::learn::config::SliderStep;
+    let grid = "patients = [\"adult#003\"]\nseeds = [2]\npreferences = [\"target100\"]\nlambdas = [1]\n";
+    let plain = tuned_grid_trials("slider", grid);
+    let text =
+        format!("format_version = 1\nname = \"t\"\ntuning = \"slider\"\nslider_step = \"agreement\"\n[grid]\n{grid}");
+    let file: SweepFile = toml::from_str(&text).expect("toml");
+    let agreed = file.expand(Path::new("/x"), Profile::Quick);
+    assert_eq!(plain.len(), agreed.len());
+    let (a, b) = (&plain[0], &agreed[0]);
+    let step = |t: &Trial| t.train.slider.as_ref().expect("a slider trial").step;
+    assert_eq!((step(a), step(b)), (SliderStep::Q1, SliderStep::Agreement));
+    let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
+    assert_eq!(keys(a), keys(b), "one cache serves both");
+    assert_ne!(a.compute_id(), b.compute_id());
+    assert!(!serde_json::to_string(a).expect("json").contains("\"step\""), "the default is left out");
+    assert!(serde_json::to_string(b).expect("json").contains("\"step\":\"agreement\""));
+    // a sweep file that names it on the paper's tuning (no slider) is an error, not ignored
+    let paper =
+        format!("format_version = 1\nname = \"t\"\ntuning = \"paper\"\nslider_step = \"agreement\"\n[grid]\n{grid}");
+    assert!(sweep(&paper).is_err(), "slider_step without the slider's tuning");
 }
 
 #[test]

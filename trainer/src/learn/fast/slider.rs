@@ -40,6 +40,19 @@ pub struct SliderTraining {
     pub fixed_lambda: Option<f64>,
     /// t where the critic's slope is the batch's average (`SliderTuning::push`, ½).
     pub push: f64,
+    /// Follow the twin critics' agreement-weighted mean slope instead of Q₁'s
+    /// (`SliderTuning::step`).
+    pub agreement: bool,
+}
+
+/// The slope the actor follows at one row from the twin critics' slopes `g1`, `g2`: their
+/// mean, weighted by 2·g₁·g₂/(g₁² + g₂²) where they share a sign (1 when equal) and 0 where
+/// they do not; and the unweighted mean, whose batch magnitude normalises the step.
+pub fn agreed_slope(g1: f32, g2: f32) -> (f32, f32) {
+    let mean = 0.5 * (g1 + g2);
+    let power = g1 * g1 + g2 * g2;
+    let weight = if g1 * g2 > 0.0 && power > 0.0 { 2.0 * g1 * g2 / power } else { 0.0 };
+    (weight * mean, mean)
 }
 
 /// Mixed into the counter of the critic step's λ draws (the actor step's are apart).
@@ -152,7 +165,25 @@ impl FastAgent {
         q1.net.forward(&self.x, n, &mut q1.acts);
         let mut slope = vec![0.0f32; n];
         q1.net.backward(&self.x, n, &q1.acts, &vec![1.0; n], None, Some((N_FEATURES, &mut slope)), &mut q1.scratch);
-        let norm = (slope.iter().map(|g| f64::from(g.abs())).sum::<f64>() / n as f64).max(1e-12) as f32;
+        let mut scale = slope.clone();
+        if slider.agreement {
+            let q2 = &mut self.q2;
+            q2.net.forward(&self.x, n, &mut q2.acts);
+            let mut slope2 = vec![0.0f32; n];
+            q2.net.backward(
+                &self.x,
+                n,
+                &q2.acts,
+                &vec![1.0; n],
+                None,
+                Some((N_FEATURES, &mut slope2)),
+                &mut q2.scratch,
+            );
+            for i in 0..n {
+                (slope[i], scale[i]) = agreed_slope(slope[i], slope2[i]);
+            }
+        }
+        let norm = (scale.iter().map(|g| f64::from(g.abs())).sum::<f64>() / n as f64).max(1e-12) as f32;
         let push = slider.push as f32;
         let (mut loss, mut rows) = (0.0f64, 0usize);
         let d_z: Vec<f32> = (0..n)
@@ -215,6 +246,7 @@ mod tests {
             critics_read_lambda,
             fixed_lambda: None,
             push: 0.5,
+            agreement: false,
         }
     }
 
@@ -259,6 +291,58 @@ mod tests {
             assert_eq!(a.actor.net, b.actor.net, "the actor's step is the same, bit for bit");
             assert_ne!(a.actor.net, agent(read_lambda).actor.net, "and it is a step");
         }
+    }
+
+    #[test]
+    fn the_agreed_slope_is_the_critics_mean_where_they_agree_and_nothing_where_they_do_not() {
+        assert_eq!(agreed_slope(0.3, 0.3), (0.3, 0.3));
+        assert_eq!(agreed_slope(-2.0, -2.0), (-2.0, -2.0));
+        assert_eq!(agreed_slope(0.3, -0.3).0, 0.0, "opposite signs: no step");
+        assert_eq!(agreed_slope(0.0, 1.0).0, 0.0);
+        let (w, mean) = agreed_slope(1.0, 3.0);
+        assert!((mean - 2.0).abs() < 1e-6 && (w - 2.0 * 0.6).abs() < 1e-6, "weight 2·3/10 = 0.6 of the mean 2: {w}");
+        let (w10, _) = agreed_slope(10.0, 30.0);
+        assert!((w10 - 10.0 * w).abs() < 1e-5, "the weight does not depend on the critics' scale");
+    }
+
+    #[test]
+    fn with_agreeing_critics_the_agreement_step_is_q1s_and_with_opposed_ones_the_actor_returns_to_the_prior() {
+        let with_agreement = |q2_sign: f32| {
+            let mut a = agent(true);
+            a.slider.as_mut().expect("slider").agreement = true;
+            a.q2.net = a.q1.net.clone();
+            let last = a.q2.net.layers.last_mut().expect("layers");
+            last.weight.iter_mut().for_each(|w| *w *= q2_sign);
+            a
+        };
+        let probe = batch(64, 99);
+        let (mut plain, mut agreed) = (agent(true), with_agreement(1.0));
+        plain.slider_actor_step(&probe);
+        agreed.slider_actor_step(&probe);
+        assert_eq!(plain.actor.net, agreed.actor.net, "identical critics: Q₁'s step, bit for bit");
+        // first moved off π_priori along Q₁, then the critics disagree everywhere
+        let mut opposed = agent(true);
+        for _ in 0..300 {
+            opposed.slider_actor_step(&probe);
+        }
+        let prior = opposed.prior_actions(&probe.states, 64, &[]);
+        let gap = |a: &mut FastAgent| {
+            let moved = a.slider_actions(&probe.states, 5.0);
+            moved.iter().zip(&prior).map(|(m, p)| (m - p).abs()).fold(0.0f32, f32::max)
+        };
+        let before = gap(&mut opposed);
+        let negated = with_agreement(-1.0);
+        opposed.slider.as_mut().expect("slider").agreement = true;
+        opposed.q1.net = negated.q1.net.clone();
+        opposed.q2.net = negated.q2.net.clone();
+        for _ in 0..300 {
+            opposed.slider_actor_step(&probe);
+        }
+        let after = gap(&mut opposed);
+        assert!(
+            before > 0.01 && after < 0.2 * before,
+            "critics that disagree everywhere pull it back to π_priori: {before} → {after}"
+        );
     }
 
     #[test]
