@@ -47,6 +47,15 @@ impl Trained {
         }
     }
 
+    /// ∂Q/∂a per row of the critic's inputs `x` (`n` rows, the action at column
+    /// `N_FEATURES`), through the online network.
+    fn action_slope(&mut self, x: &[f32], n: usize) -> Vec<f32> {
+        self.net.forward(x, n, &mut self.acts);
+        let mut slope = vec![0.0f32; n];
+        self.net.backward(x, n, &self.acts, &vec![1.0; n], None, Some((N_FEATURES, &mut slope)), &mut self.scratch);
+        slope
+    }
+
     /// One critic step on inputs `x` towards targets `y`: returns (MSE, mean |Q|).
     fn critic_step(&mut self, x: &[f32], y: &[f32], lr: f32) -> (f64, f64) {
         let n = y.len();

@@ -161,24 +161,10 @@ impl FastAgent {
         // ∂Q₁/∂a at the composed actions, and its batch mean magnitude (detached)
         let critic_lambdas = slider.critics_read_lambda.then_some(inputs.as_slice());
         super::critic_input(&b.states, &a, critic_lambdas, &mut self.x);
-        let q1 = &mut self.q1;
-        q1.net.forward(&self.x, n, &mut q1.acts);
-        let mut slope = vec![0.0f32; n];
-        q1.net.backward(&self.x, n, &q1.acts, &vec![1.0; n], None, Some((N_FEATURES, &mut slope)), &mut q1.scratch);
+        let mut slope = self.q1.action_slope(&self.x, n);
         let mut scale = slope.clone();
         if slider.agreement {
-            let q2 = &mut self.q2;
-            q2.net.forward(&self.x, n, &mut q2.acts);
-            let mut slope2 = vec![0.0f32; n];
-            q2.net.backward(
-                &self.x,
-                n,
-                &q2.acts,
-                &vec![1.0; n],
-                None,
-                Some((N_FEATURES, &mut slope2)),
-                &mut q2.scratch,
-            );
+            let slope2 = self.q2.action_slope(&self.x, n);
             for i in 0..n {
                 (slope[i], scale[i]) = agreed_slope(slope[i], slope2[i]);
             }
