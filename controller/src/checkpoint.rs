@@ -11,10 +11,14 @@
 
 use std::path::{Path, PathBuf};
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 use sim_server::controller::N_FEATURES;
 
+pub use crate::dense::Dense;
 pub use crate::slider::{LambdaError, SliderSpec};
+use crate::torch;
 
 /// What can be wrong with a checkpoint folder or its use; each message names the folder or
 /// file and the fix.
@@ -130,31 +134,6 @@ impl ActionRange {
     }
 }
 
-/// One dense layer: `weight` is `inputs × outputs`, row-major (burn's `Linear` layout).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Dense {
-    /// Inputs.
-    pub inputs: usize,
-    /// Outputs.
-    pub outputs: usize,
-    /// Weights, `inputs × outputs`.
-    pub weight: Vec<f32>,
-    /// Biases, `outputs`.
-    pub bias: Vec<f32>,
-}
-
-impl Dense {
-    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
-        out.clear();
-        out.extend_from_slice(&self.bias);
-        for (xi, row) in x.iter().zip(self.weight.chunks_exact(self.outputs)) {
-            for (o, w) in out.iter_mut().zip(row) {
-                *o += xi * w;
-            }
-        }
-    }
-}
-
 /// The actor: dense layers with ReLU between them and tanh after the last.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActorNet {
@@ -225,6 +204,50 @@ pub struct CheckpointMeta {
     /// serves. Absent for π_priori and the paper's tuned actors.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slider: Option<SliderSpec>,
+}
+
+impl CheckpointMeta {
+    /// What a safetensors file of this checkpoint holds (its `__metadata__`): `network` is
+    /// `actor`, `prior_actor` (a slider's π_priori) or `critic`.
+    fn tensor_about(&self, network: &str) -> BTreeMap<String, String> {
+        let slider_input = if self.slider.is_some() { ", then λ / slider.lambda_max" } else { "" };
+        let (layout, input, output) = match network {
+            "critic" => (
+                "two critics, q1.* and q2.*, each torch.nn.Sequential(Linear, ReLU, …, Linear)",
+                format!("the normalised state as the actor's, then the normalised action (−1…1){slider_input}"),
+                "Q(s, a), the discounted return of the reward it was trained on".to_string(),
+            ),
+            _ => (
+                "torch.nn.Sequential(Linear, ReLU, …, Linear), then tanh",
+                format!(
+                    "the {} state features of state_layout, each (x − mean) / std (where std is 0: x − mean){}",
+                    self.n_features,
+                    if network == "actor" { slider_input } else { "" }
+                ),
+                "a ∈ (−1, 1); the dose in U/min is min + (a + 1) / 2 · (max − min) of `action`".to_string(),
+            ),
+        };
+        let mut about = BTreeMap::from([
+            ("format".to_string(), format!("{FORMAT} {FORMAT_VERSION}, {META_FILE} is the description")),
+            ("network".to_string(), network.to_string()),
+            ("layout".to_string(), layout.to_string()),
+            ("input".to_string(), input),
+            ("output".to_string(), output),
+            ("state_layout".to_string(), self.state_layout.clone()),
+            ("patient".to_string(), self.patient.clone()),
+            ("kind".to_string(), self.kind.clone()),
+            ("normalization".to_string(), torch::json_text(&self.normalization)),
+            ("action".to_string(), torch::json_text(&self.action)),
+        ]);
+        if let Some(slider) = &self.slider {
+            about.insert("slider".to_string(), torch::json_text(slider));
+            about.insert(
+                "slider_policy".to_string(),
+                "a(s, λ) = clip(p(s) + radius_per_lambda · λ · t(s, λ), −1, 1) with p π_priori's output (prior_actor) and t this actor's; never above p(s) while the CGM, now or 30 min ahead on its trend, is below low_guard_mg_dl (controller/src/slider.rs)".to_string(),
+            );
+        }
+        about
+    }
 }
 
 /// A loaded checkpoint.
@@ -306,17 +329,46 @@ impl Checkpoint {
         self.save_with(dir, &[])
     }
 
-    /// [`Checkpoint::save`] with more weights files (`critic.bin`) in the same commit.
+    /// [`Checkpoint::save`] with more weights files (`critic.bin`) in the same commit. Each
+    /// network is also written as safetensors in torch's layout (`crate::torch`), in the
+    /// same commit.
     pub fn save_with(&self, dir: &Path, extra: &[(&str, &[u8])]) -> Result<()> {
-        let actor = layer_bytes(&self.actor.layers);
-        let prior = self.prior.as_ref().map(|p| layer_bytes(&p.layers));
-        let mut files: Vec<(&str, &[u8])> = vec![(ACTOR_FILE, &actor)];
-        if let Some(prior) = &prior {
-            files.push((PRIOR_ACTOR_FILE, prior));
-        }
-        files.extend_from_slice(extra);
         let mut meta = self.meta.clone();
         meta.actor_layers = self.actor.shapes();
+        let tensors_error = |file: &str, problem: String| invalid(&dir.join(file), problem);
+        let actor = layer_bytes(&self.actor.layers);
+        let actor_tensors = torch::to_safetensors(&[("", &self.actor.layers)], &meta.tensor_about("actor"))
+            .map_err(|p| tensors_error(torch::ACTOR_TENSORS, p))?;
+        let prior = match &self.prior {
+            Some(p) => {
+                let tensors = torch::to_safetensors(&[("", &p.layers)], &meta.tensor_about("prior_actor"))
+                    .map_err(|e| tensors_error(torch::PRIOR_ACTOR_TENSORS, e))?;
+                Some((layer_bytes(&p.layers), tensors))
+            }
+            None => None,
+        };
+        let critic_tensors = match extra.iter().find(|(name, _)| *name == CRITIC_FILE) {
+            Some((_, bytes)) => {
+                let both: Vec<[usize; 2]> = meta.critic_layers.iter().chain(&meta.critic_layers).copied().collect();
+                let mut q1 = layers_from_bytes(&dir.join(CRITIC_FILE), bytes, &both)?;
+                let q2 = q1.split_off(meta.critic_layers.len());
+                let about = meta.tensor_about("critic");
+                Some(
+                    torch::to_safetensors(&[("q1.", &q1), ("q2.", &q2)], &about)
+                        .map_err(|p| tensors_error(torch::CRITIC_TENSORS, p))?,
+                )
+            }
+            None => None,
+        };
+        let mut files: Vec<(&str, &[u8])> = vec![(ACTOR_FILE, &actor), (torch::ACTOR_TENSORS, &actor_tensors)];
+        if let Some((bin, tensors)) = &prior {
+            files.push((PRIOR_ACTOR_FILE, bin));
+            files.push((torch::PRIOR_ACTOR_TENSORS, tensors));
+        }
+        files.extend_from_slice(extra);
+        if let Some(tensors) = &critic_tensors {
+            files.push((torch::CRITIC_TENSORS, tensors));
+        }
         sim_server::commit::save_folder(dir, &files, META_FILE, |digests| {
             meta.files = digests;
             serde_json::to_vec_pretty(&meta).map_err(|e| format!("cannot write the metadata: {e}"))
@@ -437,6 +489,11 @@ pub fn read_layers_verified(
         })?,
         Some(_) => sim_server::commit::read_verified(path, digest).map_err(|problem| invalid(path, problem))?,
     };
+    layers_from_bytes(path, &bytes, shapes)
+}
+
+/// Layers of these shapes from [`layer_bytes`]' bytes (read from `path`, for the message).
+fn layers_from_bytes(path: &Path, bytes: &[u8], shapes: &[[usize; 2]]) -> Result<Vec<Dense>> {
     let expected: usize = shapes.iter().map(|[i, o]| (i + 1) * o * 4).sum();
     if bytes.len() != expected {
         return Err(invalid(
@@ -588,5 +645,40 @@ pub(crate) mod tests {
         std::fs::write(dir.path().join(PRIOR_ACTOR_FILE), [0u8; 8]).expect("damage");
         let e = Checkpoint::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains(PRIOR_ACTOR_FILE), "{e}");
+    }
+
+    #[test]
+    fn every_network_is_also_written_in_torch_s_layout_with_what_it_reads() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut c = tiny_slider();
+        let critic =
+            |k: f32| Dense { inputs: N_FEATURES + 2, outputs: 1, weight: vec![k; N_FEATURES + 2], bias: vec![-k] };
+        c.meta.critic_layers = vec![[N_FEATURES + 2, 1]];
+        c.save_with(dir.path(), &[(CRITIC_FILE, &layer_bytes(&[critic(0.5), critic(-2.0)]))]).expect("save");
+        let read = |file: &str, prefix: &str, shapes: &[[usize; 2]]| {
+            let bytes = std::fs::read(dir.path().join(file)).expect(file);
+            torch::read_network(&bytes, prefix, shapes).expect(file)
+        };
+        assert_eq!(read(torch::ACTOR_TENSORS, "", &c.actor.shapes()), c.actor.layers);
+        let prior = c.prior.as_ref().expect("prior");
+        assert_eq!(read(torch::PRIOR_ACTOR_TENSORS, "", &prior.shapes()), prior.layers);
+        assert_eq!(read(torch::CRITIC_TENSORS, "q1.", &c.meta.critic_layers), [critic(0.5)]);
+        assert_eq!(read(torch::CRITIC_TENSORS, "q2.", &c.meta.critic_layers), [critic(-2.0)]);
+        let bytes = std::fs::read(dir.path().join(torch::ACTOR_TENSORS)).expect("actor");
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).expect("header");
+        let about = header.metadata().clone().expect("__metadata__");
+        assert!(about["input"].contains("λ / slider.lambda_max") && about["slider_policy"].contains("clip"));
+        let norm: StateNormalization = serde_json::from_str(&about["normalization"]).expect("normalization");
+        assert_eq!(norm, c.meta.normalization);
+        // the folder's commit covers them: a damaged one is caught by its digest
+        let back = Checkpoint::load(dir.path()).expect("load");
+        assert!(
+            back.meta.files.contains_key(torch::ACTOR_TENSORS) && back.meta.files.contains_key(torch::CRITIC_TENSORS)
+        );
+        // a critic file that does not fit the critic shapes is refused before anything is written
+        let other = tempfile::tempdir().expect("tmp");
+        let e = c.save_with(other.path(), &[(CRITIC_FILE, &[0u8; 8])]).expect_err("short critics").to_string();
+        assert!(e.contains(CRITIC_FILE) && e.contains("damaged"), "{e}");
+        assert!(!other.path().join(META_FILE).exists());
     }
 }

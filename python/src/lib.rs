@@ -1,6 +1,7 @@
 //! PAINT-rs from Python (issue 41): the simulator as one patient ([`Simulator`]) or many
 //! stepped in parallel ([`VecSimulator`]), over sim-server's own model (no second copy),
-//! and a dataset generated in process ([`generate_dataset`]). The gymnasium classes that
+//! a dataset generated in process ([`generate_dataset`]) and a checkpoint's actor
+//! ([`policy::Policy`]). The gymnasium classes that
 //! wrap them are Python (`python/python/paint_rs/envs.py`); this module is `paint_rs._native`.
 //!
 //! - **Observation:** `features`, PAINT's 21 state features (SPEC §3, raw units), or `cgm`,
@@ -12,6 +13,8 @@
 //!   simglucose's default: the Kovatchev risk of the previous CGM reading minus the current's.
 //! - **Episodes:** `terminated` when the true BG leaves [10, 1000] mg/dL, `truncated` at
 //!   the configured episode length, as in the datasets.
+
+mod policy;
 
 use std::sync::Arc;
 
@@ -444,6 +447,7 @@ fn generate_dataset(
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Simulator>()?;
     m.add_class::<VecSimulator>()?;
+    m.add_class::<policy::Policy>()?;
     m.add_function(wrap_pyfunction!(generate_dataset, m)?)?;
     m.add("N_FEATURES", N_FEATURES)?;
     m.add("FEATURE_NAMES", sim_server::features::feature_names().to_vec())?;

@@ -614,6 +614,14 @@ fn sketching_in_headless_chromium() {
         .expect("train-reward");
     ok(&o);
     let model = trainer::learn::RewardModel::load(&dir.path().join("rm")).expect("reward model");
+    // its weights also as safetensors in torch's layout, the same numbers as reward_model.bin
+    let rm = dir.path().join("rm");
+    let tensors = std::fs::read(rm.join(trainer::learn::reward_model::TENSORS_FILE)).expect("reward_model.safetensors");
+    let from_tensors = controller::torch::read_network(&tensors, "", &model.meta.layers).expect("torch layout");
+    let from_bin =
+        controller::checkpoint::read_layers(&rm.join(trainer::learn::reward_model::WEIGHTS_FILE), &model.meta.layers)
+            .expect("reward_model.bin");
+    assert_eq!(from_tensors, from_bin);
     let t = trainer::data::load_patient(&data, "adult#003").expect("dataset");
     let predicted = model.label_all(&t).expect("labels");
     let (mut agree, mut held_out, mut outside, mut outside_agree) = (0, 0, 0, 0);

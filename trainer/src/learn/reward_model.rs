@@ -6,7 +6,8 @@
 //! whole dataset (D′), its predictions clipped to the label range [−1, 1].
 //!
 //! Saved as a folder: `reward_model.json` (normalisation, action range, shapes, training
-//! summary) and `reward_model.bin` (weights, the checkpoint layer format).
+//! summary) and `reward_model.bin` (weights, the checkpoint layer format), the same weights
+//! also as `reward_model.safetensors` (torch's layout, `controller::torch`).
 
 use std::path::Path;
 use std::time::Instant;
@@ -31,6 +32,8 @@ use crate::learn::stratified::StratifiedSampler;
 pub const META_FILE: &str = "reward_model.json";
 /// Weights file of a reward-model folder.
 pub const WEIGHTS_FILE: &str = "reward_model.bin";
+/// The same weights as safetensors in torch's layout (`controller::torch`).
+pub const TENSORS_FILE: &str = "reward_model.safetensors";
 /// Inputs: the state and the action.
 pub const INPUTS: usize = N_FEATURES + 1;
 
@@ -322,13 +325,36 @@ impl RewardModel {
 
     /// Writes the folder.
     pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        let weights = layer_bytes(&self.net.to_dense());
+        let dense = self.net.to_dense();
+        let weights = layer_bytes(&dense);
+        let tensors = controller::torch::to_safetensors(&[("", &dense)], &self.tensor_about())
+            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join(TENSORS_FILE).display()))?;
         let mut meta = self.meta.clone();
-        sim_server::commit::save_folder(dir, &[(WEIGHTS_FILE, &weights)], META_FILE, |digests| {
+        let files: [(&str, &[u8]); 2] = [(WEIGHTS_FILE, &weights), (TENSORS_FILE, &tensors)];
+        sim_server::commit::save_folder(dir, &files, META_FILE, |digests| {
             meta.files = digests;
             serde_json::to_vec_pretty(&meta).map_err(|e| e.to_string())
         })?;
         Ok(())
+    }
+
+    /// What `reward_model.safetensors` holds (its `__metadata__`).
+    fn tensor_about(&self) -> std::collections::BTreeMap<String, String> {
+        let m = &self.meta;
+        std::collections::BTreeMap::from([
+            ("format".into(), format!("paint-rs reward model, {META_FILE} is the description")),
+            ("network".into(), "reward_model".into()),
+            ("layout".into(), "torch.nn.Sequential(Linear, ReLU, …, Linear), no output activation".into()),
+            (
+                "input".into(),
+                format!("the {N_FEATURES} state features, each (x − mean) / std (where std is 0: x − mean), then the action normalised to −1…1 over `action`"),
+            ),
+            ("output".into(), "the predicted label; the dataset's rewards are it clipped to [−1, 1]".into()),
+            ("patient".into(), m.patient.clone()),
+            ("labels".into(), m.labels.clone()),
+            ("normalization".into(), controller::torch::json_text(&m.normalization)),
+            ("action".into(), controller::torch::json_text(&m.action)),
+        ])
     }
 
     /// Reads a folder written by [`RewardModel::save`].
