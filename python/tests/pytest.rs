@@ -20,7 +20,16 @@ use controller::slider::SliderSpec;
 use rand::{Rng, SeedableRng};
 use sim_server::controller::N_FEATURES;
 
-const PINNED: [&str; 5] = ["maturin==1.7.4", "gymnasium==1.2.2", "numpy==2.2.6", "pytest==8.3.5", "safetensors==0.7.0"];
+/// The test tools, pinned; Minari 0.5.4's HDF5 storage imports pillow without declaring it.
+const PINNED: [&str; 7] = [
+    "maturin==1.7.4",
+    "gymnasium==1.2.2",
+    "numpy==2.2.6",
+    "pytest==8.3.5",
+    "safetensors==0.7.0",
+    "minari[hdf5]==0.5.4",
+    "pillow==11.3.0",
+];
 
 fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR")

@@ -13,10 +13,10 @@ gymnasium environments, PAINT datasets as numpy arrays, and trained policies.
 import gymnasium as gym
 
 from ._native import FEATURE_NAMES, N_FEATURES, Policy, generate_dataset
-from .dataset import load_dataset
+from .dataset import episodes, load_dataset, to_minari
 from .envs import T1DEnv, T1DVectorEnv
 
-__all__ = ["T1DEnv", "T1DVectorEnv", "Policy", "load_dataset", "generate_dataset", "FEATURE_NAMES", "N_FEATURES"]
+__all__ = ["T1DEnv", "T1DVectorEnv", "Policy", "load_dataset", "episodes", "to_minari", "generate_dataset", "FEATURE_NAMES", "N_FEATURES"]
 
 if "paint/T1D-v0" not in gym.registry:
     gym.register(
