@@ -487,3 +487,54 @@ fn a_real_slurm_array_gives_the_local_pools_table() {
     assert_eq!(table_slurm, table_local);
     assert_eq!(md_slurm, md_local);
 }
+
+/// `trainer campaign`: a chain of two sweeps. The first has committed rows and an empty run
+/// folder (a fresh checkout): they are added to it and nothing reruns. The second runs,
+/// and its rows come back to its committed folder byte for byte, with its report and the
+/// campaign's report over both. `--plan` then finds every trial with a row, and `--sync`
+/// has nothing new to copy.
+#[test]
+fn a_campaign_resumes_from_committed_rows_runs_what_is_left_and_copies_its_rows_back() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let file = tmp.path().join("pool.toml");
+    std::fs::write(&file, pool_sweep()).expect("sweep file");
+    // the committed rows of the first job, from an earlier run elsewhere
+    let earlier = tmp.path().join("earlier");
+    run_sweep(&file, 2, &earlier);
+    let committed_a = tmp.path().join("results/a");
+    std::fs::create_dir_all(&committed_a).expect("results/a");
+    let rows_a = std::fs::read_to_string(earlier.join("results.jsonl")).expect("rows");
+    std::fs::write(committed_a.join("results.jsonl"), &rows_a).expect("committed rows");
+    let job = |out: &str, rows: &str, report: bool| {
+        format!("[[chain.job]]\nsweep = \"pool.toml\"\nprofile = \"quick\"\nout = \"{out}\"\nrows = \"{rows}\"\ncache = \"runs/cache\"\nreport = {report}\n")
+    };
+    let campaign = format!(
+        "about = \"test\"\n[[chain]]\nworkers = 2\n{}{}[[report]]\ninputs = [\"results/a\", \"results/b\"]\nout = \"results/both/report\"\n",
+        job("runs/a", "results/a", false),
+        job("runs/b", "results/b", true)
+    );
+    std::fs::write(tmp.path().join("c.toml"), campaign).expect("campaign");
+    let campaign_cmd = |extra: &[&str]| {
+        let mut c = Command::new(trainer());
+        c.arg("campaign").arg("c.toml").args(extra).current_dir(tmp.path());
+        ok(&c.output().expect("campaign"))
+    };
+    campaign_cmd(&[]);
+    let read = |p: &str| std::fs::read_to_string(tmp.path().join(p)).unwrap_or_else(|e| panic!("{p}: {e}"));
+    assert_eq!(read("runs/a/results.jsonl"), rows_a, "the committed rows seeded the run folder, nothing reran");
+    assert_eq!(read("results/a/results.jsonl"), rows_a, "the committed rows are as they were");
+    let run_b = read("runs/b/results.jsonl");
+    assert_eq!(run_b.lines().count(), 3);
+    assert_eq!(read("results/b/results.jsonl"), run_b, "the new rows came back byte for byte");
+    assert!(read("results/b/report/report.md").contains("## PID benchmark"));
+    assert!(tmp.path().join("runs/b/cache").is_symlink(), "the jobs share one cache");
+    let (table, _) = report(&tmp.path().join("results/a"), &tmp.path().join("ra"));
+    let both = read("results/both/report/trials.csv");
+    assert_eq!(both.lines().count(), 1 + 3, "one row per trial over both folders (the same trials): {both}");
+    assert_eq!(table.len(), 1 + 3);
+    let plan = campaign_cmd(&["--plan"]);
+    assert_eq!(plan.matches("3 of 3 trials have rows").count(), 2, "{plan}");
+    let sync = campaign_cmd(&["--sync"]);
+    assert!(!sync.contains("new rows"), "{sync}");
+    assert_eq!(read("results/b/results.jsonl"), run_b, "a second sync adds nothing");
+}

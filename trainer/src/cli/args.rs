@@ -282,6 +282,19 @@ pub enum Command {
         #[arg(long)]
         claim: bool,
     },
+    /// Run a campaign file (campaigns/): chains of sweeps side by side, each resumed from the
+    /// rows committed under results/, its rows copied back as they land, then the reports.
+    Campaign {
+        /// Campaign file (TOML; see campaigns/).
+        file: PathBuf,
+        /// Only copy the run folders' new rows into the committed folders and write the
+        /// reports (safe while the campaign runs).
+        #[arg(long, conflicts_with = "plan")]
+        sync: bool,
+        /// Only print each job's trials with and without rows.
+        #[arg(long)]
+        plan: bool,
+    },
     /// Merge the results of sweep folders (from any number of machines) into tables.
     SweepReport {
         /// Sweep folders.

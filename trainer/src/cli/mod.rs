@@ -98,6 +98,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Trial { configs, claim } => sweep::trial(&configs, claim),
         Command::SweepReport { dirs, out } => sweep::report(&dirs, &out),
+        Command::Campaign { file, sync, plan } => sweep::campaign(&file, sync, plan),
         Command::BenchTd3 { updates, warmup, threads, engine, tune, members: None } => {
             learn::bench_td3(updates, warmup, threads, engine, tune)
         }

@@ -1,5 +1,5 @@
 //! The sweep commands: `sweep` (run a grid locally or emit it for Slurm), `trial` (one
-//! trial, what each worker runs) and `sweep-report`.
+//! trial, what each worker runs), `sweep-report` and `campaign` (chains of sweeps).
 
 use std::path::{Path, PathBuf};
 
@@ -76,6 +76,19 @@ pub fn trial(configs: &[PathBuf], claim: bool) -> Result<()> {
         println!("{}", serde_json::to_string(&row)?);
     }
     Ok(())
+}
+
+pub fn campaign(file: &Path, sync: bool, plan: bool) -> Result<()> {
+    use trainer::sweep::campaign;
+    let c = campaign::Campaign::load(file)?;
+    match (sync, plan) {
+        (_, true) => {
+            print!("{}", campaign::plan(&c)?);
+            Ok(())
+        }
+        (true, _) => campaign::sync(&c),
+        _ => campaign::run(&c, &std::env::current_exe()?),
+    }
 }
 
 pub fn report(dirs: &[PathBuf], out: &Path) -> Result<()> {

@@ -4,9 +4,11 @@
 //! to `results.jsonl` (`results`); trials run on a local process pool or a Slurm array
 //! (`pool`), trials that differ only in λ as one job whose tunings train as an ensemble;
 //! the report merges the rows into `trials.csv`, Markdown tables beside the
-//! paper's numbers (`tables`, `paper`) and PNG figures (`figures`, `plots`).
+//! paper's numbers (`tables`, `paper`) and PNG figures (`figures`, `plots`); a campaign
+//! (`campaign`) runs several sweeps in chains and keeps their committed rows in step.
 
 pub mod cache;
+pub mod campaign;
 pub mod curve;
 pub mod figures;
 pub mod grid;

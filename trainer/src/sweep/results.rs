@@ -121,20 +121,26 @@ pub fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Reads every complete row of a results file, under a shared lock (so never half of a
-/// row another process is appending); a torn last line from a killed writer is skipped with
-/// a message (the next append removes it).
-pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
+/// A results file's text, read under a shared lock (never half of a row another process is
+/// appending); `None` for a missing file.
+pub fn read_locked(path: &Path) -> anyhow::Result<Option<String>> {
     use std::io::Read as _;
     let mut f = match std::fs::File::open(path) {
         Ok(f) => f,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
     f.lock_shared().with_context(|| format!("locking {}", path.display()))?;
     let mut text = String::new();
     f.read_to_string(&mut text).with_context(|| format!("reading {}", path.display()))?;
-    drop(f);
+    Ok(Some(text))
+}
+
+/// Reads every complete row of a results file, under a shared lock (so never half of a
+/// row another process is appending); a torn last line from a killed writer is skipped with
+/// a message (the next append removes it).
+pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
+    let Some(text) = read_locked(path)? else { return Ok(Vec::new()) };
     let mut rows = Vec::new();
     let n = text.lines().count();
     for (i, line) in text.lines().enumerate() {
