@@ -107,14 +107,42 @@ struct Setup {
     reward: Reward,
 }
 
+/// A table's keys over another's, recursively (a preset's TOML under the caller's `sim`).
+fn overlay(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => overlay(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Preset `preset` with the `sim` settings (JSON text of a dict laid out as a sim config's
+/// TOML: `{"sensor": {"noise": false}}`) over it, checked as a config file is.
+fn sim_config(preset: &str, sim: Option<&str>) -> PyResult<SimConfig> {
+    let bad = |e: String| PyValueError::new_err(e);
+    let Some(sim) = sim else { return SimConfig::preset(preset).map_err(|e| bad(e.to_string())) };
+    let mut base: toml::Table = toml::from_str(SimConfig::preset_toml(preset).map_err(|e| bad(e.to_string()))?)
+        .map_err(|e| bad(e.to_string()))?;
+    let over: toml::Table =
+        serde_json::from_str(sim).map_err(|e| bad(format!("sim: not a table of simulation settings ({e})")))?;
+    overlay(&mut base, over);
+    let text = toml::to_string(&base).map_err(|e| bad(format!("sim: {e}")))?;
+    SimConfig::from_toml(std::path::Path::new(&format!("preset '{preset}' with sim")), &text)
+        .map_err(|e| bad(e.to_string()))
+}
+
 fn setup(
     preset: &str,
+    sim: Option<&str>,
     episode_days: Option<u32>,
     cgm_noise: Option<bool>,
     observe: &str,
     reward: &str,
 ) -> PyResult<Setup> {
-    let mut config = SimConfig::preset(preset).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let mut config = sim_config(preset, sim)?;
     if let Some(days) = episode_days {
         if days == 0 {
             return Err(PyValueError::new_err("episode_days must be at least 1"));
@@ -185,16 +213,17 @@ struct Simulator {
 #[pymethods]
 impl Simulator {
     #[new]
-    #[pyo3(signature = (patient, preset = "paper", episode_days = None, cgm_noise = None, observation = "features", reward = "magni"))]
+    #[pyo3(signature = (patient, preset = "paper", sim = None, episode_days = None, cgm_noise = None, observation = "features", reward = "magni"))]
     fn new(
         patient: &str,
         preset: &str,
+        sim: Option<&str>,
         episode_days: Option<u32>,
         cgm_noise: Option<bool>,
         observation: &str,
         reward: &str,
     ) -> PyResult<Self> {
-        let setup = setup(preset, episode_days, cgm_noise, observation, reward)?;
+        let setup = setup(preset, sim, episode_days, cgm_noise, observation, reward)?;
         let p = self::patient(patient)?;
         let vp = start(0, &p, 0, &setup.world);
         Ok(Self { setup, patient: p, vp, ended: false })
@@ -283,10 +312,11 @@ struct VecSimulator {
 #[pymethods]
 impl VecSimulator {
     #[new]
-    #[pyo3(signature = (patients, preset = "paper", episode_days = None, cgm_noise = None, observation = "features", reward = "magni"))]
+    #[pyo3(signature = (patients, preset = "paper", sim = None, episode_days = None, cgm_noise = None, observation = "features", reward = "magni"))]
     fn new(
         patients: Vec<String>,
         preset: &str,
+        sim: Option<&str>,
         episode_days: Option<u32>,
         cgm_noise: Option<bool>,
         observation: &str,
@@ -295,7 +325,7 @@ impl VecSimulator {
         if patients.is_empty() {
             return Err(PyValueError::new_err("patients must name at least one patient"));
         }
-        let setup = setup(preset, episode_days, cgm_noise, observation, reward)?;
+        let setup = setup(preset, sim, episode_days, cgm_noise, observation, reward)?;
         let patients = patients.iter().map(|p| patient(p)).collect::<PyResult<Vec<_>>>()?;
         let envs = starts(&patients, 0, &setup.world);
         let ended = vec![false; patients.len()];

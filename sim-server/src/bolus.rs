@@ -86,8 +86,11 @@ impl BolusCalculator {
 
     fn units(&self, meal: Meal, cgm_mg_dl: f64) -> f64 {
         let c = &self.config;
-        let correction_u =
-            if meal.correct { (cgm_mg_dl - c.target_mg_dl) / self.correction_factor_mg_dl_per_u } else { 0.0 };
+        let correction_u = if meal.correct && c.correction {
+            (cgm_mg_dl - c.target_mg_dl) / self.correction_factor_mg_dl_per_u
+        } else {
+            0.0
+        };
         (c.carb_fraction * meal.estimated_g / self.carb_ratio_g_per_u + correction_u).max(0.0)
     }
 }
@@ -112,6 +115,11 @@ mod tests {
         // 4 h later, low: the negative correction reduces the bolus but never below 0
         assert_eq!(b.meal_bolus_u(840, 1.0, 40.0), 0.0);
         assert_eq!(b.delayed_bolus_u(300.0), 0.0, "nothing is held back in the meal's minute");
+        // without the correction term: the carb part alone, high or low
+        let carbs_only = BolusConfig { correction: false, ..exact };
+        let mut b = BolusCalculator::new(&carbs_only, &p, ChaCha8Rng::seed_from_u64(0));
+        assert!((b.meal_bolus_u(480, 45.0, 200.0) - 5.0).abs() < 1e-12);
+        assert!((b.meal_bolus_u(840, 45.0, 60.0) - 5.0).abs() < 1e-12);
     }
 
     #[test]

@@ -122,11 +122,16 @@ impl Default for SensorConfig {
 pub struct PumpConfig {
     /// Pump name in `pump_params.csv` (SPEC §1: Insulet).
     pub name: String,
+    /// Whether the pump rounds its rates to its increments (SPEC §1: yes); off, it delivers
+    /// what is asked within its limits, as simglucose's scripted inputs to the patient do.
+    /// Left out of the serialised config when on (earlier configs and trial ids unchanged).
+    #[serde(skip_serializing_if = "is_true")]
+    pub quantise: bool,
 }
 
 impl Default for PumpConfig {
     fn default() -> Self {
-        Self { name: "Insulet".into() }
+        Self { name: "Insulet".into(), quantise: true }
     }
 }
 
@@ -152,6 +157,15 @@ pub struct BolusConfig {
     pub carb_fraction: f64,
     /// When the bolus is given (SPEC §1: in the meal's minute).
     pub timing: BolusTiming,
+    /// Whether the calculator adds the correction term (CGM − target)/CF (SPEC §1: yes);
+    /// off, it gives the carb part alone, as simglucose's scripted inputs do. Left out of
+    /// the serialised config when on, so earlier configs and trial ids are unchanged.
+    #[serde(skip_serializing_if = "is_true")]
+    pub correction: bool,
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// Where the bolus calculator's carb ratio and correction factor come from.
@@ -188,6 +202,7 @@ impl Default for BolusConfig {
             ratios: BolusRatios::Quest,
             carb_fraction: 1.0,
             timing: BolusTiming::MealMinute,
+            correction: true,
         }
     }
 }

@@ -33,8 +33,12 @@ impl Pump {
     }
 }
 
-/// `np.round(a·6000/inc)·inc/6000` with numpy's round-half-to-even.
+/// `np.round(a·6000/inc)·inc/6000` with numpy's round-half-to-even; an increment of 0 (a
+/// pump with `quantise = false`) keeps the rate.
 fn quantise(u_per_min: f64, inc_pmol_per_min: f64) -> f64 {
+    if inc_pmol_per_min <= 0.0 {
+        return u_per_min;
+    }
     let v = u_per_min * 6000.0;
     let v = (v / inc_pmol_per_min).round_ties_even() * inc_pmol_per_min;
     v / 6000.0
@@ -57,5 +61,11 @@ mod tests {
         assert_eq!(quantise(2.5, 6000.0), 2.0);
         assert_eq!(quantise(3.5, 6000.0), 4.0);
         assert_eq!(pump.bolus_u_per_min(31.0), 30.0);
+        // without quantisation the rate is kept, the limits still hold
+        let mut exact = Catalog::embedded().pump("Insulet").expect("insulet");
+        (exact.inc_basal_pmol_per_min, exact.inc_bolus_pmol_per_min) = (0.0, 0.0);
+        let exact = Pump::new(exact);
+        assert_eq!(exact.basal_u_per_min(0.023755205833326954), 0.023755205833326954);
+        assert_eq!(exact.bolus_u_per_min(31.0), 30.0);
     }
 }

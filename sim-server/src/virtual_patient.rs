@@ -78,7 +78,12 @@ impl World {
                 sensor.name, sensor.sample_time_min
             )));
         }
-        let pump = Pump::new(catalog.pump(&config.pump.name)?);
+        let mut pump_params = catalog.pump(&config.pump.name)?;
+        if !config.pump.quantise {
+            pump_params.inc_basal_pmol_per_min = 0.0;
+            pump_params.inc_bolus_pmol_per_min = 0.0;
+        }
+        let pump = Pump::new(pump_params);
         let script = match (&config.scenario.kind, &config.scenario.file) {
             (crate::config::ScenarioKind::Scripted, Some(file)) => {
                 Some(Arc::new(MealScript::load(file, config.scenario.repeat_daily)?))

@@ -10,7 +10,12 @@ gymnasium 1.x's next-step autoreset. Both take:
   current one's);
 - ``preset``: the simulation preset, ``"paper"`` (the paper's demonstrator: its meals,
   sensor and bolus calculator; the default) or ``"spec"``; ``episode_days`` and ``cgm_noise``
-  override the preset's.
+  override the preset's, and ``sim`` any other setting: a dict laid out as a sim config's
+  TOML (``sim-server/presets/``), e.g. ``{"scenario": {"kind": "scripted", "file":
+  "meals.csv"}, "bolus": {"correction": False}}``, checked as a config file is.
+
+``info["bg_mg_dl"]`` is the subcutaneous glucose Gsub (float64), what simglucose's env calls
+``bg`` and its CGM measures.
 
 The action is the basal rate in U/min within [0, action max] (min(9 × the scheduled basal,
 the pump's maximum)). A dose that is not a number or lies outside that range is replaced by
@@ -20,6 +25,7 @@ the scheduled basal, the simulator's fail-safe, and ``info["dose_fallback"]`` sa
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import gymnasium as gym
@@ -37,6 +43,15 @@ def _observation_space(kind_size: int) -> spaces.Box:
     if kind_size == 1:
         return spaces.Box(low=0.0, high=1000.0, shape=(1,), dtype=np.float32)
     return spaces.Box(low=-np.inf, high=np.inf, shape=(kind_size,), dtype=np.float32)
+
+
+def _sim_json(sim: dict | None) -> str | None:
+    """``sim`` (settings over the preset, laid out as a sim config's TOML) for the native side."""
+    if sim is None:
+        return None
+    if not isinstance(sim, dict):
+        raise ValueError(f"sim must be a dict of simulation settings, e.g. {{'sensor': {{'noise': False}}}}, not {type(sim).__name__}")
+    return json.dumps(sim)
 
 
 def _dose(action: Any, high: float) -> float:
@@ -75,10 +90,12 @@ class T1DEnv(gym.Env):
         reward: str = "magni",
         episode_days: int | None = None,
         cgm_noise: bool | None = None,
+        sim: dict | None = None,
     ) -> None:
         self._sim = _native.Simulator(
             patient,
             preset=preset,
+            sim=_sim_json(sim),
             episode_days=episode_days,
             cgm_noise=cgm_noise,
             observation=observation,
@@ -116,6 +133,7 @@ class T1DVectorEnv(VectorEnv):
         episode_days: int | None = None,
         cgm_noise: bool | None = None,
         patient: str | None = None,
+        sim: dict | None = None,
     ) -> None:
         if patients is None:
             patients = [patient or "adult#003"] * (num_envs or 1)
@@ -124,6 +142,7 @@ class T1DVectorEnv(VectorEnv):
         self._sim = _native.VecSimulator(
             list(patients),
             preset=preset,
+            sim=_sim_json(sim),
             episode_days=episode_days,
             cgm_noise=cgm_noise,
             observation=observation,
