@@ -50,7 +50,39 @@ pub fn to_safetensors(networks: &[Network<'_>], about: &BTreeMap<String, String>
         })
         .collect::<Result<Vec<_>, String>>()?;
     let about: HashMap<String, String> = about.clone().into_iter().collect();
-    safetensors::serialize(views, Some(about)).map_err(|e| format!("cannot write the safetensors file: {e}"))
+    let bytes =
+        safetensors::serialize(views, Some(about)).map_err(|e| format!("cannot write the safetensors file: {e}"))?;
+    canonical(bytes)
+}
+
+/// The file with its JSON header's keys in sorted order: the crate writes `__metadata__`
+/// from a `HashMap`, whose order differs between runs, and a checkpoint's bytes (and the
+/// digests its `checkpoint.json` records) must be the same for the same training.
+fn canonical(bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    let bad = |e: &dyn std::fmt::Display| format!("cannot write the safetensors header: {e}");
+    let n =
+        bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default())).ok_or_else(|| bad(&"empty"))?;
+    let end = 8 + usize::try_from(n).map_err(|e| bad(&e))?;
+    let header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(bytes.get(8..end).ok_or_else(|| bad(&"short"))?).map_err(|e| bad(&e))?;
+    let sorted: BTreeMap<&String, serde_json::Value> = header
+        .iter()
+        .map(|(k, v)| {
+            let v = match v.as_object() {
+                Some(o) => serde_json::to_value(o.iter().collect::<BTreeMap<_, _>>()).map_err(|e| bad(&e))?,
+                None => v.clone(),
+            };
+            Ok((k, v))
+        })
+        .collect::<Result<_, String>>()?;
+    let mut text = serde_json::to_vec(&sorted).map_err(|e| bad(&e))?;
+    // the data starts 8-byte aligned, as the crate writes it
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
 }
 
 /// A value's JSON text for a file's `__metadata__` (plain structs of numbers and strings,
@@ -118,6 +150,13 @@ mod tests {
         assert!(file.tensor("2.bias").is_ok() && file.tensor("1.weight").is_err(), "ReLUs take the odd indices");
         let (_, meta) = SafeTensors::read_metadata(&bytes).expect("metadata");
         assert_eq!(meta.metadata().as_ref().and_then(|m| m.get("network")).map(String::as_str), Some("test"));
+        // the same networks give the same bytes, whatever order the metadata map iterates in
+        let many = BTreeMap::from_iter((0..12).map(|i| (format!("key{i}"), format!("value {i}"))));
+        let first = to_safetensors(&[("", &l)], &many).expect("write");
+        assert!((0..20).all(|_| to_safetensors(&[("", &l)], &many).expect("write") == first));
+        let header = u64::from_le_bytes(first[..8].try_into().expect("8 bytes"));
+        assert_eq!(header % 8, 0, "the data stays 8-byte aligned");
+        assert_eq!(read_network(&first, "", &[[3, 2], [2, 1]]).expect("read back"), l);
         let e = read_network(&bytes, "", &[[4, 2]]).expect_err("wrong shape");
         assert!(e.contains("0.weight") && e.contains("[2, 4]"), "{e}");
     }
