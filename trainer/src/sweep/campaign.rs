@@ -162,10 +162,30 @@ fn ids_in(path: &Path) -> anyhow::Result<BTreeSet<String>> {
     Ok(complete_lines(&text).filter_map(row_id).map(str::to_string).collect())
 }
 
+/// An exclusive lock for merges into `into`, held until the file it returns is dropped.
+fn merge_lock(into: &Path) -> anyhow::Result<std::fs::File> {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    std::path::absolute(into)?.hash(&mut h);
+    let path = std::env::temp_dir().join(format!("paint-rs-merge-{:016x}.lock", h.finish()));
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    f.lock().with_context(|| format!("locking {}", path.display()))?;
+    Ok(f)
+}
+
 /// Appends to `into` every row of `from` whose trial has none in `into`, each line as it
 /// is (byte for byte), in `from`'s order; returns how many. A missing `from` adds nothing.
 pub fn merge_rows(from: &Path, into: &Path) -> anyhow::Result<usize> {
     let Some(text) = read_locked(from)? else { return Ok(0) };
+    // one merge into a file at a time (a campaign's periodic sync, its end-of-job sync and a
+    // `--sync` from another shell), so that two never both find a row missing and add it
+    // twice; the lock file lives in the temporary folder, not beside the committed rows
+    let _merging = merge_lock(into)?;
     let have = ids_in(into)?;
     let mut added = 0;
     for (i, line) in complete_lines(&text).enumerate() {
