@@ -107,31 +107,19 @@ struct Setup {
     reward: Reward,
 }
 
-/// A table's keys over another's, recursively (a preset's TOML under the caller's `sim`).
-fn overlay(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => overlay(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
 /// Preset `preset` with the `sim` settings (JSON text of a dict laid out as a sim config's
-/// TOML: `{"sensor": {"noise": false}}`) over it, checked as a config file is.
+/// TOML: `{"sensor": {"noise": false}}`) merged into it, checked as a config file is.
 fn sim_config(preset: &str, sim: Option<&str>) -> PyResult<SimConfig> {
     let bad = |e: String| PyValueError::new_err(e);
-    let Some(sim) = sim else { return SimConfig::preset(preset).map_err(|e| bad(e.to_string())) };
-    let mut base: toml::Table = toml::from_str(SimConfig::preset_toml(preset).map_err(|e| bad(e.to_string()))?)
-        .map_err(|e| bad(e.to_string()))?;
-    let over: toml::Table =
-        serde_json::from_str(sim).map_err(|e| bad(format!("sim: not a table of simulation settings ({e})")))?;
-    overlay(&mut base, over);
-    let text = toml::to_string(&base).map_err(|e| bad(format!("sim: {e}")))?;
-    SimConfig::from_toml(std::path::Path::new(&format!("preset '{preset}' with sim")), &text)
-        .map_err(|e| bad(e.to_string()))
+    let config = match sim {
+        None => SimConfig::preset(preset),
+        Some(sim) => {
+            let over: toml::Table =
+                serde_json::from_str(sim).map_err(|e| bad(format!("sim: not a table of simulation settings ({e})")))?;
+            SimConfig::preset_with(preset, over)
+        }
+    };
+    config.map_err(|e| bad(e.to_string()))
 }
 
 fn setup(

@@ -359,7 +359,29 @@ impl FeatureConfig {
     }
 }
 
+/// `over`'s values into `base`, table by table (a table in both merges key by key, anything
+/// else in `over` replaces `base`'s): how presets, profiles and sweep files take overrides.
+pub fn merge_toml(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 impl SimConfig {
+    /// Preset `name` with `over` merged into it ([`merge_toml`]), checked as a config file is.
+    pub fn preset_with(name: &str, over: toml::Table) -> Result<Self> {
+        let bad = |e: String| SimError::InvalidConfig(format!("simulation preset '{name}': {e}"));
+        let mut base: toml::Table = toml::from_str(Self::preset_toml(name)?).map_err(|e| bad(e.to_string()))?;
+        merge_toml(&mut base, over);
+        let text = toml::to_string(&base).map_err(|e| bad(e.to_string()))?;
+        Self::from_toml(Path::new(&format!("simulation preset '{name}' with overrides")), &text)
+    }
+
     /// Parses a TOML config; unknown keys are errors.
     pub fn from_toml(path: &std::path::Path, text: &str) -> Result<Self> {
         let config: Self =
@@ -467,6 +489,21 @@ impl SimConfig {
 mod tests {
     use super::*;
     use std::path::Path;
+
+    #[test]
+    fn a_preset_takes_overrides_key_by_key_and_they_are_checked() {
+        let over: toml::Table = toml::from_str("[sensor]\nnoise = false\n[pump]\nquantise = false\n").expect("toml");
+        let c = SimConfig::preset_with("paper", over).expect("valid");
+        let paper = SimConfig::preset("paper").expect("paper");
+        assert!(!c.sensor.noise && !c.pump.quantise);
+        assert_eq!(
+            (c.sensor.name.as_str(), &c.bolus, &c.scenario),
+            (paper.sensor.name.as_str(), &paper.bolus, &paper.scenario)
+        );
+        let bad: toml::Table = toml::from_str("[sensor]\nnois = false\n").expect("toml");
+        let e = SimConfig::preset_with("paper", bad).expect_err("unknown key").to_string();
+        assert!(e.contains("nois"), "{e}");
+    }
 
     #[test]
     fn default_round_trips_through_toml() {

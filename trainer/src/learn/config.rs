@@ -280,7 +280,7 @@ impl TrainConfig {
             None => profile,
         };
         let mut merged = toml::Table::try_from(Self::for_profile(profile).paper_tuning()).map_err(|e| e.to_string())?;
-        merge(&mut merged, file);
+        sim_server::config::merge_toml(&mut merged, file);
         merged.try_into::<Self>().map_err(|e| e.to_string())
     }
 
@@ -291,18 +291,6 @@ impl TrainConfig {
             slider.validate()?;
         }
         self.reward_model.validate()
-    }
-}
-
-/// `over`'s values into `base`, table by table.
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, value) => {
-                base.insert(key, value);
-            }
-        }
     }
 }
 

@@ -169,29 +169,15 @@ fn with_sim_preset(mut value: toml::Value) -> Result<toml::Value, String> {
     let name = name.as_str().ok_or("sim_preset must be a string: \"spec\" or \"paper\"")?.to_owned();
     let preset = SimConfig::preset_toml(&name).map_err(|e| format!("sim_preset: {e}"))?;
     let mut sim: toml::Value = toml::from_str(preset).map_err(|e| format!("sim_preset '{name}': {e}"))?;
-    if let Some(over) = value.get("sim") {
-        merge(&mut sim, over);
+    match (sim.as_table_mut(), value.get("sim")) {
+        (Some(base), Some(toml::Value::Table(over))) => sim_server::config::merge_toml(base, over.clone()),
+        (_, Some(over)) => sim = over.clone(),
+        (_, None) => {}
     }
     if let Some(table) = value.as_table_mut() {
         table.insert("sim".into(), sim);
     }
     Ok(value)
-}
-
-fn merge(base: &mut toml::Value, over: &toml::Value) {
-    match (base.as_table_mut(), over.as_table()) {
-        (Some(b), Some(o)) => {
-            for (k, v) in o {
-                match b.get_mut(k) {
-                    Some(slot) if slot.is_table() && v.is_table() => merge(slot, v),
-                    _ => {
-                        b.insert(k.clone(), v.clone());
-                    }
-                }
-            }
-        }
-        _ => *base = over.clone(),
-    }
 }
 
 fn default_samples() -> u64 {
