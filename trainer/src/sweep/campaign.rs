@@ -38,7 +38,7 @@ use serde::Deserialize;
 
 use crate::learn::Profile;
 use crate::sweep::results::{append_line, read_locked, RESULTS_FILE};
-use crate::sweep::{report, run_local, SweepFile};
+use crate::sweep::{report, run_local, SweepFile, Trial};
 
 /// How often a running campaign copies its rows back to the committed folders.
 const SYNC_EVERY: Duration = Duration::from_secs(600);
@@ -187,20 +187,22 @@ pub fn merge_rows(from: &Path, into: &Path) -> anyhow::Result<usize> {
     // twice; the lock file lives in the temporary folder, not beside the committed rows
     let _merging = merge_lock(into)?;
     let have = ids_in(into)?;
-    let mut added = 0;
+    let mut missing = Vec::new();
     for (i, line) in complete_lines(&text).enumerate() {
         let Some(id) = row_id(line) else {
             bail!("{}, line {}: not a result row (it does not start with its trial's id)", from.display(), i + 1);
         };
         if !have.contains(id) {
-            if let Some(dir) = into.parent() {
-                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            }
-            append_line(into, line)?;
-            added += 1;
+            missing.push(line);
         }
     }
-    Ok(added)
+    if let (Some(dir), false) = (into.parent(), missing.is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    for line in &missing {
+        append_line(into, line)?;
+    }
+    Ok(missing.len())
 }
 
 /// The committed rows into the run folder, then the cache link.
@@ -252,13 +254,19 @@ pub fn sync(campaign: &Campaign) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A job's trials and how many have a row in the run folder or the committed one.
-fn progress(job: &Job) -> anyhow::Result<(usize, usize)> {
+/// A job's run folder (absolute) and the trials of its sweep there.
+fn trials(job: &Job) -> anyhow::Result<(PathBuf, Vec<Trial>)> {
     let sweep = SweepFile::load(&job.sweep)?;
     let dir = std::path::absolute(&job.out)?;
     let trials = sweep
         .expand_restricted(&dir, job.profile, job.patients.as_deref(), job.seeds.as_deref())
         .map_err(|e| anyhow::anyhow!("{}: {e}", job.sweep.display()))?;
+    Ok((dir, trials))
+}
+
+/// A job's trials and how many have a row in the run folder or the committed one.
+fn progress(job: &Job) -> anyhow::Result<(usize, usize)> {
+    let (_, trials) = trials(job)?;
     let mut done = ids_in(&job.out.join(RESULTS_FILE))?;
     done.extend(ids_in(&job.rows.join(RESULTS_FILE))?);
     Ok((trials.len(), trials.iter().filter(|t| done.contains(&t.id)).count()))
@@ -276,11 +284,10 @@ pub fn plan(campaign: &Campaign) -> anyhow::Result<String> {
         out += &format!("chain {} ({} workers):\n", c + 1, chain.workers);
         for job in &chain.job {
             let (trials, done) = progress(job)?;
-            let list = |v: &[String]| v.join(",");
             let seeds = job
                 .seeds
                 .as_ref()
-                .map(|s| format!(" --seeds {}", list(&s.iter().map(u64::to_string).collect::<Vec<_>>())))
+                .map(|s| format!(" --seeds {}", s.iter().map(u64::to_string).collect::<Vec<_>>().join(",")))
                 .unwrap_or_default();
             out += &format!(
                 "  {} --profile {}{seeds}: {done} of {trials} trials have rows; {} → {}\n",
@@ -343,11 +350,7 @@ pub fn run(campaign: &Campaign, trainer_exe: &Path) -> anyhow::Result<()> {
 
 fn run_job(job: &Job, workers: usize, trainer_exe: &Path) -> anyhow::Result<()> {
     prepare(job)?;
-    let sweep = SweepFile::load(&job.sweep)?;
-    let dir = std::path::absolute(&job.out)?;
-    let trials = sweep
-        .expand_restricted(&dir, job.profile, job.patients.as_deref(), job.seeds.as_deref())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", job.sweep.display()))?;
+    let (dir, trials) = trials(job)?;
     if trials.is_empty() {
         bail!("{}: its seeds and patients leave no trial of the grid", job.sweep.display());
     }
