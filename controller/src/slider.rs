@@ -20,6 +20,27 @@ const TREND_BASELINE_MINUTES: f64 = 16.5;
 /// How far ahead the guard extrapolates the CGM trend, minutes (Basal-IQ's horizon).
 const GUARD_HORIZON_MINUTES: f64 = 30.0;
 
+/// When the guard refuses more insulin than π_priori.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GuardRule {
+    /// Below the guard's threshold now or extrapolated [`GUARD_HORIZON_MINUTES`] ahead
+    /// (predictive low-glucose suspend; every slider before this rule existed).
+    #[default]
+    PredictiveLow,
+    /// As `predictive-low`, and also while the CGM is falling at any level (the reading
+    /// below the mean of the last 30-minute window): insulin added on a fall arrives as the
+    /// glucose comes down (docs/decisions/0040-the-guard-on-a-fall.md).
+    Falling,
+}
+
+impl GuardRule {
+    /// The rule every checkpoint had before there was a choice (left out of its file).
+    pub fn is_predictive_low(&self) -> bool {
+        *self == Self::PredictiveLow
+    }
+}
+
 /// The slider's description in a checkpoint (`checkpoint.json`, `slider`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -33,6 +54,10 @@ pub struct SliderSpec {
     /// Below this CGM, mg/dL, now or extrapolated 30 minutes ahead, the policy gives no more
     /// insulin than π_priori.
     pub low_guard_mg_dl: f64,
+    /// When the guard holds beside the low threshold (left out of the file at its default,
+    /// `predictive-low`, so earlier checkpoints read and hash as before).
+    #[serde(default, skip_serializing_if = "GuardRule::is_predictive_low")]
+    pub guard: GuardRule,
     /// The largest λ found safe in closed loop on this patient's simulator (no failed
     /// episode and a TBR no higher than the reference's at every λ up to it; `trainer
     /// lambda-curve`). `None`: not checked yet, and nothing but λ = 0 is served.
@@ -90,11 +115,13 @@ impl SliderSpec {
 
     /// Whether the guard holds at a state with this CGM and this mean CGM over the last
     /// 30-minute window (features 0 and 1): the reading, or its trend extrapolated
-    /// [`GUARD_HORIZON_MINUTES`] ahead, is below the guard's threshold.
+    /// [`GUARD_HORIZON_MINUTES`] ahead, is below the guard's threshold; under
+    /// [`GuardRule::Falling`] also any fall.
     pub fn guarded(&self, cgm_mg_dl: f64, cgm_mean_0_30min_mg_dl: f64) -> bool {
         let slope = (cgm_mg_dl - cgm_mean_0_30min_mg_dl) / TREND_BASELINE_MINUTES;
         let ahead = cgm_mg_dl + GUARD_HORIZON_MINUTES * slope;
-        cgm_mg_dl < self.low_guard_mg_dl || ahead < self.low_guard_mg_dl
+        let low = cgm_mg_dl < self.low_guard_mg_dl || ahead < self.low_guard_mg_dl;
+        low || (self.guard == GuardRule::Falling && slope < 0.0)
     }
 
     /// The normalised action from π_priori's `prior`, the actor's tanh output `t`, λ and
@@ -120,9 +147,25 @@ mod tests {
             radius_per_lambda: 0.1,
             lambda_max: 5.0,
             low_guard_mg_dl: 100.0,
+            guard: GuardRule::PredictiveLow,
             safe_lambda_max: Some(2.0),
             prior_layers: vec![],
         }
+    }
+
+    #[test]
+    fn the_falling_rule_also_refuses_more_insulin_on_any_fall_and_is_left_out_of_the_file_by_default() {
+        let predictive = spec();
+        let falling = SliderSpec { guard: GuardRule::Falling, ..spec() };
+        assert!(!predictive.guarded(250.0, 260.0), "a slow fall from 250 is not low 30 min ahead");
+        assert!(falling.guarded(250.0, 260.0), "but it is a fall");
+        assert!(!falling.guarded(250.0, 240.0), "rising");
+        assert!(!falling.guarded(250.0, 250.0), "flat");
+        assert!(falling.guarded(95.0, 90.0), "low now, rising");
+        let text = serde_json::to_string(&predictive).unwrap();
+        assert!(!text.contains("guard\""), "the default rule is not written: {text}");
+        let back: SliderSpec = serde_json::from_str(&serde_json::to_string(&falling).unwrap()).unwrap();
+        assert_eq!(back, falling);
     }
 
     #[test]

@@ -392,6 +392,7 @@ fn slider_checkpoint(config: &Path, patient: &str, dir: &Path) -> controller::ch
                 radius_per_lambda: 0.1,
                 lambda_max: 5.0,
                 low_guard_mg_dl: 100.0,
+                guard: Default::default(),
                 safe_lambda_max: Some(2.0),
                 prior_layers: prior.shapes(),
             }),

@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::str::FromStr;
 
+use controller::slider::GuardRule;
 use serde::{Deserialize, Serialize};
 
 use crate::learn::reward_model::RewardModelConfig;
@@ -93,6 +94,11 @@ pub struct SliderTuning {
     /// Below this CGM (mg/dL), now or extrapolated 30 min ahead, no more insulin than
     /// π_priori (predictive low-glucose suspend's rule).
     pub low_guard_mg_dl: f64,
+    /// When the guard holds beside the low threshold: `predictive-low` (the default) or
+    /// `falling` (also on any fall; docs/decisions/0040-the-guard-on-a-fall.md). Left out of
+    /// the serialised config at its default (trial ids unchanged).
+    #[serde(skip_serializing_if = "GuardRule::is_predictive_low")]
+    pub guard: GuardRule,
     /// Where its critics start before they learn π_priori's value on the labels: `fitted`
     /// (the default: regressed onto the labels' return first, so they start on the labels'
     /// value), `prior` (π_priori's Magni critics) or `fresh`. The paper's tuning reads
@@ -159,6 +165,7 @@ impl Default for SliderTuning {
             radius_per_lambda: 0.1,
             lambda_max: 5.0,
             low_guard_mg_dl: 100.0,
+            guard: GuardRule::PredictiveLow,
             critics: TuneCritics::Fitted,
             critic_policy: CriticPolicy::Slider,
             fixed_lambda: None,
@@ -176,6 +183,7 @@ impl SliderTuning {
             radius_per_lambda: self.radius_per_lambda,
             lambda_max: self.lambda_max,
             low_guard_mg_dl: self.low_guard_mg_dl,
+            guard: self.guard,
             safe_lambda_max: None,
             prior_layers,
         }

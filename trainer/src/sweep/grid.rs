@@ -143,6 +143,12 @@ pub struct SweepFile {
     /// not depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub slider_step: Option<crate::learn::config::SliderStep>,
+    /// When the slider's guard refuses more insulin than π_priori, over the profile's (or
+    /// `[train]`'s) config: `predictive-low` (the default) or `falling` (also on any fall,
+    /// docs/decisions/0040-the-guard-on-a-fall.md). π_priori and the reward models do not
+    /// depend on it, so a sweep on the same cache reuses them.
+    #[serde(default)]
+    pub slider_guard: Option<controller::slider::GuardRule>,
     /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
     /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`;
     /// docs/decisions/0030-the-rewards-offset.md). It changes π_priori too, so such a sweep
@@ -249,8 +255,10 @@ impl SweepFile {
         self.sim.validate().map_err(|e| format!("[sim]: {e}"))?;
         let paper_tuning =
             self.tuning == Some(TuningMethod::Paper) || self.train.as_ref().is_some_and(|t| t.slider.is_none());
-        if self.slider_step.is_some() && paper_tuning {
-            return Err("slider_step is a setting of the slider's tuning, and this file tunes the paper's way: drop slider_step or the paper tuning".into());
+        for (set, key) in [(self.slider_step.is_some(), "slider_step"), (self.slider_guard.is_some(), "slider_guard")] {
+            if set && paper_tuning {
+                return Err(format!("{key} is a setting of the slider's tuning, and this file tunes the paper's way: drop {key} or the paper tuning"));
+            }
         }
         if self.expand(Path::new("."), Profile::Quick).is_empty() {
             return Err(
@@ -271,8 +279,9 @@ impl SweepFile {
         if let Some(critics) = self.tune_critics {
             train.tune_critics = critics;
         }
-        if let (Some(step), Some(slider)) = (self.slider_step, train.slider.as_mut()) {
-            slider.step = step;
+        if let Some(slider) = train.slider.as_mut() {
+            slider.step = self.slider_step.unwrap_or(slider.step);
+            slider.guard = self.slider_guard.unwrap_or(slider.guard);
         }
         if let Some(norm) = self.reward_norm {
             train.td3bc.reward_norm = norm;

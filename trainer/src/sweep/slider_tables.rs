@@ -189,7 +189,13 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
         let (m, reward) = (med(&|r| metric(r)), med(&|r| r.summary.reward_median));
         let failed: usize = picks.iter().map(|p| p.2.summary.failures).sum();
         let episodes: usize = picks.iter().map(|p| p.2.summary.episodes).sum();
-        let achieved = if better(m, pid_m) && failed == 0 { "yes" } else { "**no**" };
+        // a lower-is-better metric whose PID best is 0.0 (TBR) leaves nothing beyond it
+        let floor = pid_m == 0.0 && better(-1.0, 0.0);
+        let achieved = match (better(m, pid_m) && failed == 0, floor) {
+            (true, _) => "yes",
+            (false, true) => "**no** (the PID's best is 0.0: nothing is beyond it)",
+            (false, false) => "**no**",
+        };
         let list = |f: &dyn Fn(&(f64, f64, &ResultRow)) -> f64| {
             picks.iter().map(|p| format!("{}", f(p))).collect::<Vec<_>>().join(", ")
         };
@@ -208,7 +214,7 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
         return table;
     }
     let mut s = String::from(
-        "## Common goals on the slider (paper's rule for the PID)\n\nRule, fixed before the run: the PID search's best is the target with the best median metric (highest TIR, lowest TBR, lowest CoV) among those whose median reward is above −35,000, medians over the patients and seeds of the goal's rows. Per patient and seed, the slider's safe range runs from λ = 0 to the last point before the first that fails an episode, passes the worse of the PID's (at the search's best target) and π_priori's median TBR (at most 4 %), or falls below the worse of their median rewards; the chosen λ is the point of the safe range with the best metric (ties: the smaller λ). A goal is achieved when the median of the chosen points' metric is beyond the PID search's best and no chosen point failed an episode. λ and the safe range's end are listed per patient and seed (patients in alphabetical order, then seeds).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT metric | PAINT reward | achieved | λ chosen | safe range to λ = | n | PAINT failed episodes | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "## Common goals on the slider (paper's rule for the PID)\n\nRule, fixed before the run: the PID search's best is the target with the best median metric (highest TIR, lowest TBR, lowest CoV) among those whose median reward is above −35,000, medians over the patients and seeds of the goal's rows. Per patient and seed, the slider's safe range runs from λ = 0 to the last point before the first that fails an episode, passes the worse of the PID's (at the search's best target) and π_priori's median TBR (at most 4 %), or falls below the worse of their median rewards; the chosen λ is the point of the safe range with the best metric (ties: the smaller λ). A goal is achieved when the median of the chosen points' metric is beyond the PID search's best and no chosen point failed an episode; a tie is not beyond, and where the PID search's best is 0.0 % (TBR) no policy can go beyond it, so that goal cannot be met on this simulator and its row says so (decided on 2026-12-25, before seeds 0 and 1 ran: docs/decisions/0041-a-goal-at-the-floor.md). λ and the safe range's end are listed per patient and seed (patients in alphabetical order, then seeds).\n\n| preference | metric | PID target | PID metric | PID reward | PAINT metric | PAINT reward | achieved | λ chosen | safe range to λ = | n | PAINT failed episodes | PID (paper) | PAINT (paper) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     s.push_str(&table);
     s.push('\n');

@@ -340,6 +340,28 @@ fn the_slider_goal_table_picks_the_best_metric_in_each_safe_range() {
     });
     assert!(md.contains("| 2, 3 | 3, 3 |"), "{md}");
     assert!(!md.contains("## Common goals (paper's rule)"), "the paper tuning's goal table is not the slider's");
+    assert!(!md.contains("nothing is beyond it |"), "a PID best above 0 is no floor: {md}");
+}
+
+/// A TBR goal whose PID search's best is 0.0 % cannot be met, and its row says why.
+#[test]
+fn a_goal_whose_pid_best_is_at_the_floor_says_so() {
+    let rows: Vec<ResultRow> = tuned_grid_trials(
+        "slider",
+        "patients = [\"adult#003\"]\nseeds = [0]\npreferences = [\"tbr1\"]\nlambdas = [0, 1]\npid_targets = [140, 160]\n",
+    )
+    .iter()
+    .map(|t| {
+        let mut r = row_of(t, -21_000.0, 150.0);
+        r.summary.metrics.tbr_pct = if t.pid_target() == Some(140.0) { 0.4 } else { 0.0 };
+        r
+    })
+    .collect();
+    let md = crate::sweep::tables::markdown_report(&rows);
+    assert!(
+        md.contains("| tbr1 | tbr % | 160 | 0.0 | -21000 | 0.0 | -21000 | **no** (the PID's best is 0.0: nothing is beyond it) |"),
+        "{md}"
+    );
 }
 
 /// Rows as a sweep of the robustness and case-study kind would leave them (no training).
@@ -551,30 +573,44 @@ fn cache_keys_change_when_and_only_when_a_relevant_value_does() {
     assert!(!serde_json::to_string(&t).expect("json").contains("reward_norm"));
 }
 
-/// `slider_step` changes the slider's actor only: the same data, π_priori and reward
-/// models (one cache), other trial ids, and files without it keep theirs.
+/// A slider setting given as the sweep file's line `line` (`key = "value"`) changes the
+/// slider's actor only: the same data, π_priori and reward models (one cache), other trial
+/// ids, its default is left out of the trial (files without it keep their ids), and the
+/// paper's tuning refuses it. The plain and the set trial.
+fn a_slider_setting_changes_the_tuning_and_nothing_before_it(line: &str, field: &str) -> (Trial, Trial) {
+    let grid = "patients = [\"adult#003\"]\nseeds = [2]\npreferences = [\"target100\"]\nlambdas = [1]\n";
+    let plain = tuned_grid_trials("slider", grid);
+    let text = format!("format_version = 1\nname = \"t\"\ntuning = \"slider\"\n{line}\n[grid]\n{grid}");
+    let file: SweepFile = toml::from_str(&text).expect("toml");
+    let set = file.expand(Path::new("/x"), Profile::Quick);
+    assert_eq!(plain.len(), set.len());
+    let (a, b) = (plain[0].clone(), set[0].clone());
+    let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
+    assert_eq!(keys(&a), keys(&b), "one cache serves both");
+    assert_ne!(a.compute_id(), b.compute_id());
+    assert!(!serde_json::to_string(&a).expect("json").contains(&format!("\"{field}\"")), "the default is left out");
+    let value = line.split_once(" = ").expect("key = value").1;
+    assert!(serde_json::to_string(&b).expect("json").contains(&format!("\"{field}\":{value}")));
+    // a sweep file that names it on the paper's tuning (no slider) is an error, not ignored
+    let paper = format!("format_version = 1\nname = \"t\"\ntuning = \"paper\"\n{line}\n[grid]\n{grid}");
+    assert!(sweep(&paper).is_err(), "{line} without the slider's tuning");
+    (a, b)
+}
+
 #[test]
 fn a_slider_step_changes_the_tuning_and_nothing_before_it() {
     use crate::learn::config::SliderStep;
-    let grid = "patients = [\"adult#003\"]\nseeds = [2]\npreferences = [\"target100\"]\nlambdas = [1]\n";
-    let plain = tuned_grid_trials("slider", grid);
-    let text =
-        format!("format_version = 1\nname = \"t\"\ntuning = \"slider\"\nslider_step = \"agreement\"\n[grid]\n{grid}");
-    let file: SweepFile = toml::from_str(&text).expect("toml");
-    let agreed = file.expand(Path::new("/x"), Profile::Quick);
-    assert_eq!(plain.len(), agreed.len());
-    let (a, b) = (&plain[0], &agreed[0]);
+    let (a, b) = a_slider_setting_changes_the_tuning_and_nothing_before_it("slider_step = \"agreement\"", "step");
     let step = |t: &Trial| t.train.slider.as_ref().expect("a slider trial").step;
-    assert_eq!((step(a), step(b)), (SliderStep::Q1, SliderStep::Agreement));
-    let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
-    assert_eq!(keys(a), keys(b), "one cache serves both");
-    assert_ne!(a.compute_id(), b.compute_id());
-    assert!(!serde_json::to_string(a).expect("json").contains("\"step\""), "the default is left out");
-    assert!(serde_json::to_string(b).expect("json").contains("\"step\":\"agreement\""));
-    // a sweep file that names it on the paper's tuning (no slider) is an error, not ignored
-    let paper =
-        format!("format_version = 1\nname = \"t\"\ntuning = \"paper\"\nslider_step = \"agreement\"\n[grid]\n{grid}");
-    assert!(sweep(&paper).is_err(), "slider_step without the slider's tuning");
+    assert_eq!((step(&a), step(&b)), (SliderStep::Q1, SliderStep::Agreement));
+}
+
+#[test]
+fn a_slider_guard_changes_the_tuning_and_nothing_before_it() {
+    use controller::slider::GuardRule;
+    let (a, b) = a_slider_setting_changes_the_tuning_and_nothing_before_it("slider_guard = \"falling\"", "guard");
+    let guard = |t: &Trial| t.train.slider.as_ref().expect("a slider trial").guard;
+    assert_eq!((guard(&a), guard(&b)), (GuardRule::PredictiveLow, GuardRule::Falling));
 }
 
 #[test]

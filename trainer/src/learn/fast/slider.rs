@@ -224,6 +224,7 @@ mod tests {
                 radius_per_lambda: 0.1,
                 lambda_max: 5.0,
                 low_guard_mg_dl: 100.0,
+                guard: Default::default(),
                 safe_lambda_max: None,
                 prior_layers: vec![],
             },
