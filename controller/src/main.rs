@@ -13,6 +13,8 @@ use sim_server::run_config::ServeConfig;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    verbosity: sim_server::logging::Verbosity,
 }
 
 #[derive(Subcommand)]
@@ -46,7 +48,9 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    cli.verbosity.init();
+    match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("controller: error: {e:#}");
@@ -71,15 +75,17 @@ fn run(cli: Cli) -> Result<()> {
                     reply.lambda
                 );
             }
-            eprintln!(
+            tracing::info!(
                 "controller: λ = {} taken by the controller of run '{}' from tick {} (command {sequence})",
-                reply.lambda, config.run.name, reply.from_tick
+                reply.lambda,
+                config.run.name,
+                reply.from_tick
             );
         }
         Command::Serve { policy, config, lambda } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = controller::service::serve(&policy, lambda, &config, &catalog)?;
-            eprintln!(
+            tracing::info!(
                 "controller: served {} batches with '{}', {} doses replaced by the scheduled basal, {} stale batches skipped",
                 summary.batches, summary.policy, summary.doses_replaced, summary.skipped_batches
             );

@@ -43,7 +43,7 @@ fn take_lambda_commands(server: &ControlServer, policy: &mut dyn Policy, tick: u
             Ok(Some(request)) => request,
             Ok(None) => return,
             Err(e) => {
-                eprintln!("controller: receiving λ commands: {e:?}");
+                tracing::warn!("controller: receiving λ commands: {e:?}");
                 return;
             }
         };
@@ -56,12 +56,12 @@ fn take_lambda_commands(server: &ControlServer, policy: &mut dyn Policy, tick: u
         match &taken {
             Ok(()) => {
                 summary.lambda_changes += 1;
-                eprintln!("controller: λ = {} from tick {tick} (command {})", command.lambda, command.sequence);
+                tracing::info!("controller: λ = {} from tick {tick} (command {})", command.lambda, command.sequence);
             }
             Err(e) => {
                 summary.lambda_refused += 1;
                 let now = policy.lambda().map_or("none".to_string(), |l| l.to_string());
-                eprintln!("controller: λ command {} refused: {e}; λ stays {now}", command.sequence);
+                tracing::warn!("controller: λ command {} refused: {e}; λ stays {now}", command.sequence);
             }
         }
         let reply = LambdaReply {
@@ -72,7 +72,7 @@ fn take_lambda_commands(server: &ControlServer, policy: &mut dyn Policy, tick: u
             from_tick: tick,
         };
         if let Err(e) = request.send_copy(reply) {
-            eprintln!("controller: answering λ command {}: {e:?}", command.sequence);
+            tracing::warn!("controller: answering λ command {}: {e:?}", command.sequence);
         }
     }
 }
@@ -163,7 +163,7 @@ pub fn serve(
                     }
                     Ok(None) => break,
                     Err(e) => {
-                        eprintln!("controller: receiving observations: {e}");
+                        tracing::warn!("controller: receiving observations: {e}");
                         break;
                     }
                 }

@@ -19,6 +19,7 @@ pub mod features;
 pub mod generate;
 pub mod glucose_trace;
 pub mod ipc_convert;
+pub mod logging;
 pub mod metrics;
 pub mod nightscout_export;
 pub mod params;

@@ -22,6 +22,8 @@ use sim_server::{Catalog, Integrator, SimConfig};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    verbosity: sim_server::logging::Verbosity,
 }
 
 #[derive(Subcommand)]
@@ -155,7 +157,9 @@ fn catalog(params_dir: Option<&PathBuf>) -> Result<Catalog> {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    cli.verbosity.init();
+    match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sim-server: error: {e:#}");
@@ -249,7 +253,7 @@ fn run(cli: Cli) -> Result<()> {
                 start_ms: start_ms.unwrap_or(sim_server::nightscout_export::DEFAULT_START_MS),
             };
             let s = sim_server::nightscout_export::export(&data, patient.as_deref(), &out, &opts)?;
-            eprintln!(
+            tracing::info!(
                 "export-nightscout: {}: {} entries, {} treatments, {} episodes → {}; body weight {} kg (pass --weight-kg {} to trainer dataset)",
                 s.patient,
                 s.entries,
@@ -263,7 +267,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Serve { config } => {
             let (config, catalog) = ServeConfig::load_with_catalog(config.as_deref())?;
             let summary = serve(&catalog, &config)?;
-            eprintln!(
+            tracing::info!(
                 "sim-server: {} ticks x {} patients, {} transitions in {:.2} s ({:.0}/s); {} deadline fallbacks, {} rejected dose batches, {} invalid doses, {} transition batches lost, {:.3} s sending transitions (waits on a full recorder queue included)",
                 summary.ticks, summary.patients, summary.transitions_published, summary.wall_s, summary.transitions_per_s,
                 summary.deadline_fallback_ticks, summary.rejected_dose_batches, summary.invalid_doses, summary.transition_batches_lost,
@@ -277,9 +281,13 @@ fn run(cli: Cli) -> Result<()> {
             let mut config = SimConfig::default();
             config.model.integrator = integrator.into();
             let report = with_threads(threads, || bench(&catalog, config, &patients, days, seed))??;
-            eprintln!(
+            tracing::info!(
                 "{} patients x {} days on {} threads ({}): {:.0} patient-minutes/s",
-                report.patients, report.days, report.threads, report.integrator, report.patient_minutes_per_s
+                report.patients,
+                report.days,
+                report.threads,
+                report.integrator,
+                report.patient_minutes_per_s
             );
             let mut out = std::io::stdout().lock();
             writeln!(out, "{}", serde_json::to_string(&report)?)?;

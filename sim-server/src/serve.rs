@@ -169,7 +169,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
                         summary.rejected_dose_batches += 1;
                         // the first and then every 1,000th, so a misbehaving peer cannot flood the log
                         if summary.rejected_dose_batches % 1000 == 1 {
-                            eprintln!(
+                            tracing::warn!(
                                 "sim-server: tick {tick}: {why}; dosing the scheduled basal if no valid batch comes ({} rejected so far)",
                                 summary.rejected_dose_batches
                             );
@@ -178,7 +178,7 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
                 },
                 Ok(None) => break None,
                 Err(e) => {
-                    eprintln!("sim-server: tick {tick}: receiving doses: {e}");
+                    tracing::warn!("sim-server: tick {tick}: receiving doses: {e}");
                     break None;
                 }
             }
@@ -192,14 +192,16 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
             Some(d) => {
                 round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
                 if controller_missing {
-                    eprintln!("sim-server: tick {tick}: controller answering again; its doses are used from now on");
+                    tracing::info!(
+                        "sim-server: tick {tick}: controller answering again; its doses are used from now on"
+                    );
                     controller_missing = false;
                 }
                 d
             }
             None => {
                 if !controller_missing {
-                    eprintln!(
+                    tracing::warn!(
                         "sim-server: tick {tick}: no valid dose batch within {:.1} ms; dosing every patient's scheduled basal until the controller answers",
                         run.dose_deadline_ms
                     );
@@ -254,11 +256,11 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
         if delivered == 0 {
             summary.transition_batches_lost += 1;
             if summary.transition_batches_lost == 1 {
-                eprintln!("sim-server: tick {tick}: the transition batch reached no recorder (none subscribed, or one stalled {:.0} ms); the loss is counted", run.recorder_timeout_ms);
+                tracing::warn!("sim-server: tick {tick}: the transition batch reached no recorder (none subscribed, or one stalled {:.0} ms); the loss is counted", run.recorder_timeout_ms);
                 ch.cleanup_dead_peers();
             }
             if run.on_recorder_loss == RecorderLoss::Stop {
-                eprintln!("sim-server: stopping at tick {tick} as run.on_recorder_loss = \"stop\"");
+                tracing::warn!("sim-server: stopping at tick {tick} as run.on_recorder_loss = \"stop\"");
                 summary.stopped_early = true;
                 break;
             }
@@ -292,7 +294,7 @@ fn await_recorders(ch: &Channels, limit: Duration) {
     while ch.transition_subscribers() > 0 {
         let now = Instant::now();
         if now >= until {
-            eprintln!(
+            tracing::warn!(
                 "sim-server: a recorder is still subscribed {:.0} s after the end of the run; exiting without waiting for it further",
                 limit.as_secs_f64()
             );

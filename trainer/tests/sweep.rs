@@ -12,6 +12,11 @@ fn trainer() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_trainer"))
 }
 
+/// `trainer sweep FILE --emit ENGINE --into DIR`.
+fn emit(file: &Path, engine: &str, dir: &Path) -> std::process::Output {
+    Command::new(trainer()).arg("sweep").arg(file).args(["--emit", engine, "--into"]).arg(dir).output().expect("emit")
+}
+
 const SWEEP: &str = r#"format_version = 1
 name = "tiny"
 samples = 2000
@@ -141,9 +146,17 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
 
     // the Slurm array, run here by looping over its task ids: one task per job (the PAINT
     // trials of one preference, λ = 0 and 1, are one job; each PID trial is its own)
+    let emit = |engine: &str, dir: &Path| {
+        Command::new(trainer())
+            .arg("sweep")
+            .arg(&file)
+            .args(["--emit", engine, "--into"])
+            .arg(dir)
+            .output()
+            .expect("emit")
+    };
     let c = tmp.path().join("c, a space and #1");
-    let o =
-        ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&c).output().expect("emit"));
+    let o = ok(&emit("slurm", &c));
     assert!(o.contains("6 trial configs"), "{o}");
     let script = std::fs::read_to_string(c.join("sweep.sbatch")).expect("script");
     assert!(script.contains("#SBATCH --array=0-3") && script.contains("trial"), "{script}");
@@ -151,9 +164,12 @@ fn local_pool_resumed_sweep_and_slurm_array_give_the_same_table() {
     let escaped = c.display().to_string().replace('#', "\\#");
     assert!(script.contains(&format!("#SBATCH --output=\"{escaped}/slurm-")), "sbatch's quoting: {script}");
     let quote = tmp.path().join("it's");
-    let o =
-        Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&quote).output().expect("emit");
+    let o = emit("slurm", &quote);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("a quote or a line break"));
+    // the engines are a fixed list that the error (and --help) names
+    let o = emit("pbs", &c);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("'pbs'") && e.contains("slurm"), "{e}");
     let job_sizes: Vec<usize> = (0..4)
         .map(|k| std::fs::read_to_string(c.join(format!("jobs/{k}.txt"))).expect("job list").lines().count())
         .collect();
@@ -396,7 +412,7 @@ fn a_sweep_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials()
 fn an_array_task_meeting_a_claimed_job_waits_for_it_and_runs_only_its_missing_trials() {
     let tmp = tempfile::tempdir().expect("tmp");
     let (dir, file, trial, claim) = half_evaluated_job(tmp.path());
-    ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&dir).output().expect("emit"));
+    ok(&emit(&file, "slurm", &dir));
     let list_of = |k: usize| std::fs::read_to_string(dir.join(format!("jobs/{k}.txt"))).expect("job list");
     let tasks = std::fs::read_dir(dir.join("jobs")).expect("jobs").count();
     let task = (0..tasks).find(|&k| list_of(k).contains(&trial.id)).expect("the cut trial's task");
@@ -452,7 +468,7 @@ fn a_real_slurm_array_gives_the_local_pools_table() {
     run_sweep(&file, 2, &local);
     let (table_local, md_local) = report(&local, &tmp.path().join("r-local"));
     let slurm = tmp.path().join("slurm");
-    ok(&Command::new(trainer()).arg("sweep").arg(&file).arg("--emit").arg("slurm").arg(&slurm).output().expect("emit"));
+    ok(&emit(&file, "slurm", &slurm));
     let script = std::fs::read_to_string(slurm.join("sweep.sbatch")).expect("script");
     assert!(script.contains("#SBATCH --cpus-per-task=1"), "never more CPUs per task than a node has: {script}");
     let mut submit = Command::new("sbatch")

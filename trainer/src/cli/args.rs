@@ -17,6 +17,16 @@ pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
+    /// -q / -v (sim_server::logging).
+    #[command(flatten)]
+    pub verbosity: sim_server::logging::Verbosity,
+}
+
+/// A batch system a sweep can be emitted for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EmitEngine {
+    /// A Slurm job array (`sbatch`).
+    Slurm,
 }
 
 #[derive(Subcommand)]
@@ -265,10 +275,13 @@ pub enum Command {
         /// Restrict the grid to these seeds (comma-separated).
         #[arg(long, value_delimiter = ',')]
         seeds: Option<Vec<u64>>,
-        /// Instead of running: `--emit slurm DIR` writes one config per trial and a job-array script into DIR
-        /// (ENGINE: slurm, the one engine there is).
-        #[arg(long, num_args = 2, value_names = ["ENGINE", "DIR"])]
-        emit: Option<Vec<String>>,
+        /// Instead of running: `--emit slurm --into DIR` writes one config per trial and a
+        /// job-array script for that batch system into DIR.
+        #[arg(long, value_enum, value_name = "ENGINE", requires = "into")]
+        emit: Option<EmitEngine>,
+        /// The folder `--emit` writes into (the sweep folder its tasks share).
+        #[arg(long, value_name = "DIR", requires = "emit")]
+        into: Option<PathBuf>,
     },
     /// Run one job of a sweep from its trials' resolved configs (what each sweep worker or
     /// Slurm task runs): trials that differ only in λ, whose tunings train as one ensemble.

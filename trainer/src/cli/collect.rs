@@ -11,10 +11,10 @@ pub fn record(out: &Path, config: Option<&Path>, force: bool, controller: &str) 
     let (config, catalog) = ServeConfig::load_with_catalog(config)?;
     let label = controller_label(controller);
     let summary = record_run(&config, &catalog, out, force, &label, || {
-        eprintln!("trainer: recording run '{}' into {}", config.run.name, out.display());
+        tracing::info!("trainer: recording run '{}' into {}", config.run.name, out.display());
         Ok(())
     })?;
-    eprintln!(
+    tracing::info!(
         "trainer: received {} transitions of {} published ({} ticks missed)",
         summary.transitions_received,
         summary.transitions_published.map_or("?".into(), |p| p.to_string()),

@@ -54,7 +54,7 @@ pub fn judge_offline(
     let judgements = judge(&d, &rewards, &policies, prior, &config)?;
     print!("{}", markdown(&judgements, held, reward));
     for j in &judgements {
-        eprintln!("{}", serde_json::to_string(j)?);
+        tracing::info!("{}", serde_json::to_string(j)?);
     }
     Ok(())
 }

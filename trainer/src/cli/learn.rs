@@ -80,7 +80,7 @@ fn tuning_inputs(common: &Common, prior: &Path, reward_model: &Path) -> Result<(
     let data = load_data(&common.data, &common.patient)?;
     let model = RewardModel::load(reward_model)?;
     if let Some(problem) = model.other_data(&data.transitions) {
-        eprintln!("warning: {}: {problem}", reward_model.display());
+        tracing::warn!("{}: {problem}", reward_model.display());
     }
     trainer::learn::checkpoint_io::check_prior(prior, &data)?;
     let rewards = model.label_all(&data.transitions)?;
@@ -388,14 +388,14 @@ fn pipeline_on_records(a: PipelineArgs) -> Result<()> {
 
 pub fn bench_td3(updates: u64, warmup: u64, threads: usize, engine: Engine, tune: bool) -> Result<()> {
     let r = trainer::learn::bench::bench_td3(engine, updates, warmup, threads, tune)?;
-    eprintln!("{engine:?}, {} mode: {:.0} TD3+BC updates/s ({} threads)", r.mode, r.updates_per_s, r.threads);
+    tracing::info!("{engine:?}, {} mode: {:.0} TD3+BC updates/s ({} threads)", r.mode, r.updates_per_s, r.threads);
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }
 
 pub fn bench_ensemble(members: usize, updates: u64, threads: usize) -> Result<()> {
     let r = trainer::learn::bench::bench_ensemble(members, updates, threads)?;
-    eprintln!(
+    tracing::info!(
         "{members} λ, {} updates each, {threads} thread(s): separate runs {:.1} s, one ensemble {:.1} s -> {:.2}x; members equal their separate runs: {}",
         r.updates_per_member, r.separate_s, r.ensemble_s, r.speedup, r.same_weights
     );

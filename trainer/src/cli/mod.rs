@@ -16,11 +16,13 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 
-pub use args::{Cli, Command};
+pub use args::{Cli, Command, EmitEngine};
 
 /// Parses the command line and runs it.
 pub fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    cli.verbosity.init();
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("trainer: error: {e:#}");
@@ -93,7 +95,8 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Pipeline(args) => learn::pipeline(args),
-        Command::Sweep { file, profile, workers, out, patients, seeds, emit } => {
+        Command::Sweep { file, profile, workers, out, patients, seeds, emit, into } => {
+            let emit = emit.zip(into);
             sweep::sweep(&file, profile, workers, out, patients, seeds, emit)
         }
         Command::Trial { configs, claim } => sweep::trial(&configs, claim),

@@ -20,7 +20,7 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
         (None, Some(entries)) => {
             let import = trainer::data::nightscout::import(entries, a.treatments.as_deref(), a.units)?;
             let r = &import.report;
-            eprintln!(
+            tracing::info!(
                 "sketch: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped) onto {} steps of 3 min, {} of them gaps",
                 r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
                 r.duplicate_treatments, r.skipped_treatments, import.len(), r.gap_steps
@@ -31,7 +31,7 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
         }
         (None, None) => {
             let dir = a.demo_dir.join("data");
-            eprintln!(
+            tracing::info!(
                 "sketch: generating the demo, {} days of {} under the PID demonstrator, into {}",
                 trainer::sketch::DEMO_SAMPLES / 480,
                 trainer::sketch::DEMO_PATIENT,
@@ -53,7 +53,10 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
                     .unwrap_or(0.0),
                 None => 0.0,
             };
-            eprintln!("sketch: the page's λ slider moves the controller of run '{}' (0 … {max_lambda})", run.run.name);
+            tracing::info!(
+                "sketch: the page's λ slider moves the controller of run '{}' (0 … {max_lambda})",
+                run.run.name
+            );
             Some(SliderLink { run: run.run.name, max_lambda })
         }
     };
@@ -73,8 +76,8 @@ pub fn sketch(a: SketchArgs) -> Result<()> {
     }
     std::io::stdout().flush()?;
     if !a.bind.is_loopback() {
-        eprintln!(
-            "sketch: warning: listening on {} over plain HTTP: the token in the address and every record travel in clear text, so anyone on the network path can read them and, with the token, change the labels; keep --bind on loopback and reach it through an SSH tunnel instead",
+        tracing::warn!(
+            "sketch: listening on {} over plain HTTP: the token in the address and every record travel in clear text, so anyone on the network path can read them and, with the token, change the labels; keep --bind on loopback and reach it through an SSH tunnel instead",
             a.bind
         );
     }

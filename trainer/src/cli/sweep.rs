@@ -15,7 +15,7 @@ pub fn sweep(
     out: Option<PathBuf>,
     patients: Option<Vec<String>>,
     seeds: Option<Vec<u64>>,
-    emit: Option<Vec<String>>,
+    emit: Option<(super::EmitEngine, PathBuf)>,
 ) -> Result<()> {
     let sweep = SweepFile::load(file)?;
     let expand = |dir: &Path| {
@@ -28,11 +28,8 @@ pub fn sweep(
         Ok(trials)
     };
     let exe = std::env::current_exe()?;
-    if let Some(e) = emit {
-        if e[0] != "slurm" {
-            anyhow::bail!("--emit {}: the engine must be slurm", e[0]);
-        }
-        let dir = std::path::absolute(&e[1])?;
+    if let Some((super::EmitEngine::Slurm, into)) = emit {
+        let dir = std::path::absolute(into)?;
         let trials = expand(&dir)?;
         let script = emit_slurm(&dir, &trials, &exe)?;
         println!(

@@ -120,7 +120,7 @@ pub fn import_and_build(files: &RecordFiles, opts: &BuildOptions, out: &Path) ->
     let import = import_in(&files.entries, Some(&files.treatments), files.units, &tz)?;
     let profiles = Profiles::parse(&profile_text, &source, &import.switches)?;
     let r = &import.report;
-    eprintln!(
+    tracing::info!(
         "dataset: imported {} readings ({}; {} duplicates, {} out of order, {} non-CGM entries skipped), {} treatments ({} duplicates, {} skipped), {} profile records, {} profile switches",
         r.readings, r.units, r.duplicate_readings, r.out_of_order, r.skipped_entries, r.treatments,
         r.duplicate_treatments, r.skipped_treatments, profiles.records.len(), profiles.switches.len()
@@ -131,7 +131,7 @@ pub fn import_and_build(files: &RecordFiles, opts: &BuildOptions, out: &Path) ->
     };
     let s = build_dataset(&import, &profiles, &opts, out)?;
     for g in &s.gaps {
-        eprintln!(
+        tracing::info!(
             "dataset: gap {} → {} ({} min) ends an episode",
             format_iso_utc(g.from_ms),
             format_iso_utc(g.to_ms),
@@ -139,7 +139,10 @@ pub fn import_and_build(files: &RecordFiles, opts: &BuildOptions, out: &Path) ->
         );
     }
     for (t, n) in &s.short_stretches {
-        eprintln!("dataset: left out {n} transitions from {} (shorter than --min-episode-steps)", format_iso_utc(*t));
+        tracing::info!(
+            "dataset: left out {n} transitions from {} (shorter than --min-episode-steps)",
+            format_iso_utc(*t)
+        );
     }
     Ok(s)
 }
@@ -221,7 +224,7 @@ pub fn build_dataset(
     let mut writer = CsvTransitionWriter::create(&path, &opts.patient)?;
     let first_t = time(kept[0].0);
     let before_profiles = (time(0) < profiles.records[0].start_ms).then(|| {
-        eprintln!(
+        tracing::warn!(
             "dataset: the records begin at {}, before the first profile record ({}); its settings are used for the time before it",
             format_iso_utc(time(0)),
             format_iso_utc(profiles.records[0].start_ms)

@@ -104,7 +104,7 @@ pub fn record(
         let poll = || match receive(&ch, &sub) {
             Ok(sample) => sample,
             Err(e) => {
-                eprintln!("trainer: receiving transitions: {e}");
+                tracing::warn!("trainer: receiving transitions: {e}");
                 None
             }
         };
@@ -200,7 +200,7 @@ fn formatting_pool(nice: i32) -> anyhow::Result<rayon::ThreadPool> {
             if target > own {
                 if let Err(e) = rustix::process::setpriority_process(None, target) {
                     WARNED.call_once(|| {
-                        eprintln!("trainer: cannot lower the recorder threads' priority to nice {target} ({e}); they run at the caller's nice {own}");
+                        tracing::warn!("trainer: cannot lower the recorder threads' priority to nice {target} ({e}); they run at the caller's nice {own}");
                     });
                 }
             }

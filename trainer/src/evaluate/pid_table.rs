@@ -97,7 +97,7 @@ pub fn run(catalog: &Catalog, req: &PidTableRequest) -> anyhow::Result<Vec<PidRo
                         cov_pct: m.cov_pct,
                     });
                 }
-                eprintln!("pid-table: {name} {patient} seed {seed} done");
+                tracing::info!("pid-table: {name} {patient} seed {seed} done");
             }
         }
     }

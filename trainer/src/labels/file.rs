@@ -251,7 +251,7 @@ fn join_by_time(t: &Transitions, labels: &[LabelRow], file: &Path) -> Result<(Ve
         }
     }
     if unused > 0 {
-        eprintln!(
+        tracing::warn!(
             "labels: {unused} of {} labels in {} fall on samples that are no transition's state in {} (a stretch between gaps left out, or an episode's last reading): not used",
             labels.len(),
             file.display(),

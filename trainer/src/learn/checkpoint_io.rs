@@ -91,7 +91,7 @@ pub fn check_prior(dir: &Path, data: &PatientData) -> anyhow::Result<()> {
     let (checkpoint, _) = load_networks(dir)?;
     check_same_patient(&checkpoint, dir, data)?;
     if let Some(problem) = other_data(&checkpoint, dir, data) {
-        eprintln!("warning: {problem}");
+        tracing::warn!("{problem}");
     }
     Ok(())
 }

@@ -64,8 +64,8 @@ impl Resume {
         let _ = std::fs::remove_file(self.dir.join(META_FILE));
         match std::fs::remove_dir_all(&self.dir) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                eprintln!(
-                    "warning: the training state {} could not be removed ({e}); delete it by hand",
+                tracing::warn!(
+                    "the training state {} could not be removed ({e}); delete it by hand",
                     self.dir.display()
                 );
             }
@@ -238,8 +238,8 @@ pub fn save(
 /// [`save`], a failure reported and not passed on: the training goes on without a state.
 pub fn save_or_warn(resume: &Resume, fingerprint: &str, agents: &[FastAgent], q_weights: &[f64], at: Position<'_>) {
     if let Err(e) = save(resume, fingerprint, agents, q_weights, at) {
-        eprintln!(
-            "warning: the training state {} could not be saved ({e:#}); training goes on, but a stop now starts it over",
+        tracing::warn!(
+            "the training state {} could not be saved ({e:#}); training goes on, but a stop now starts it over",
             resume.dir.display()
         );
     }
@@ -325,12 +325,12 @@ pub fn load_or_start_over(
 ) -> Option<Resumed> {
     match load(resume, fingerprint, agents, q_weights, total) {
         Ok(Some(r)) => {
-            eprintln!("{what}: resuming after epoch {} of {total} from {}", r.epochs_done, resume.dir.display());
+            tracing::info!("{what}: resuming after epoch {} of {total} from {}", r.epochs_done, resume.dir.display());
             Some(r)
         }
         Ok(None) => None,
         Err(why) => {
-            eprintln!("{what}: not resuming ({why}); training from the start");
+            tracing::info!("{what}: not resuming ({why}); training from the start");
             None
         }
     }

@@ -125,7 +125,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
     let (model, rewards) = timed(&mut times.reward_model_s, || reward_model_stage(req, &data))?;
     let tuned = timed(&mut times.tuning_s, || {
         let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
-        eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", req.config.tune_epochs);
+        tracing::info!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", req.config.tune_epochs);
         let members: Vec<(Lambda, PathBuf)> =
             req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
         tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed, None)
@@ -181,7 +181,7 @@ fn curve_stage(
         pid_target_mg_dl: matching_pid_target(req.labels.preference, data),
         out: req.out.join("lambda-curve"),
     };
-    eprintln!("pipeline: the λ-curve at {} points and the slider's safe range, in closed loop", req.curve_points);
+    tracing::info!("pipeline: the λ-curve at {} points and the slider's safe range, in closed loop", req.curve_points);
     let curve = crate::sweep::lambda_curve::run(catalog, &request)?;
     let critics = std::fs::read(first.out.join(controller::checkpoint::CRITIC_FILE))?;
     for member in &tuned[1..] {
@@ -211,7 +211,7 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
             }
             let patient = &patients[0].name;
             if req.in_process {
-                eprintln!(
+                tracing::info!(
                     "pipeline: generating {} demonstrator transitions of {} into {}",
                     req.generate_samples,
                     req.patient,
@@ -226,7 +226,7 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
                     &dir,
                 )?;
             } else {
-                eprintln!(
+                tracing::info!(
                     "pipeline: collecting {} demonstrator transitions of {} through sim-server serve, controller serve and the recorder into {}",
                     req.generate_samples,
                     req.patient,
@@ -239,9 +239,11 @@ fn data_stage(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<Patien
                 config.run.seed = req.seed;
                 let c = crate::data::collect::collect(&config, catalog, &dir, true, "pid")?;
                 crate::data::record::check_complete(&c.record)?;
-                eprintln!(
+                tracing::info!(
                     "pipeline: collected {} transitions in {:.1} s ({:.0}/s)",
-                    c.record.transitions_received, c.wall_s, c.transitions_per_s
+                    c.record.transitions_received,
+                    c.wall_s,
+                    c.transitions_per_s
                 );
             }
             dir
@@ -255,12 +257,12 @@ fn prior_stage(req: &PipelineRequest, data: &PatientData) -> anyhow::Result<(Pat
     match &req.prior {
         Some(dir) => {
             check_prior(dir, data)?;
-            eprintln!("pipeline: reusing π_priori {}", dir.display());
+            tracing::info!("pipeline: reusing π_priori {}", dir.display());
             Ok((dir.clone(), None))
         }
         None => {
             let dir = req.out.join("prior");
-            eprintln!(
+            tracing::info!(
                 "pipeline: π_priori, {} epochs over {} transitions",
                 req.config.prior_epochs,
                 data.transitions.len()

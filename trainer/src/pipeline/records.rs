@@ -255,9 +255,14 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let h0 = holdout_start(t, req.judge.holdout_fraction)?;
     let learnt_data = data.rows(0..h0);
     let (learnt, judged) = (stretch(&data, 0..h0), stretch(&data, h0..t.len()));
-    eprintln!(
+    tracing::info!(
         "pipeline: learning from {} transitions ({} → {}), judging on the last {} ({} → {})",
-        learnt.rows, learnt.from_utc, learnt.to_utc, judged.rows, judged.from_utc, judged.to_utc
+        learnt.rows,
+        learnt.from_utc,
+        learnt.to_utc,
+        judged.rows,
+        judged.from_utc,
+        judged.to_utc
     );
     // the profile's updates, not its epochs: a few weeks of records are a fraction of the
     // 100,000 transitions the epochs were chosen on
@@ -265,7 +270,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let config = scaled_to_rows(&req.config, h0);
     let prior_dir = req.out.join("prior");
     let prior = timed(&mut times.prior_s, || {
-        eprintln!(
+        tracing::info!(
             "pipeline: π_priori, {} epochs over {h0} transitions (the {:?} profile's {} epochs at {PROFILE_ROWS} transitions, in updates)",
             config.prior_epochs, config.profile, req.config.prior_epochs
         );
@@ -283,7 +288,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
             }
         }
         if later > 0 {
-            eprintln!("pipeline: {later} labels fall in the judged stretch: left out of learning");
+            tracing::info!("pipeline: {later} labels fall in the judged stretch: left out of learning");
         }
         if used_rows.is_empty() {
             bail!(
@@ -302,7 +307,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     })?;
     let tuned = timed(&mut times.tuning_s, || {
         let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
-        eprintln!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", config.tune_epochs);
+        tracing::info!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", config.tune_epochs);
         let members: Vec<(Lambda, PathBuf)> =
             req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
         tune(&learnt_data, &prior_dir, &rewards[..h0], &members, &config, req.seed, None)
@@ -310,7 +315,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let mut policies = vec![OfflinePolicy::Data, OfflinePolicy::Basal, OfflinePolicy::Checkpoint(prior_dir.clone())];
     policies.extend(req.lambdas.iter().map(|&l| OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l)))));
     let (magni, sketched) = timed(&mut times.judging_s, || {
-        eprintln!(
+        tracing::info!(
             "pipeline: judging {} policies offline on the judged stretch, on the Magni and the sketched reward",
             policies.len()
         );
@@ -384,7 +389,7 @@ fn simulator_check(
     policies: &[OfflinePolicy],
     magni: &[Judgement],
 ) -> anyhow::Result<CheckSummary> {
-    eprintln!(
+    tracing::info!(
         "pipeline: the simulator check, {} policies × {} episodes of {} days on {}",
         policies.len(),
         check.episodes,
@@ -457,7 +462,7 @@ fn twin_stage(
         max_iters: stage.iterations,
         ..crate::twin::TwinRequest::new(data.dir.clone(), req.build.patient.clone(), dir.clone())
     };
-    eprintln!(
+    tracing::info!(
         "pipeline: identifying a twin from the records ({} members{})",
         stage.members,
         if twin_req.exclude.is_empty() {
@@ -484,7 +489,7 @@ fn twin_stage(
         .collect::<anyhow::Result<Vec<_>>>()?
         .into_iter()
         .unzip();
-    eprintln!(
+    tracing::info!(
         "pipeline: {} policies × {} episodes of {} days on each of the twin's {} members",
         eval.len(),
         stage.episodes,

@@ -195,7 +195,7 @@ struct Shared<'a> {
 impl Shared<'_> {
     fn answer(&self, request: &Request) -> Answer {
         if let Err(e) = self.access.check(request) {
-            eprintln!("sketch: refused {} {}: {}", request.method, request.path, e.message);
+            tracing::warn!("sketch: refused {} {}: {}", request.method, request.path, e.message);
             return error_answer(&e);
         }
         let labels = || self.labels.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
@@ -243,7 +243,7 @@ impl Shared<'_> {
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64);
         match controller::service::send_lambda(&link.run, lambda, sequence, Duration::from_secs(5)) {
             Ok(reply) if reply.taken == 1 => {
-                eprintln!("sketch: λ = {lambda} taken by run '{}' from tick {}", link.run, reply.from_tick);
+                tracing::info!("sketch: λ = {lambda} taken by run '{}' from tick {}", link.run, reply.from_tick);
                 json_answer(200, json!({ "taken": true, "lambda": reply.lambda, "from_tick": reply.from_tick }))
             }
             Ok(reply) => {
@@ -251,11 +251,11 @@ impl Shared<'_> {
                     "λ = {lambda} refused by the controller (its log says why); it serves λ = {}",
                     reply.lambda
                 );
-                eprintln!("sketch: {message}");
+                tracing::warn!("sketch: {message}");
                 error_answer(&HttpError::new(409, message))
             }
             Err(e) => {
-                eprintln!("sketch: λ = {lambda}: {e:#}");
+                tracing::warn!("sketch: λ = {lambda}: {e:#}");
                 error_answer(&HttpError::new(504, format!("{e:#}")))
             }
         }
@@ -272,7 +272,7 @@ impl Shared<'_> {
                     if media.is_empty() { "none" } else { media }
                 ),
             );
-            eprintln!("sketch: refused a label change: {}", e.message);
+            tracing::warn!("sketch: refused a label change: {}", e.message);
             return error_answer(&e);
         }
         let change = serde_json::from_slice::<Change>(&request.body).map_err(|e| {
@@ -280,14 +280,14 @@ impl Shared<'_> {
         });
         match change.and_then(|c| store.apply(self.series, c.start, &c.values)) {
             Err(message) => {
-                eprintln!("sketch: refused a label change: {message}");
+                tracing::warn!("sketch: refused a label change: {message}");
                 error_answer(&HttpError::new(400, message))
             }
             Ok(()) => match store.save(self.series) {
                 Ok(()) => json_answer(200, json!({ "labelled": store.count() })),
                 Err(e) => {
                     let message = format!("{e:#}; the labels are kept in memory, the page retries");
-                    eprintln!("sketch: {message}");
+                    tracing::warn!("sketch: {message}");
                     error_answer(&HttpError::new(500, message))
                 }
             },
@@ -300,12 +300,12 @@ impl Shared<'_> {
             Ok(request) => self.answer(&request),
             Err(e) if e.status == 0 => return,
             Err(e) => {
-                eprintln!("sketch: refused a request: {}", e.message);
+                tracing::warn!("sketch: refused a request: {}", e.message);
                 error_answer(&e)
             }
         };
         if let Err(e) = write_response(&mut stream, status, content_type, &body) {
-            eprintln!("sketch: a browser connection closed before its answer: {e}");
+            tracing::warn!("sketch: a browser connection closed before its answer: {e}");
         }
     }
 }
@@ -359,7 +359,7 @@ fn serve_inner(
             let mut stream = match stream {
                 Ok(s) => s,
                 Err(e) => {
-                    eprintln!("sketch: a connection failed: {e}");
+                    tracing::warn!("sketch: a connection failed: {e}");
                     continue;
                 }
             };

@@ -210,7 +210,7 @@ fn prepare(job: &Job) -> anyhow::Result<()> {
     std::fs::create_dir_all(&job.out).with_context(|| format!("creating {}", job.out.display()))?;
     let added = merge_rows(&job.rows.join(RESULTS_FILE), &job.out.join(RESULTS_FILE))?;
     if added > 0 {
-        eprintln!("campaign: {} committed rows of {} added to {}", added, job.rows.display(), job.out.display());
+        tracing::info!("campaign: {} committed rows of {} added to {}", added, job.rows.display(), job.out.display());
     }
     if let Some(cache) = &job.cache {
         let link = job.out.join("cache");
@@ -318,7 +318,7 @@ pub fn run(campaign: &Campaign, trainer_exe: &Path) -> anyhow::Result<()> {
                     last = Instant::now();
                     for job in campaign.jobs() {
                         if let Err(e) = sync_job(job) {
-                            eprintln!("campaign: copying the rows of {} back: {e:#}", job.out.display());
+                            tracing::warn!("campaign: copying the rows of {} back: {e:#}", job.out.display());
                         }
                     }
                 }
@@ -354,12 +354,17 @@ fn run_job(job: &Job, workers: usize, trainer_exe: &Path) -> anyhow::Result<()> 
     if trials.is_empty() {
         bail!("{}: its seeds and patients leave no trial of the grid", job.sweep.display());
     }
-    eprintln!("campaign: {} --profile {} into {}", job.sweep.display(), profile_name(job.profile), job.out.display());
+    tracing::info!(
+        "campaign: {} --profile {} into {}",
+        job.sweep.display(),
+        profile_name(job.profile),
+        job.out.display()
+    );
     run_local(&dir, &trials, workers, trainer_exe)
         .with_context(|| format!("the sweep {} in {}", job.sweep.display(), job.out.display()))?;
     report(std::slice::from_ref(&dir), &dir.join("report"))?;
     let added = sync_job(job)?;
-    eprintln!("campaign: {} done; {added} new rows in {}", job.out.display(), job.rows.display());
+    tracing::info!("campaign: {} done; {added} new rows in {}", job.out.display(), job.rows.display());
     Ok(())
 }
 

@@ -174,12 +174,12 @@ pub fn run(catalog: &Catalog, req: &CurveRequest) -> anyhow::Result<usize> {
         .flat_map(|&s| names.iter().map(move |p| (p.clone(), s)))
         .filter(|job| !done.contains(job))
         .collect();
-    eprintln!("prior-curve: {} runs to do ({} already in {})", todo.len(), done.len(), csv.display());
+    tracing::info!("prior-curve: {} runs to do ({} already in {})", todo.len(), done.len(), csv.display());
     for (patient, seed) in &todo {
         let rows = run_one(catalog, req, &sim, patient, seed.to_owned())?;
         let text: String = rows.iter().map(CurveRow::csv).collect();
         append_line(&csv, text.trim_end())?;
-        eprintln!("prior-curve: {patient} seed {seed} done");
+        tracing::info!("prior-curve: {patient} seed {seed} done");
     }
     report(&req.out)?;
     Ok(todo.len())

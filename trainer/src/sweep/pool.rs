@@ -54,7 +54,7 @@ pub fn eta_s(left: &[(&str, f64)], measured: &BTreeMap<&str, (f64, usize)>, work
     Some(work / workers.max(1) as f64)
 }
 
-/// `--emit slurm DIR`: the trial configs, one list of trial files per job
+/// `--emit slurm --into DIR`: the trial configs, one list of trial files per job
 /// (`jobs/<k>.txt`, see [`group_jobs`]) and a job-array script running `trainer trial` on
 /// each job's list.
 pub fn emit_slurm(dir: &Path, trials: &[Trial], trainer_exe: &Path) -> anyhow::Result<PathBuf> {
@@ -155,7 +155,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         .map(|r| if r.is_empty() { "(older builds)" } else { r })
         .collect();
     if !others.is_empty() {
-        eprintln!(
+        tracing::warn!(
             "sweep: resuming rows written by other trainer builds ({}); this build is {REVISION}. Their trials are not rerun; delete {} to retrain them all",
             others.into_iter().collect::<Vec<_>>().join(", "),
             dir.join(RESULTS_FILE).display()
@@ -171,7 +171,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let total = trials.len();
     let workers = workers.max(1);
     let mut finished = total - todo.len();
-    eprintln!(
+    tracing::info!(
         "sweep: {} trials, {finished} already done, {} to run as {} jobs on {workers} workers (logs in {})",
         total,
         todo.len(),
@@ -211,7 +211,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
                 next += 1;
                 match take_job(dir, trials, &mut jobs[k], false, &mut finished)? {
                     Take::Elsewhere => {
-                        eprintln!(
+                        tracing::info!(
                             "sweep: the job of trial {} runs in another sweep process on this folder; this one takes the next and waits for it at the end",
                             trials[jobs[k][0]].id
                         );
@@ -223,7 +223,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             }
             while pick.is_none() && running == 0 {
                 let Some(k) = deferred.pop_front() else { break };
-                eprintln!(
+                tracing::info!(
                     "sweep: waiting for the job of trial {}, which another sweep process runs",
                     trials[jobs[k][0]].id
                 );
@@ -288,7 +288,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             .map(|j| (kind(&jobs[j]), started[j].map_or(0.0, |t| t.elapsed().as_secs_f64())))
             .collect();
         let eta = eta_s(&left, &measured, workers).map_or("unknown".into(), |s| format!("{s:.0} s"));
-        eprintln!(
+        tracing::info!(
             "sweep: {finished}/{total} trials done in {:.0} s, ETA {eta} (from the measured job times by kind)",
             start.elapsed().as_secs_f64()
         );
@@ -314,7 +314,7 @@ pub fn claim_job(trials: &[Trial]) -> anyhow::Result<(Option<File>, Vec<Trial>)>
     let mut finished = 0;
     let mut take = take_job(dir, trials, &mut job, false, &mut finished)?;
     if let Take::Elsewhere = take {
-        eprintln!(
+        tracing::info!(
             "trial: another process on {} runs the job of trial {}; waiting for it, then running the trials it leaves without a row",
             dir.display(),
             first.id
@@ -324,7 +324,7 @@ pub fn claim_job(trials: &[Trial]) -> anyhow::Result<(Option<File>, Vec<Trial>)>
     Ok(match take {
         Take::Run(claim) => (Some(claim), job.iter().map(|&i| trials[i].clone()).collect()),
         Take::Done | Take::Elsewhere => {
-            eprintln!(
+            tracing::info!(
                 "trial: every trial of the job of trial {} has a row in {}; nothing to run",
                 first.id,
                 dir.display()

@@ -109,7 +109,7 @@ pub fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
         .with_context(|| format!("reading the end of {}", path.display()))?;
         if let Some(keep) = torn {
             f.set_len(keep).with_context(|| format!("cutting the torn last line of {}", path.display()))?;
-            eprintln!(
+            tracing::warn!(
                 "{}: removed a torn last line ({} bytes) left by a writer that was stopped mid-append",
                 path.display(),
                 len - keep
@@ -146,7 +146,7 @@ pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
     for (i, line) in text.lines().enumerate() {
         match serde_json::from_str::<ResultRow>(line) {
             Ok(r) => rows.push(r),
-            Err(_) if i + 1 == n && !text.ends_with('\n') => eprintln!(
+            Err(_) if i + 1 == n && !text.ends_with('\n') => tracing::warn!(
                 "{}, line {}: skipped a torn last line (a writer stopped mid-append); its trial runs again",
                 path.display(),
                 i + 1

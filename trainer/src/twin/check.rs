@@ -158,7 +158,7 @@ fn check_one(catalog: &Catalog, req: &CheckRequest, name: &str, days: u32) -> an
     let sim = SimConfig::default();
     let twin_dir = dir.join("twin");
     let summary = if twin_dir.join(sim_server::twin::FILE).exists() {
-        eprintln!("twin-check: {name}, {days} days: the twin in {} is reused", twin_dir.display());
+        tracing::info!("twin-check: {name}, {days} days: the twin in {} is reused", twin_dir.display());
         None
     } else {
         Some(identify_from_export(catalog, req, &truth, days, &sim, &dir)?)
@@ -264,9 +264,12 @@ fn identify_from_export(
         ..TwinRequest::new(dataset, truth.name.clone(), dir.join("twin"))
     };
     let s = identify(catalog, &twin)?;
-    eprintln!(
+    tracing::info!(
         "twin-check: {}, {days} days: twin on base {} in {:.0} s, held-out RMSE {:.1} mg/dL",
-        truth.name, s.twin.members[0].base, s.seconds, s.twin.members[0].holdout_rmse_mg_dl
+        truth.name,
+        s.twin.members[0].base,
+        s.seconds,
+        s.twin.members[0].holdout_rmse_mg_dl
     );
     Ok(s)
 }

@@ -342,7 +342,7 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
     let (training_days, holdout_days) = (days(0..n_train), days(n_train..n_windows));
     refuse_unfit_records(&person.name, &replay, n_train, training_days, holdout_days)?;
     if n_hold == 0 {
-        eprintln!("twin: no held-out days (--holdout 0): the fit's quality is its training error only");
+        tracing::warn!("twin: no held-out days (--holdout 0): the fit's quality is its training error only");
     }
     let excluded: Vec<String> = req.exclude.iter().map(|n| n.trim().replace('_', "#")).collect();
     let mut candidates: Vec<(f64, Arc<PatientParams>)> = catalog
@@ -390,7 +390,7 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
             log_factors: z,
             evaluations: iters,
         };
-        eprintln!(
+        tracing::info!(
             "twin: base {} (distance {:.2}): RMSE {:.1} → {:.1} mg/dL on the training days, {:.1} → {:.1} held out ({} iterations, {:.0} s)",
             b.base,
             b.distance,
@@ -438,7 +438,7 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
         let ob = Objective { weights: &weights, ..o };
         let (z, _) = fit(&ob, &z0, 0.1, req.max_iters / 2)?;
         let m = member(&z, format!("bootstrap {k}"));
-        eprintln!(
+        tracing::info!(
             "twin: member {k} (training days resampled): RMSE {:.1} mg/dL training, {:.1} held out ({:.0} s)",
             m.train_rmse_mg_dl,
             m.holdout_rmse_mg_dl,
