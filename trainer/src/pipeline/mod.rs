@@ -124,11 +124,7 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
     let (prior_dir, prior) = timed(&mut times.prior_s, || prior_stage(req, &data))?;
     let (model, rewards) = timed(&mut times.reward_model_s, || reward_model_stage(req, &data))?;
     let tuned = timed(&mut times.tuning_s, || {
-        let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
-        tracing::info!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", req.config.tune_epochs);
-        let members: Vec<(Lambda, PathBuf)> =
-            req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
-        tune(&data, &prior_dir, &rewards, &members, &req.config, req.seed, None)
+        tuning_stage(&data, &prior_dir, &rewards, &req.lambdas, &req.out, &req.config, req.seed)
     })?;
     let safe_lambda_max = match &req.config.slider {
         Some(_) => Some(timed(&mut times.curve_s, || curve_stage(catalog, req, &data, &tuned, eval_seed))?),
@@ -149,6 +145,24 @@ pub fn run(catalog: &Catalog, req: &PipelineRequest) -> anyhow::Result<PipelineS
     };
     sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// The tuning of every λ in `lambdas` (one ensemble, or one slider) from π_priori in
+/// `prior_dir` on `data` labelled with `rewards`, into `out/tuned-lambda-<λ>`: the stage the
+/// demonstrator's pipeline and the records' share.
+pub(crate) fn tuning_stage(
+    data: &PatientData,
+    prior_dir: &Path,
+    rewards: &[f32],
+    lambdas: &[Lambda],
+    out: &Path,
+    config: &TrainConfig,
+    seed: u64,
+) -> anyhow::Result<Vec<StageSummary>> {
+    let list = lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
+    tracing::info!("pipeline: tuning with λ = {list} (one ensemble), {} epochs", config.tune_epochs);
+    let members: Vec<(Lambda, PathBuf)> = lambdas.iter().map(|&l| (l, out.join(tuned_dir_name(l)))).collect();
+    tune(data, prior_dir, rewards, &members, config, seed, None)
 }
 
 /// The PID target a preference matches: a BG target's own, else the data's.

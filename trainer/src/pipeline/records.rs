@@ -32,9 +32,9 @@ use crate::data::{load_data, PatientData};
 use crate::evaluate::offline::{holdout_start, judge, markdown, Judgement, OfflineConfig, OfflinePolicy};
 use crate::evaluate::summary::spearman;
 use crate::evaluate::{evaluate, evaluation_seed, write_report, EvalPolicy, PolicySummary};
-use crate::labels::{join_to_rows, read_labels};
-use crate::learn::{train_prior, train_reward, tune, Lambda, StageSummary, TrainConfig};
-use crate::pipeline::{timed, tuned_dir_name};
+use crate::labels::{join_to_rows, read_labels, LabelRow};
+use crate::learn::{train_prior, train_reward, Lambda, RewardModel, StageSummary, TrainConfig};
+use crate::pipeline::{timed, tuned_dir_name, tuning_stage};
 use crate::twin::judge::OnTwin;
 
 /// The dataset size the profiles' epochs are set for (the demonstrator's 100,000
@@ -216,6 +216,13 @@ pub struct RecordsSummary {
     pub stage_times: RecordsStageTimes,
 }
 
+impl Stretch {
+    /// "N transitions (from → to)".
+    fn describe(&self) -> String {
+        format!("{} transitions ({} → {})", self.rows, self.from_utc, self.to_utc)
+    }
+}
+
 fn stretch(data: &PatientData, range: std::ops::Range<usize>) -> Stretch {
     let t = &data.transitions;
     let time = |r: usize| t.state_time_utc_ms.get(r).map_or_else(|| "unknown".into(), |&ms| format_iso_utc(ms));
@@ -225,22 +232,7 @@ fn stretch(data: &PatientData, range: std::ops::Range<usize>) -> Stretch {
 
 /// Runs the chain on records.
 pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSummary> {
-    req.config.validate().map_err(anyhow::Error::msg)?;
-    req.judge.validate()?;
-    if req.lambdas.is_empty() {
-        bail!("no λ to tune for; pass --lambda (e.g. 1,5)");
-    }
-    if let Some(check) = &req.simulator_check {
-        catalog.patient(&req.build.patient).with_context(|| {
-            format!(
-                "the simulator check runs the records' patient in the simulator, but '{}' is no simulated patient; name the exported patient with --patient, or leave out --check-in-simulator for a person's records",
-                req.build.patient
-            )
-        })?;
-        if check.days == 0 || check.episodes == 0 {
-            bail!("the simulator check needs at least one episode of at least one day");
-        }
-    }
+    check_request(catalog, req)?;
     // a labels file that cannot be read is an error before minutes of training
     let labels = read_labels(&req.labels, false)?;
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
@@ -255,15 +247,7 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     let h0 = holdout_start(t, req.judge.holdout_fraction)?;
     let learnt_data = data.rows(0..h0);
     let (learnt, judged) = (stretch(&data, 0..h0), stretch(&data, h0..t.len()));
-    tracing::info!(
-        "pipeline: learning from {} transitions ({} → {}), judging on the last {} ({} → {})",
-        learnt.rows,
-        learnt.from_utc,
-        learnt.to_utc,
-        judged.rows,
-        judged.from_utc,
-        judged.to_utc
-    );
+    tracing::info!("pipeline: learning from {}, judging on the last {}", learnt.describe(), judged.describe());
     // the profile's updates, not its epochs: a few weeks of records are a fraction of the
     // 100,000 transitions the epochs were chosen on
     // (docs/decisions/0032-learning-from-records-and-judging-the-judge.md)
@@ -276,69 +260,18 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         );
         train_prior(&learnt_data, &config, req.seed, &prior_dir, None)
     })?;
-    let (model, rewards, labels_used, labels_in_judged_stretch) = timed(&mut times.reward_model_s, || {
-        let (rows, values) = join_to_rows(t, &labels, &req.labels)?;
-        let (mut used_rows, mut used_values, mut later) = (Vec::new(), Vec::new(), 0);
-        for (r, v) in rows.into_iter().zip(values) {
-            if r < h0 {
-                used_rows.push(r);
-                used_values.push(v);
-            } else {
-                later += 1;
-            }
-        }
-        if later > 0 {
-            tracing::info!("pipeline: {later} labels fall in the judged stretch: left out of learning");
-        }
-        if used_rows.is_empty() {
-            bail!(
-                "none of the {} labels in {} falls in the learnt stretch ({} → {}); label the earlier records, or hold out less (--holdout)",
-                labels.len(),
-                req.labels.display(),
-                learnt.from_utc,
-                learnt.to_utc
-            );
-        }
-        let source = format!("sketched, {} labels of {}", used_rows.len(), req.labels.display());
-        let dir = req.out.join("reward-model");
-        let model = train_reward(&learnt_data, &used_rows, &used_values, &config, req.seed, &source, &dir)?;
-        let rewards = model.label_all(t)?;
-        Ok((model, rewards, used_rows.len(), later))
+    let sketch = timed(&mut times.reward_model_s, || {
+        reward_model_stage(req, &data, &labels, h0, &learnt, &config, &learnt_data)
     })?;
+    let rewards = &sketch.rewards;
     let tuned = timed(&mut times.tuning_s, || {
-        let lambdas = req.lambdas.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
-        tracing::info!("pipeline: tuning with λ = {lambdas} (one ensemble), {} epochs", config.tune_epochs);
-        let members: Vec<(Lambda, PathBuf)> =
-            req.lambdas.iter().map(|&l| (l, req.out.join(tuned_dir_name(l)))).collect();
-        tune(&learnt_data, &prior_dir, &rewards[..h0], &members, &config, req.seed, None)
+        tuning_stage(&learnt_data, &prior_dir, &rewards[..h0], &req.lambdas, &req.out, &config, req.seed)
     })?;
     let mut policies = vec![OfflinePolicy::Data, OfflinePolicy::Basal, OfflinePolicy::Checkpoint(prior_dir.clone())];
     policies.extend(req.lambdas.iter().map(|&l| OfflinePolicy::Checkpoint(req.out.join(tuned_dir_name(l)))));
-    let (magni, sketched) = timed(&mut times.judging_s, || {
-        tracing::info!(
-            "pipeline: judging {} policies offline on the judged stretch, on the Magni and the sketched reward",
-            policies.len()
-        );
-        let (magni, sketched) = rayon::join(
-            || judge(&data, &t.reward, &policies, Some(&prior_dir), &req.judge),
-            || judge(&data, &rewards, &policies, Some(&prior_dir), &req.judge),
-        );
-        Ok((magni?, sketched?))
-    })?;
-    let mut text = format!(
-        "# {} on own records\n\nLearnt from {} transitions ({} → {}), {} sketched labels ({} more in the judged stretch, left out); judged on {} transitions ({} → {}).\n\n## Magni reward\n\n{}\n## Sketched reward (the reward model's labels)\n\n{}",
-        t.patient,
-        learnt.rows,
-        learnt.from_utc,
-        learnt.to_utc,
-        labels_used,
-        labels_in_judged_stretch,
-        judged.rows,
-        judged.from_utc,
-        judged.to_utc,
-        markdown(&magni, judged.rows, "Magni"),
-        markdown(&sketched, judged.rows, "sketched")
-    );
+    let (magni, sketched) =
+        timed(&mut times.judging_s, || judging_stage(&data, rewards, &policies, &prior_dir, &req.judge))?;
+    let mut text = judgement_markdown(&t.patient, &learnt, &judged, &sketch, &magni, &sketched);
     let simulator_check = match &req.simulator_check {
         None => None,
         Some(check) => {
@@ -362,12 +295,12 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
         data: data_dir,
         learnt,
         judged,
-        labels_used,
-        labels_in_judged_stretch,
+        labels_used: sketch.used,
+        labels_in_judged_stretch: sketch.in_judged_stretch,
         prior_epochs: config.prior_epochs,
         tune_epochs: config.tune_epochs,
         prior,
-        reward_model_holdout_mse: model.meta.training.best_holdout_mse,
+        reward_model_holdout_mse: sketch.model.meta.training.best_holdout_mse,
         tuned,
         magni,
         sketched,
@@ -377,6 +310,122 @@ pub fn run(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<RecordsSum
     };
     sim_server::dataset::write_atomically(&req.out.join("pipeline.json"), &serde_json::to_vec_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// What a request needs before any work: a valid config and judge, a λ, and for the
+/// simulator check a simulated patient and at least one episode of one day.
+fn check_request(catalog: &Catalog, req: &RecordsRequest) -> anyhow::Result<()> {
+    req.config.validate().map_err(anyhow::Error::msg)?;
+    req.judge.validate()?;
+    if req.lambdas.is_empty() {
+        bail!("no λ to tune for; pass --lambda (e.g. 1,5)");
+    }
+    if let Some(check) = &req.simulator_check {
+        catalog.patient(&req.build.patient).with_context(|| {
+            format!(
+                "the simulator check runs the records' patient in the simulator, but '{}' is no simulated patient; name the exported patient with --patient, or leave out --check-in-simulator for a person's records",
+                req.build.patient
+            )
+        })?;
+        if check.days == 0 || check.episodes == 0 {
+            bail!("the simulator check needs at least one episode of at least one day");
+        }
+    }
+    Ok(())
+}
+
+/// The sketched reward: its model, the reward of every transition, and how many labels
+/// it learnt from (those in the learnt stretch) and left out (those in the judged one).
+struct Sketch {
+    model: RewardModel,
+    rewards: Vec<f32>,
+    used: usize,
+    in_judged_stretch: usize,
+}
+
+/// The reward model from the labels that fall before `h0` (the learnt stretch
+/// `learnt_data`, described by `learnt`), labelling every transition of `data`.
+fn reward_model_stage(
+    req: &RecordsRequest,
+    data: &PatientData,
+    labels: &[LabelRow],
+    h0: usize,
+    learnt: &Stretch,
+    config: &TrainConfig,
+    learnt_data: &PatientData,
+) -> anyhow::Result<Sketch> {
+    let (rows, values) = join_to_rows(&data.transitions, labels, &req.labels)?;
+    let (mut used_rows, mut used_values, mut later) = (Vec::new(), Vec::new(), 0);
+    for (r, v) in rows.into_iter().zip(values) {
+        if r < h0 {
+            used_rows.push(r);
+            used_values.push(v);
+        } else {
+            later += 1;
+        }
+    }
+    if later > 0 {
+        tracing::info!("pipeline: {later} labels fall in the judged stretch: left out of learning");
+    }
+    if used_rows.is_empty() {
+        bail!(
+            "none of the {} labels in {} falls in the learnt stretch ({} → {}); label the earlier records, or hold out less (--holdout)",
+            labels.len(),
+            req.labels.display(),
+            learnt.from_utc,
+            learnt.to_utc
+        );
+    }
+    let source = format!("sketched, {} labels of {}", used_rows.len(), req.labels.display());
+    let dir = req.out.join("reward-model");
+    let model = train_reward(learnt_data, &used_rows, &used_values, config, req.seed, &source, &dir)?;
+    let rewards = model.label_all(&data.transitions)?;
+    Ok(Sketch { model, rewards, used: used_rows.len(), in_judged_stretch: later })
+}
+
+/// Every policy judged offline on the judged stretch of `data`, on the Magni reward and
+/// on the sketched `rewards` (fitted-Q evaluation, `judge`).
+fn judging_stage(
+    data: &PatientData,
+    rewards: &[f32],
+    policies: &[OfflinePolicy],
+    prior_dir: &std::path::Path,
+    config: &OfflineConfig,
+) -> anyhow::Result<(Vec<Judgement>, Vec<Judgement>)> {
+    tracing::info!(
+        "pipeline: judging {} policies offline on the judged stretch, on the Magni and the sketched reward",
+        policies.len()
+    );
+    let (magni, sketched) = rayon::join(
+        || judge(data, &data.transitions.reward, policies, Some(prior_dir), config),
+        || judge(data, rewards, policies, Some(prior_dir), config),
+    );
+    Ok((magni?, sketched?))
+}
+
+/// `judgement.md`'s head and its two offline tables.
+fn judgement_markdown(
+    patient: &str,
+    learnt: &Stretch,
+    judged: &Stretch,
+    sketch: &Sketch,
+    magni: &[Judgement],
+    sketched: &[Judgement],
+) -> String {
+    format!(
+        "# {} on own records\n\nLearnt from {} transitions ({} → {}), {} sketched labels ({} more in the judged stretch, left out); judged on {} transitions ({} → {}).\n\n## Magni reward\n\n{}\n## Sketched reward (the reward model's labels)\n\n{}",
+        patient,
+        learnt.rows,
+        learnt.from_utc,
+        learnt.to_utc,
+        sketch.used,
+        sketch.in_judged_stretch,
+        judged.rows,
+        judged.from_utc,
+        judged.to_utc,
+        markdown(magni, judged.rows, "Magni"),
+        markdown(sketched, judged.rows, "sketched")
+    )
 }
 
 /// Every judged policy in closed loop on the simulated patient (the recorded doses as the
