@@ -157,27 +157,21 @@ fn delivered_u_per_h(import: &Import, profiles: &Profiles, k: usize) -> anyhow::
     })
 }
 
-/// Builds the dataset into `out` (created owner-only: it holds a person's records).
-pub fn build_dataset(
-    import: &Import,
-    profiles: &Profiles,
-    opts: &BuildOptions,
-    out: &Path,
-) -> anyhow::Result<BuildSummary> {
-    if !(opts.weight_kg.is_finite() && (10.0..=300.0).contains(&opts.weight_kg)) {
-        bail!("--weight-kg {}: a body weight is 10–300 kg", opts.weight_kg);
-    }
-    let max_u_per_h = match opts.max_basal_u_per_h.or_else(|| profiles.max_basal_u_per_h()) {
+/// The pump's maximum basal, U/h: `--max-basal`, else the profile's (Loop's).
+fn max_basal_u_per_h(profiles: &Profiles, opts: &BuildOptions) -> anyhow::Result<f64> {
+    Ok(match opts.max_basal_u_per_h.or_else(|| profiles.max_basal_u_per_h()) {
         Some(m) if m.is_finite() && m > 0.0 => m,
         Some(m) => bail!("the maximum basal is {m} U/h; it must be a positive number"),
         None => bail!(
             "no maximum basal: the profile has no loopSettings.maximumBasalRatePerHour (Loop's); pass --max-basal U_PER_H (your pump's maximum basal rate)"
         ),
-    };
-    let action_max = max_u_per_h / 60.0;
+    })
+}
+
+/// The stretches of grid steps with a reading, `[a, b]` inclusive, in order.
+fn reading_stretches(import: &Import) -> Vec<(usize, usize)> {
     let n = import.len();
-    // the stretches of grid times with a reading
-    let mut stretches: Vec<(usize, usize)> = Vec::new(); // [a, b] inclusive
+    let mut stretches = Vec::new();
     let mut k = 0;
     while k < n {
         if import.cgm_mg_dl[k].is_none() {
@@ -191,6 +185,110 @@ pub fn build_dataset(
         stretches.push((a, k));
         k += 1;
     }
+    stretches
+}
+
+/// The scheduled basal (U/min) at every grid time, as change points `(UTC ms, rate)`: what
+/// the offline judge's basal policy gives, and the unit of a policy's departure. A rate
+/// above the maximum basal `max_u_per_h` is an error.
+fn basal_schedule(import: &Import, profiles: &Profiles, max_u_per_h: f64) -> anyhow::Result<Vec<(i64, f64)>> {
+    let action_max = max_u_per_h / 60.0;
+    let mut schedule: Vec<(i64, f64)> = Vec::new();
+    for k in 0..=import.len() {
+        let t = import.start_ms + k as i64 * STEP_MS;
+        let rate = profiles.scheduled_basal_u_per_h(t)? / 60.0;
+        if rate > action_max * (1.0 + 1e-9) {
+            bail!(
+                "at {} the profile schedules {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
+                format_iso_utc(t),
+                rate * 60.0
+            );
+        }
+        if schedule.last().is_none_or(|&(_, r)| r != rate) {
+            schedule.push((t, rate));
+        }
+    }
+    Ok(schedule)
+}
+
+/// What writing the episodes' transitions reads: the grid, the profiles, the options, the
+/// maximum basal (U/h) and the patient's mean basal (U/min, feature 20).
+struct Episodes<'a> {
+    import: &'a Import,
+    profiles: &'a Profiles,
+    opts: &'a BuildOptions,
+    max_u_per_h: f64,
+    mean_basal: f64,
+}
+
+impl Episodes<'_> {
+    /// The basal delivered over step `k` (U/min) and all the insulin of the step (U).
+    fn delivered(&self, k: usize) -> anyhow::Result<(f64, f64)> {
+        let rate = delivered_u_per_h(self.import, self.profiles, k)? / 60.0;
+        Ok((rate, rate * f64::from(sim_server::config::STEP_MINUTES) + self.import.bolus_u[k]))
+    }
+
+    /// Writes every stretch in `kept` as one episode of transitions; returns the sum of the
+    /// delivered basal over them (U/min), for the mean action.
+    fn write(&self, kept: &[&(usize, usize)], writer: &mut CsvTransitionWriter) -> anyhow::Result<f64> {
+        let (import, profiles, opts) = (self.import, self.profiles, self.opts);
+        let (max_u_per_h, action_max) = (self.max_u_per_h, self.max_u_per_h / 60.0);
+        let time = |k: usize| import.start_ms + k as i64 * STEP_MS;
+        let mut delivered_sum = 0.0;
+        for (episode, &&(a, b)) in kept.iter().enumerate() {
+            let cgm = |k: usize| import.cgm_mg_dl[k].expect("a stretch has readings");
+            // the 4 hours before the episode: the insulin and carbs the grid holds there (the
+            // pump ran through the CGM gap), the episode's first reading where no CGM is known;
+            // before the records begin, the simulator's padding (first reading, scheduled basal)
+            let history_from = a.saturating_sub(HISTORY_STEPS);
+            let pad_basal = profiles.scheduled_basal_u_per_h(time(history_from))? / 60.0;
+            let mut h = FeatureHistory::new(cgm(a), pad_basal, opts.weight_kg, self.mean_basal);
+            for k in history_from..a {
+                let (_, insulin_u) = self.delivered(k)?;
+                h.push(insulin_u, import.carbs_g[k], import.cgm_mg_dl[k + 1].unwrap_or(cgm(a)));
+            }
+            for k in a..b {
+                let (rate, insulin_u) = self.delivered(k)?;
+                if rate > action_max * (1.0 + 1e-9) {
+                    bail!(
+                        "at {} the pump delivered {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
+                        format_iso_utc(time(k)),
+                        rate * 60.0
+                    );
+                }
+                let state = h.features();
+                h.push(insulin_u, import.carbs_g[k], cgm(k + 1));
+                delivered_sum += rate;
+                writer.write_row(Row {
+                    episode: episode as u32,
+                    step: (k - a) as u32,
+                    state: &state,
+                    action_u_per_min: rate,
+                    reward: magni_reward(cgm(k + 1)),
+                    next_state: &h.features(),
+                    terminated: false,
+                    truncated: k + 1 == b,
+                    raw: [f64::NAN, cgm(k + 1), import.carbs_g[k], insulin_u, import.bolus_u[k]],
+                })?;
+            }
+        }
+        Ok(delivered_sum)
+    }
+}
+
+/// Builds the dataset into `out` (created owner-only: it holds a person's records).
+pub fn build_dataset(
+    import: &Import,
+    profiles: &Profiles,
+    opts: &BuildOptions,
+    out: &Path,
+) -> anyhow::Result<BuildSummary> {
+    if !(opts.weight_kg.is_finite() && (10.0..=300.0).contains(&opts.weight_kg)) {
+        bail!("--weight-kg {}: a body weight is 10–300 kg", opts.weight_kg);
+    }
+    let max_u_per_h = max_basal_u_per_h(profiles, opts)?;
+    let action_max = max_u_per_h / 60.0;
+    let stretches = reading_stretches(import);
     let time = |k: usize| import.start_ms + k as i64 * STEP_MS;
     let gaps: Vec<Gap> = stretches.windows(2).map(|w| Gap { from_ms: time(w[0].1 + 1), to_ms: time(w[1].0) }).collect();
     let (kept, short): (Vec<_>, Vec<_>) = stretches.iter().partition(|&&(a, b)| b - a >= opts.min_episode_steps.max(1));
@@ -202,22 +300,7 @@ pub fn build_dataset(
             opts.min_episode_steps.max(1) * 3
         );
     }
-    // the scheduled basal at every grid time, as change points (what the offline judge's
-    // basal policy gives, and the unit of a policy's departure)
-    let mut schedule: Vec<(i64, f64)> = Vec::new();
-    for k in 0..=n {
-        let rate = profiles.scheduled_basal_u_per_h(time(k))? / 60.0;
-        if rate > action_max * (1.0 + 1e-9) {
-            bail!(
-                "at {} the profile schedules {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
-                format_iso_utc(time(k)),
-                rate * 60.0
-            );
-        }
-        if schedule.last().is_none_or(|&(_, r)| r != rate) {
-            schedule.push((time(k), rate));
-        }
-    }
+    let schedule = basal_schedule(import, profiles, max_u_per_h)?;
     create_private_dir(out)?;
     let file_name = format!("{}.csv", opts.patient.replace(['#', '/', '\\', ' '], "_"));
     let path = out.join(&file_name);
@@ -233,49 +316,8 @@ pub fn build_dataset(
     });
     let (therapy, _, _) = profiles.therapy_at(first_t);
     let mean_basal = therapy.basal.daily_mean() / 60.0;
-    // the basal delivered over step k (U/min) and all the insulin of the step (U)
-    let delivered = |k: usize| -> anyhow::Result<(f64, f64)> {
-        let rate = delivered_u_per_h(import, profiles, k)? / 60.0;
-        Ok((rate, rate * f64::from(sim_server::config::STEP_MINUTES) + import.bolus_u[k]))
-    };
-    let mut delivered_sum = 0.0;
-    for (episode, &&(a, b)) in kept.iter().enumerate() {
-        let cgm = |k: usize| import.cgm_mg_dl[k].expect("a stretch has readings");
-        // the 4 hours before the episode: the insulin and carbs the grid holds there (the
-        // pump ran through the CGM gap), the episode's first reading where no CGM is known;
-        // before the records begin, the simulator's padding (first reading, scheduled basal)
-        let history_from = a.saturating_sub(HISTORY_STEPS);
-        let pad_basal = profiles.scheduled_basal_u_per_h(time(history_from))? / 60.0;
-        let mut h = FeatureHistory::new(cgm(a), pad_basal, opts.weight_kg, mean_basal);
-        for k in history_from..a {
-            let (_, insulin_u) = delivered(k)?;
-            h.push(insulin_u, import.carbs_g[k], import.cgm_mg_dl[k + 1].unwrap_or(cgm(a)));
-        }
-        for k in a..b {
-            let (rate, insulin_u) = delivered(k)?;
-            if rate > action_max * (1.0 + 1e-9) {
-                bail!(
-                    "at {} the pump delivered {:.3} U/h, above the maximum basal {max_u_per_h} U/h; pass the pump's true maximum with --max-basal",
-                    format_iso_utc(time(k)),
-                    rate * 60.0
-                );
-            }
-            let state = h.features();
-            h.push(insulin_u, import.carbs_g[k], cgm(k + 1));
-            delivered_sum += rate;
-            writer.write_row(Row {
-                episode: episode as u32,
-                step: (k - a) as u32,
-                state: &state,
-                action_u_per_min: rate,
-                reward: magni_reward(cgm(k + 1)),
-                next_state: &h.features(),
-                terminated: false,
-                truncated: k + 1 == b,
-                raw: [f64::NAN, cgm(k + 1), import.carbs_g[k], insulin_u, import.bolus_u[k]],
-            })?;
-        }
-    }
+    let episodes = Episodes { import, profiles, opts, max_u_per_h, mean_basal };
+    let delivered_sum = episodes.write(&kept, &mut writer)?;
     let rows = writer.rows;
     let episodes = writer.episodes;
     let digest = writer.finish()?;
