@@ -361,7 +361,6 @@ fn read_patient<'s>(
         available: sidecar.patients.iter().map(|p| p.patient.as_str()).collect::<Vec<_>>().join(", "),
     })?;
     let file = dir.join(&entry.file);
-    let csv_error = |what, source| DatasetError::Csv { what, path: file.clone(), source };
     // a whole-written file is the one its sidecar committed (or its staged next version)
     let bytes = sim_server::commit::read_verified(&file, entry.digest.as_ref()).map_err(|problem| {
         let problem = if file.is_file() {
@@ -371,130 +370,13 @@ fn read_patient<'s>(
         };
         DatasetError::Committed { path: file.clone(), problem }
     })?;
-    let mut rdr = csv::Reader::from_reader(bytes.as_slice());
-    let headers = rdr.headers().map_err(|e| csv_error("reading the header of", e))?.clone();
-    let names: Vec<&str> = headers.iter().collect();
-    let at = column_positions(&names).map_err(|problem| DatasetError::Header { path: file.clone(), problem })?;
-    let ours = columns();
-    let col = |name: &str| at[ours.iter().position(|c| c.name == name).expect("a column of this build")];
-    let features = sim_server::features::feature_names();
-    let state_at: Vec<usize> = features.iter().map(|f| col(&format!("s_{f}"))).collect();
-    let next_at: Vec<usize> = features.iter().map(|f| col(&format!("next_{f}"))).collect();
-    let [patient_at, episode_at, step_at, action_at, reward_at, terminated_at, truncated_at, cgm_at, carbs_at, bolus_at] =
-        [
-            "patient",
-            "episode",
-            "step",
-            "action_u_per_min",
-            "reward",
-            "terminated",
-            "truncated",
-            "cgm_mg_dl",
-            "carbs_g",
-            "bolus_u",
-        ]
-        .map(col);
-    let mut t = Transitions { patient: wanted, file: file.clone(), ..Default::default() };
-    let mut ended = true; // whether the previous row ended its episode
-    let mut terminated_episodes = 0u32;
-    for (row, record) in rdr.records().take(entry.rows as usize).enumerate() {
-        let record = record.map_err(|e| csv_error("reading", e))?;
-        let line = record.position().map_or(row as u64 + 2, |p| p.line());
-        let cell = |problem: String| DatasetError::Cell { path: file.clone(), line, problem };
-        let name_of = |i: usize| names[i];
-        let num = |i: usize| -> Result<f64> {
-            let text = &record[i];
-            let v: f64 =
-                text.parse().map_err(|e| cell(format!("'{text}' in column {} is not a number: {e}", name_of(i))))?;
-            if !v.is_finite() {
-                return Err(cell(format!(
-                    "column {} is {text}; the dataset must hold finite numbers (regenerate it)",
-                    name_of(i)
-                )));
-            }
-            Ok(v)
-        };
-        let count = |i: usize| -> Result<u32> {
-            let text = &record[i];
-            text.parse().map_err(|_| cell(format!("'{text}' in column {} is not a whole number ≥ 0", name_of(i))))
-        };
-        let flag = |i: usize| -> Result<bool> {
-            match &record[i] {
-                "0" => Ok(false),
-                "1" => Ok(true),
-                text => Err(cell(format!("'{text}' in column {} is not 0 or 1", name_of(i)))),
-            }
-        };
-        let features = |at: &[usize]| -> Result<[f32; N_FEATURES]> {
-            let mut f = [0.0f32; N_FEATURES];
-            for (v, &i) in f.iter_mut().zip(at) {
-                *v = num(i)? as f32;
-            }
-            Ok(f)
-        };
-        if record[patient_at] != t.patient {
-            return Err(cell(format!(
-                "the row is patient '{}', but the sidecar lists this file as {}'s",
-                &record[patient_at], t.patient
-            )));
-        }
-        let (episode, step) = (count(episode_at)?, count(step_at)?);
-        let expected = match (t.episode.last(), t.step.last()) {
-            (None, _) | (_, None) => (0, 0),
-            (Some(&e), Some(_)) if ended => (e + 1, 0),
-            (Some(&e), Some(&s)) => (e, s + 1),
-        };
-        if (episode, step) != expected {
-            let why = if ended && !t.is_empty() { "the previous row ended its episode" } else { "rows are in order" };
-            return Err(cell(format!(
-                "episode {episode} step {step}, but episode {} step {} comes next ({why}); rows missing, repeated or out of order",
-                expected.0, expected.1
-            )));
-        }
-        let action = num(action_at)?;
-        if !(0.0..=entry.action_max_u_per_min * (1.0 + 1e-6)).contains(&action) {
-            return Err(cell(format!(
-                "action_u_per_min {action} is outside the dataset's action range [0, {}] (its sidecar)",
-                entry.action_max_u_per_min
-            )));
-        }
-        let (terminated, truncated) = (flag(terminated_at)?, flag(truncated_at)?);
-        ended = terminated || truncated;
-        terminated_episodes += u32::from(terminated);
-        t.episode.push(episode);
-        t.step.push(step);
-        t.state.push(features(&state_at)?);
-        t.action.push(action as f32);
-        t.reward.push(num(reward_at)? as f32);
-        t.next_state.push(features(&next_at)?);
-        t.terminated.push(terminated);
-        t.truncated.push(truncated);
-        let within = |i: usize, (low, high, unit): (f64, f64, &str)| -> Result<f64> {
-            let v = num(i)?;
-            if !(low..=high).contains(&v) {
-                return Err(cell(format!(
-                    "column {} is {v} {unit}, outside its physical range [{low}, {high}]; fix the row or regenerate the dataset",
-                    name_of(i)
-                )));
-            }
-            Ok(v)
-        };
-        t.cgm_mg_dl.push(within(cgm_at, CGM_RANGE)? as f32);
-        t.carbs_g.push(within(carbs_at, CARBS_RANGE)? as f32);
-        t.bolus_u.push(within(bolus_at, BOLUS_RANGE)? as f32);
-    }
+    let (mut t, terminated_episodes) = read_rows(&bytes, entry, &file, wanted)?;
     if (t.len() as u64) < entry.rows {
         return Err(DatasetError::Truncated { path: file, promised: entry.rows, found: t.len() });
     }
     if let Some(starts) = episode_starts_utc_ms(sidecar) {
-        let step_ms = i64::from(sidecar.step_minutes) * 60_000;
-        t.state_time_utc_ms = t
-            .episode
-            .iter()
-            .zip(&t.step)
-            .map(|(&e, &s)| starts.get(e as usize).map(|t0| t0 + i64::from(s) * step_ms))
-            .collect::<Option<Vec<i64>>>()
-            .ok_or_else(|| DatasetError::Committed {
+        t.state_time_utc_ms =
+            state_times(&t, &starts, sidecar.step_minutes).ok_or_else(|| DatasetError::Committed {
                 path: dir.join(SIDECAR),
                 problem: format!(
                     "its provenance lists {} episode starts, fewer than the file's episodes",
@@ -516,6 +398,184 @@ fn read_patient<'s>(
         });
     }
     Ok((entry, t))
+}
+
+/// Each state's time (UTC ms) from its episode's start in `starts` and its step; `None`
+/// when `starts` lists fewer episodes than `t` holds.
+fn state_times(t: &Transitions, starts: &[i64], step_minutes: u32) -> Option<Vec<i64>> {
+    let step_ms = i64::from(step_minutes) * 60_000;
+    t.episode.iter().zip(&t.step).map(|(&e, &s)| starts.get(e as usize).map(|t0| t0 + i64::from(s) * step_ms)).collect()
+}
+
+/// Where each column the reader needs sits in a dataset file's header.
+struct Columns {
+    state: Vec<usize>,
+    next: Vec<usize>,
+    patient: usize,
+    episode: usize,
+    step: usize,
+    action: usize,
+    reward: usize,
+    terminated: usize,
+    truncated: usize,
+    cgm: usize,
+    carbs: usize,
+    bolus: usize,
+}
+
+impl Columns {
+    /// The positions in the header `names` of `file`.
+    fn find(names: &[&str], file: &Path) -> Result<Self> {
+        let at =
+            column_positions(names).map_err(|problem| DatasetError::Header { path: file.to_path_buf(), problem })?;
+        let ours = columns();
+        let col = |name: &str| at[ours.iter().position(|c| c.name == name).expect("a column of this build")];
+        let features = sim_server::features::feature_names();
+        Ok(Self {
+            state: features.iter().map(|f| col(&format!("s_{f}"))).collect(),
+            next: features.iter().map(|f| col(&format!("next_{f}"))).collect(),
+            patient: col("patient"),
+            episode: col("episode"),
+            step: col("step"),
+            action: col("action_u_per_min"),
+            reward: col("reward"),
+            terminated: col("terminated"),
+            truncated: col("truncated"),
+            cgm: col("cgm_mg_dl"),
+            carbs: col("carbs_g"),
+            bolus: col("bolus_u"),
+        })
+    }
+}
+
+/// One row of a dataset file being read: its cells as the types the columns hold, each
+/// error naming the file, the line and the column.
+struct Cells<'r> {
+    record: &'r csv::StringRecord,
+    names: &'r [&'r str],
+    file: &'r Path,
+    line: u64,
+}
+
+impl Cells<'_> {
+    fn error(&self, problem: String) -> DatasetError {
+        DatasetError::Cell { path: self.file.to_path_buf(), line: self.line, problem }
+    }
+
+    /// A finite number.
+    fn num(&self, i: usize) -> Result<f64> {
+        let text = &self.record[i];
+        let v: f64 = text
+            .parse()
+            .map_err(|e| self.error(format!("'{text}' in column {} is not a number: {e}", self.names[i])))?;
+        if !v.is_finite() {
+            return Err(self.error(format!(
+                "column {} is {text}; the dataset must hold finite numbers (regenerate it)",
+                self.names[i]
+            )));
+        }
+        Ok(v)
+    }
+
+    /// A whole number ≥ 0.
+    fn count(&self, i: usize) -> Result<u32> {
+        let text = &self.record[i];
+        text.parse().map_err(|_| self.error(format!("'{text}' in column {} is not a whole number ≥ 0", self.names[i])))
+    }
+
+    /// 0 or 1.
+    fn flag(&self, i: usize) -> Result<bool> {
+        match &self.record[i] {
+            "0" => Ok(false),
+            "1" => Ok(true),
+            text => Err(self.error(format!("'{text}' in column {} is not 0 or 1", self.names[i]))),
+        }
+    }
+
+    /// The state features in columns `at`.
+    fn features(&self, at: &[usize]) -> Result<[f32; N_FEATURES]> {
+        let mut f = [0.0f32; N_FEATURES];
+        for (v, &i) in f.iter_mut().zip(at) {
+            *v = self.num(i)? as f32;
+        }
+        Ok(f)
+    }
+
+    /// A number within its physical range `(low, high, unit)`.
+    fn within(&self, i: usize, (low, high, unit): (f64, f64, &str)) -> Result<f64> {
+        let v = self.num(i)?;
+        if !(low..=high).contains(&v) {
+            return Err(self.error(format!(
+                "column {} is {v} {unit}, outside its physical range [{low}, {high}]; fix the row or regenerate the dataset",
+                self.names[i]
+            )));
+        }
+        Ok(v)
+    }
+}
+
+/// The first `entry.rows` rows of the CSV `bytes` (the file `file`, patient `patient`),
+/// checked cell by cell and for the episodes' order; and how many episodes terminated.
+fn read_rows(
+    bytes: &[u8],
+    entry: &sim_server::dataset::PatientFile,
+    file: &Path,
+    patient: String,
+) -> Result<(Transitions, u32)> {
+    let csv_error = |what, source| DatasetError::Csv { what, path: file.to_path_buf(), source };
+    let mut rdr = csv::Reader::from_reader(bytes);
+    let headers = rdr.headers().map_err(|e| csv_error("reading the header of", e))?.clone();
+    let names: Vec<&str> = headers.iter().collect();
+    let col = Columns::find(&names, file)?;
+    let mut t = Transitions { patient, file: file.to_path_buf(), ..Default::default() };
+    let mut ended = true; // whether the previous row ended its episode
+    let mut terminated_episodes = 0u32;
+    for (row, record) in rdr.records().take(entry.rows as usize).enumerate() {
+        let record = record.map_err(|e| csv_error("reading", e))?;
+        let line = record.position().map_or(row as u64 + 2, |p| p.line());
+        let cells = Cells { record: &record, names: &names, file, line };
+        if record[col.patient] != t.patient {
+            return Err(cells.error(format!(
+                "the row is patient '{}', but the sidecar lists this file as {}'s",
+                &record[col.patient], t.patient
+            )));
+        }
+        let (episode, step) = (cells.count(col.episode)?, cells.count(col.step)?);
+        let expected = match (t.episode.last(), t.step.last()) {
+            (None, _) | (_, None) => (0, 0),
+            (Some(&e), Some(_)) if ended => (e + 1, 0),
+            (Some(&e), Some(&s)) => (e, s + 1),
+        };
+        if (episode, step) != expected {
+            let why = if ended && !t.is_empty() { "the previous row ended its episode" } else { "rows are in order" };
+            return Err(cells.error(format!(
+                "episode {episode} step {step}, but episode {} step {} comes next ({why}); rows missing, repeated or out of order",
+                expected.0, expected.1
+            )));
+        }
+        let action = cells.num(col.action)?;
+        if !(0.0..=entry.action_max_u_per_min * (1.0 + 1e-6)).contains(&action) {
+            return Err(cells.error(format!(
+                "action_u_per_min {action} is outside the dataset's action range [0, {}] (its sidecar)",
+                entry.action_max_u_per_min
+            )));
+        }
+        let (terminated, truncated) = (cells.flag(col.terminated)?, cells.flag(col.truncated)?);
+        ended = terminated || truncated;
+        terminated_episodes += u32::from(terminated);
+        t.episode.push(episode);
+        t.step.push(step);
+        t.state.push(cells.features(&col.state)?);
+        t.action.push(action as f32);
+        t.reward.push(cells.num(col.reward)? as f32);
+        t.next_state.push(cells.features(&col.next)?);
+        t.terminated.push(terminated);
+        t.truncated.push(truncated);
+        t.cgm_mg_dl.push(cells.within(col.cgm, CGM_RANGE)? as f32);
+        t.carbs_g.push(cells.within(col.carbs, CARBS_RANGE)? as f32);
+        t.bolus_u.push(cells.within(col.bolus, BOLUS_RANGE)? as f32);
+    }
+    Ok((t, terminated_episodes))
 }
 
 #[cfg(test)]
