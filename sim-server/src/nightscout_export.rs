@@ -19,7 +19,7 @@ use serde_json::{json, Value};
 
 use crate::config::STEP_MINUTES;
 use crate::csv_format::required_column;
-use crate::dataset::{write_private_atomically, Sidecar};
+use crate::dataset::{write_private_atomically, PatientFile, Sidecar};
 use crate::error::{Result, SimError};
 use crate::params::Catalog;
 
@@ -163,7 +163,35 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
         return Err(SimError::InvalidInput("--start must be a whole multiple of 3 minutes".into()));
     }
     let sidecar = Sidecar::load(data)?;
-    let entry = match patient {
+    let entry = patient_entry(&sidecar, data, patient)?;
+    let steps = read_steps(&data.join(&entry.file), &entry.patient)?;
+    let episode_steps = u64::from(sidecar.config.episode.steps());
+    let episode_ms = episode_steps as i64 * STEP_MS + EPISODE_GAP_MS;
+    let time = |s: &Step| opts.start_ms + i64::from(s.episode) * episode_ms + i64::from(s.step) * STEP_MS;
+    let traces = cgm_traces(&steps, &time, &entry.file)?;
+    let entries = cgm_entries(&traces, opts);
+    let treatments = treatments(&steps, &time, opts);
+    let profile = profile(&sidecar, entry, opts)?;
+    std::fs::create_dir_all(out).map_err(|source| SimError::Io { path: out.to_path_buf(), source })?;
+    let files = [out.join("entries.json"), out.join("treatments.json"), out.join("profile.json")];
+    for (path, value) in files.iter().zip([json!(entries), json!(treatments), profile]) {
+        // compact, as Nightscout's API returns it
+        let text = serde_json::to_string(&value).expect("JSON serialises") + "\n";
+        write_private_atomically(path, text.as_bytes())?;
+    }
+    Ok(ExportSummary {
+        patient: entry.patient.clone(),
+        files,
+        entries: entries.len(),
+        treatments: treatments.len(),
+        episodes: traces.len(),
+        body_weight_kg: entry.body_weight_kg,
+    })
+}
+
+/// The sidecar's file of `patient` (default: the dataset `data`'s only patient).
+fn patient_entry<'s>(sidecar: &'s Sidecar, data: &Path, patient: Option<&str>) -> Result<&'s PatientFile> {
+    match patient {
         Some(p) => {
             let wanted = p.replace('_', "#");
             sidecar.patients.iter().find(|f| f.patient == wanted).ok_or_else(|| {
@@ -172,38 +200,38 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
                     data.display(),
                     sidecar.patients.iter().map(|f| f.patient.as_str()).collect::<Vec<_>>().join(", ")
                 ))
-            })?
+            })
         }
         None => match sidecar.patients.as_slice() {
-            [only] => only,
-            _ => {
-                return Err(SimError::InvalidInput(format!(
-                    "{} holds several patients; name one with --patient",
-                    data.display()
-                )))
-            }
+            [only] => Ok(only),
+            _ => Err(SimError::InvalidInput(format!(
+                "{} holds several patients; name one with --patient",
+                data.display()
+            ))),
         },
-    };
-    let steps = read_steps(&data.join(&entry.file), &entry.patient)?;
-    let params = Catalog::embedded().patient(&entry.patient)?;
-    let episode_steps = u64::from(sidecar.config.episode.steps());
-    let episode_ms = episode_steps as i64 * STEP_MS + EPISODE_GAP_MS;
-    let time = |s: &Step| opts.start_ms + i64::from(s.episode) * episode_ms + i64::from(s.step) * STEP_MS;
+    }
+}
 
-    // the 3-minute CGM trace of each episode: (time, value), the reading before step 0 first
+/// The 3-minute CGM trace of each episode: (time, value), the reading before step 0 first.
+fn cgm_traces(steps: &[Step], time: &dyn Fn(&Step) -> i64, file: &str) -> Result<Vec<Vec<(i64, f64)>>> {
     let mut traces: Vec<Vec<(i64, f64)>> = Vec::new();
-    for s in &steps {
+    for s in steps {
         if s.step == 0 {
             traces.push(vec![(time(s), s.cgm_before)]);
         }
-        let trace = traces.last_mut().ok_or_else(|| {
-            SimError::InvalidInput(format!("{}: the first row is not step 0 of an episode", entry.file))
-        })?;
+        let trace = traces
+            .last_mut()
+            .ok_or_else(|| SimError::InvalidInput(format!("{file}: the first row is not step 0 of an episode")))?;
         trace.push((time(s) + STEP_MS, s.cgm_after));
     }
+    Ok(traces)
+}
+
+/// The CGM entries every `opts.every_minutes` along each trace (linear between readings).
+fn cgm_entries(traces: &[Vec<(i64, f64)>], opts: &ExportOptions) -> Vec<Value> {
     let every_ms = i64::from(opts.every_minutes) * 60_000;
     let mut entries = Vec::new();
-    for trace in &traces {
+    for trace in traces {
         let (first, last) = (trace[0].0, trace[trace.len() - 1].0);
         let mut t = first;
         while t <= last {
@@ -224,7 +252,12 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
             t += every_ms;
         }
     }
+    entries
+}
 
+/// The treatments: the delivered basal as temp basals (a run of equal rates is one), each
+/// step's bolus and carbs as a meal bolus, correction bolus or carb correction.
+fn treatments(steps: &[Step], time: &dyn Fn(&Step) -> i64, opts: &ExportOptions) -> Vec<Value> {
     let mut treatments = Vec::new();
     let mut open: Option<(i64, f64, i64)> = None; // temp basal: start, U/h, end
     let close = |open: &mut Option<(i64, f64, i64)>, treatments: &mut Vec<Value>| {
@@ -239,7 +272,7 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
             }));
         }
     };
-    for s in &steps {
+    for s in steps {
         let t = time(s);
         let basal_u_per_h = (s.insulin_u - s.bolus_u) / f64::from(STEP_MINUTES) * 60.0;
         let rate = rounded(basal_u_per_h.max(0.0), 0.05, opts.round);
@@ -269,7 +302,13 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
         }
     }
     close(&mut open, &mut treatments);
+    treatments
+}
 
+/// The profile: the patient's basal, carb ratio, sensitivity and the bolus target, all day,
+/// and the pump's maximum basal.
+fn profile(sidecar: &Sidecar, entry: &PatientFile, opts: &ExportOptions) -> Result<Value> {
+    let params = Catalog::embedded().patient(&entry.patient)?;
     let u_per_h = |u_per_min: f64| rounded(u_per_min * 60.0, 0.05, opts.round);
     // the maximum basal is the pump's setting, which the action range of the simulated
     // patient's checkpoints is: never rounded, so a policy learnt from the export runs in
@@ -285,7 +324,7 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
         "target_low": at_midnight(sidecar.config.bolus.target_mg_dl),
         "target_high": at_midnight(sidecar.config.bolus.target_mg_dl),
     });
-    let profile = json!([{
+    Ok(json!([{
         "defaultProfile": "Default",
         "startDate": iso_ms(opts.start_ms),
         "mills": opts.start_ms,
@@ -294,21 +333,5 @@ pub fn export(data: &Path, patient: Option<&str>, out: &Path, opts: &ExportOptio
         "enteredBy": SOURCE,
         "store": { "Default": store },
         "loopSettings": { "maximumBasalRatePerHour": entry.action_max_u_per_min * 60.0 },
-    }]);
-
-    std::fs::create_dir_all(out).map_err(|source| SimError::Io { path: out.to_path_buf(), source })?;
-    let files = [out.join("entries.json"), out.join("treatments.json"), out.join("profile.json")];
-    for (path, value) in files.iter().zip([json!(entries), json!(treatments), profile]) {
-        // compact, as Nightscout's API returns it
-        let text = serde_json::to_string(&value).expect("JSON serialises") + "\n";
-        write_private_atomically(path, text.as_bytes())?;
-    }
-    Ok(ExportSummary {
-        patient: entry.patient.clone(),
-        files,
-        entries: entries.len(),
-        treatments: treatments.len(),
-        episodes: traces.len(),
-        body_weight_kg: entry.body_weight_kg,
-    })
+    }]))
 }
