@@ -148,19 +148,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let logs = dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let finished_rows = read_results(&dir.join(RESULTS_FILE))?;
-    let others: BTreeSet<&str> = finished_rows
-        .iter()
-        .map(|r| r.trainer_revision.as_str())
-        .filter(|&r| r != REVISION)
-        .map(|r| if r.is_empty() { "(older builds)" } else { r })
-        .collect();
-    if !others.is_empty() {
-        tracing::warn!(
-            "sweep: resuming rows written by other trainer builds ({}); this build is {REVISION}. Their trials are not rerun; delete {} to retrain them all",
-            others.into_iter().collect::<Vec<_>>().join(", "),
-            dir.join(RESULTS_FILE).display()
-        );
-    }
+    warn_of_other_builds(&finished_rows, dir);
     let done: BTreeSet<String> = finished_rows.into_iter().map(|r| r.trial.id).collect();
     let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
     let mut jobs: Vec<Vec<usize>> = schedule(
@@ -233,25 +221,9 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             }
             let Some((k, claim)) = pick else { break };
             let job = &jobs[k];
-            let log_path = log_of(job);
-            let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-            for &i in &job[1..] {
-                let link = logs.join(format!("{}.log", trials[i].id));
-                let _ = std::fs::remove_file(&link);
-                std::fs::hard_link(&log_path, &link)
-                    .with_context(|| format!("linking {} to {}", link.display(), log_path.display()))?;
-            }
-            let mut child = std::process::Command::new(trainer_exe)
-                .args(["trial", "--claim"])
-                .args(job.iter().map(|&i| &paths[i]))
-                .env("RAYON_NUM_THREADS", THREADS_PER_JOB.to_string())
-                // the job's claim, held as long as the job runs (also past this process): the
-                // child takes it over from its stdin (`trial --claim`, [`open_claim`])
-                .stdin(std::process::Stdio::from(claim))
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::from(log))
-                .spawn()
-                .with_context(|| format!("starting {}", trainer_exe.display()))?;
+            let others: Vec<&str> = job[1..].iter().map(|&i| trials[i].id.as_str()).collect();
+            let mut child =
+                start_job(trainer_exe, job.iter().map(|&i| &paths[i]), &log_of(job), claim, &logs, &others)?;
             let tx = ended_tx.clone();
             // one waiting thread per child: whichever ends first is the one received
             std::thread::spawn(move || {
@@ -273,15 +245,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         ran += job.len();
         let success = status.as_ref().is_ok_and(std::process::ExitStatus::success);
         if !success {
-            let log_path = log_of(job);
-            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-            let tail: String = text.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
-            let names: Vec<String> = job.iter().map(ToString::to_string).collect();
-            let how = match &status {
-                Ok(s) => s.to_string(),
-                Err(e) => format!("not waited for: {e}"),
-            };
-            failed.push(format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display()));
+            failed.push(failure(job, &status, &log_of(job)));
         }
         let left: Vec<(&'static str, f64)> = (0..jobs.len())
             .filter(|&j| (j >= next || started[j].is_some()) && !jobs[j].is_empty())
@@ -297,6 +261,68 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
+}
+
+/// Warns when rows of `finished` came from other trainer builds (their trials are not
+/// rerun) than this one.
+fn warn_of_other_builds(finished: &[crate::sweep::results::ResultRow], dir: &Path) {
+    let others: BTreeSet<&str> = finished
+        .iter()
+        .map(|r| r.trainer_revision.as_str())
+        .filter(|&r| r != REVISION)
+        .map(|r| if r.is_empty() { "(older builds)" } else { r })
+        .collect();
+    if !others.is_empty() {
+        tracing::warn!(
+            "sweep: resuming rows written by other trainer builds ({}); this build is {REVISION}. Their trials are not rerun; delete {} to retrain them all",
+            others.into_iter().collect::<Vec<_>>().join(", "),
+            dir.join(RESULTS_FILE).display()
+        );
+    }
+}
+
+/// Starts one job: `trainer trial --claim` on its trial files `configs`, its stderr into
+/// `log_path` (hard-linked in `logs` under each of the job's other trial ids, `others`),
+/// the job's `claim` handed over on its stdin.
+fn start_job<'a>(
+    trainer_exe: &Path,
+    configs: impl Iterator<Item = &'a PathBuf>,
+    log_path: &Path,
+    claim: std::fs::File,
+    logs: &Path,
+    others: &[&str],
+) -> anyhow::Result<std::process::Child> {
+    let log = std::fs::File::create(log_path).with_context(|| format!("creating {}", log_path.display()))?;
+    for id in others {
+        let link = logs.join(format!("{id}.log"));
+        let _ = std::fs::remove_file(&link);
+        std::fs::hard_link(log_path, &link)
+            .with_context(|| format!("linking {} to {}", link.display(), log_path.display()))?;
+    }
+    std::process::Command::new(trainer_exe)
+        .args(["trial", "--claim"])
+        .args(configs)
+        .env("RAYON_NUM_THREADS", THREADS_PER_JOB.to_string())
+        // the job's claim, held as long as the job runs (also past this process): the
+        // child takes it over from its stdin (`trial --claim`, [`open_claim`])
+        .stdin(std::process::Stdio::from(claim))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::from(log))
+        .spawn()
+        .with_context(|| format!("starting {}", trainer_exe.display()))
+}
+
+/// The line a failed job leaves in the pool's error: its trials, how it ended, its log
+/// and the log's last three lines.
+fn failure(job: &[usize], status: &std::io::Result<std::process::ExitStatus>, log_path: &Path) -> String {
+    let text = std::fs::read_to_string(log_path).unwrap_or_default();
+    let tail: String = text.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+    let names: Vec<String> = job.iter().map(ToString::to_string).collect();
+    let how = match status {
+        Ok(s) => s.to_string(),
+        Err(e) => format!("not waited for: {e}"),
+    };
+    format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display())
 }
 
 /// `trainer trial --claim` (what every job's process runs, a local pool's and a Slurm
