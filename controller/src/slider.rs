@@ -32,6 +32,10 @@ pub enum GuardRule {
     /// below the mean of the last 30-minute window): insulin added on a fall arrives as the
     /// glucose comes down (docs/decisions/0040-the-guard-on-a-fall.md).
     Falling,
+    /// As `predictive-low`, and while it holds no departure either way: π_priori's dose,
+    /// not a cut (the cuts below the threshold rebound into highs at large λ,
+    /// docs/decisions/0040-the-guard-on-a-fall.md).
+    Hold,
 }
 
 impl GuardRule {
@@ -128,7 +132,7 @@ impl SliderSpec {
     /// the guard; and whether `t` moved it (false where the clip or the guard decided).
     pub fn compose(&self, prior: f32, t: f32, lambda: f64, guarded: bool) -> (f32, bool) {
         let a = prior + self.radius(lambda) as f32 * t;
-        if guarded && a > prior {
+        if guarded && (a > prior || self.guard == GuardRule::Hold) {
             return (prior, false);
         }
         if !(-1.0..=1.0).contains(&a) {
@@ -166,6 +170,16 @@ mod tests {
         assert!(!text.contains("guard\""), "the default rule is not written: {text}");
         let back: SliderSpec = serde_json::from_str(&serde_json::to_string(&falling).unwrap()).unwrap();
         assert_eq!(back, falling);
+    }
+
+    #[test]
+    fn the_hold_rule_serves_the_prior_while_guarded_and_departs_both_ways_otherwise() {
+        let hold = SliderSpec { guard: GuardRule::Hold, ..spec() };
+        assert!(hold.guarded(95.0, 95.0) && !hold.guarded(250.0, 260.0), "predictive-low's states");
+        assert_eq!(hold.compose(-0.4, -0.8, 2.0, true), (-0.4, false), "no cut while guarded");
+        assert_eq!(hold.compose(-0.4, 0.8, 2.0, true), (-0.4, false), "no more insulin either");
+        assert_eq!(spec().compose(-0.4, -0.5, 2.0, true), (-0.5, true), "predictive-low cuts");
+        assert_eq!(hold.compose(-0.4, -0.5, 2.0, false), (-0.5, true), "unguarded: both ways");
     }
 
     #[test]

@@ -94,9 +94,11 @@ pub struct SliderTuning {
     /// Below this CGM (mg/dL), now or extrapolated 30 min ahead, no more insulin than
     /// π_priori (predictive low-glucose suspend's rule).
     pub low_guard_mg_dl: f64,
-    /// When the guard holds beside the low threshold: `predictive-low` (the default) or
-    /// `falling` (also on any fall; docs/decisions/0040-the-guard-on-a-fall.md). Left out of
-    /// the serialised config at its default (trial ids unchanged).
+    /// When the guard holds and what it does: `predictive-low` (the default: no more insulin
+    /// than π_priori while low or heading low), `falling` (also on any fall) or `hold`
+    /// (π_priori's dose while low or heading low, no cut either;
+    /// docs/decisions/0040-the-guard-on-a-fall.md). Left out of the serialised config at its
+    /// default (trial ids unchanged).
     #[serde(skip_serializing_if = "GuardRule::is_predictive_low")]
     pub guard: GuardRule,
     /// Where its critics start before they learn π_priori's value on the labels: `fitted`

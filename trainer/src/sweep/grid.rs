@@ -144,8 +144,8 @@ pub struct SweepFile {
     #[serde(default)]
     pub slider_step: Option<crate::learn::config::SliderStep>,
     /// When the slider's guard refuses more insulin than π_priori, over the profile's (or
-    /// `[train]`'s) config: `predictive-low` (the default) or `falling` (also on any fall,
-    /// docs/decisions/0040-the-guard-on-a-fall.md). π_priori and the reward models do not
+    /// `[train]`'s) config: `predictive-low` (the default), `falling` (also on any fall) or
+    /// `hold` (π_priori's dose while guarded, no cut; docs/decisions/0040-the-guard-on-a-fall.md). π_priori and the reward models do not
     /// depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub slider_guard: Option<controller::slider::GuardRule>,
