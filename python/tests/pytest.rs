@@ -47,7 +47,17 @@ fn run(what: &str, c: &mut Command) -> Result<String, String> {
     }
 }
 
-/// The virtualenv with the pinned tools, made once per target directory.
+/// torch for the actor's rebuild in `test_checkpoints.py`, installed only when
+/// `PAINT_TORCH_TESTS=require` (as `.ci/run` sets): PyPI's Linux wheel pulls about 4.5 GB of
+/// CUDA libraries, too much to ask of every newcomer's first test run.
+const TORCH: &str = "torch==2.16.0";
+
+fn torch_required() -> bool {
+    std::env::var("PAINT_TORCH_TESTS").is_ok_and(|v| v == "require")
+}
+
+/// The virtualenv with the pinned tools (and torch where required), made once per target
+/// directory.
 fn venv() -> Result<PathBuf, String> {
     let dir = target_dir().join("paint-py-venv");
     let python = dir.join("bin/python");
@@ -56,6 +66,11 @@ fn venv() -> Result<PathBuf, String> {
         run("python3 -m venv", Command::new("python3").args(["-m", "venv", "--clear"]).arg(&dir))?;
         run("pip install", Command::new(&python).args(["-m", "pip", "install", "-q"]).args(PINNED))?;
         std::fs::write(&stamp, PINNED.join("\n")).map_err(|e| format!("{}: {e}", stamp.display()))?;
+    }
+    let torch_stamp = dir.join("torch.txt");
+    if torch_required() && std::fs::read_to_string(&torch_stamp).ok().as_deref() != Some(TORCH) {
+        run("pip install torch", Command::new(&python).args(["-m", "pip", "install", "-q", TORCH]))?;
+        std::fs::write(&torch_stamp, TORCH).map_err(|e| format!("{}: {e}", torch_stamp.display()))?;
     }
     Ok(python)
 }
@@ -192,9 +207,9 @@ fn the_python_package_passes_its_pytest_suite() {
             .env("PAINT_TEST_FIXTURES", fixtures.path()),
     )
     .unwrap_or_else(|e| panic!("{e}"));
-    // only the torch rebuild may skip (torch is not in the pinned tools: PyPI's Linux wheel
-    // pulls gigabytes of CUDA); every other test must run
-    let skipped_other = out.lines().any(|l| l.starts_with("SKIPPED") && !l.contains("torch is not installed"));
-    assert!(out.contains("passed") && !out.contains("failed") && !skipped_other, "{out}");
+    // only the torch rebuild may skip, and only where torch is not required ([`TORCH`]);
+    // every other test must run
+    let skipped = |l: &str| l.starts_with("SKIPPED") && (torch_required() || !l.contains("torch is not installed"));
+    assert!(out.contains("passed") && !out.contains("failed") && !out.lines().any(skipped), "{out}");
     eprintln!("{}", out.lines().last().unwrap_or_default());
 }

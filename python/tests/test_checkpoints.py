@@ -137,7 +137,12 @@ def test_bad_checkpoints_and_bad_states_are_clear_python_errors(tmp_path):
 
 
 def test_torch_loads_the_actor_in_one_line():
-    torch = pytest.importorskip("torch", reason="torch is not installed (the numpy rebuild above checks the same layout)")
+    if os.environ.get("PAINT_TORCH_TESTS") == "require":
+        import torch  # CI installs it: a missing torch fails here, never skips
+    else:
+        torch = pytest.importorskip(
+            "torch", reason="torch is not installed (PAINT_TORCH_TESTS=require installs it; the numpy rebuild above checks the same layout)"
+        )
     from safetensors.torch import load_file as load_torch
 
     meta = json.loads((fixture("prior") / "checkpoint.json").read_text())
