@@ -35,23 +35,20 @@ pub fn write_trials(dir: &Path, trials: &[Trial]) -> anyhow::Result<Vec<PathBuf>
 }
 
 /// Seconds until the jobs `left` (each its kind and the seconds it has run, 0 if queued)
-/// are done: each at its kind's mean measured wall time (the mean over every finished job
-/// where its kind has none yet), less what it has run, spread over `workers`. `None`
-/// before any job has finished.
-pub fn eta_s(left: &[(&str, f64)], measured: &BTreeMap<&str, (f64, usize)>, workers: usize) -> Option<f64> {
-    let (sum, n) = measured.values().fold((0.0, 0), |(s, n), &(a, b)| (s + a, n + b));
-    if n == 0 {
-        return None;
-    }
-    let overall = sum / n as f64;
-    let work: f64 = left
-        .iter()
-        .map(|(kind, ran)| {
-            let mean = measured.get(kind).filter(|m| m.1 > 0).map_or(overall, |m| m.0 / m.1 as f64);
-            (mean - ran).max(0.0)
-        })
-        .sum();
-    Some(work / workers.max(1) as f64)
+/// are done: each at its kind's mean measured wall time, less what it has run, spread over
+/// `workers`. A kind with no finished job yet gives no estimate (`Err` names it): taking
+/// another kind's time for it said "ETA 2 s" from two one-second PID jobs while hour-long
+/// tunings ran.
+pub fn eta_s<'a>(
+    left: &[(&'a str, f64)],
+    measured: &BTreeMap<&str, (f64, usize)>,
+    workers: usize,
+) -> Result<f64, &'a str> {
+    let work = left.iter().try_fold(0.0, |work, &(kind, ran)| match measured.get(kind).filter(|m| m.1 > 0) {
+        Some(m) => Ok(work + (m.0 / m.1 as f64 - ran).max(0.0)),
+        None => Err(kind),
+    })?;
+    Ok(work / workers.max(1) as f64)
 }
 
 /// `--emit slurm --into DIR`: the trial configs, one list of trial files per job
@@ -251,7 +248,10 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             .filter(|&j| (j >= next || started[j].is_some()) && !jobs[j].is_empty())
             .map(|j| (kind(&jobs[j]), started[j].map_or(0.0, |t| t.elapsed().as_secs_f64())))
             .collect();
-        let eta = eta_s(&left, &measured, workers).map_or("unknown".into(), |s| format!("{s:.0} s"));
+        let eta = match eta_s(&left, &measured, workers) {
+            Ok(s) => format!("{s:.0} s"),
+            Err(kind) => format!("unknown until a {kind} job ends"),
+        };
         tracing::info!(
             "sweep: {finished}/{total} trials done in {:.0} s, ETA {eta} (from the measured job times by kind)",
             start.elapsed().as_secs_f64()
@@ -446,14 +446,17 @@ mod tests {
     #[test]
     fn the_eta_weighs_each_job_by_its_kinds_measured_time() {
         let mut measured = BTreeMap::new();
-        assert_eq!(eta_s(&[("pid", 0.0)], &measured, 2), None, "nothing measured yet");
+        assert_eq!(eta_s(&[("pid", 0.0)], &measured, 2), Err("pid"), "nothing measured yet");
+        assert_eq!(eta_s(&[], &measured, 2), Ok(0.0), "nothing left");
         measured.insert("paint", (600.0, 2)); // 300 s a PAINT job
         measured.insert("pid", (4.0, 2)); // 2 s a PID job
                                           // a PAINT job 100 s in, one queued, three PIDs queued, two workers
         let left = [("paint", 100.0), ("paint", 0.0), ("pid", 0.0), ("pid", 0.0), ("pid", 0.0)];
-        assert_eq!(eta_s(&left, &measured, 2), Some((200.0 + 300.0 + 6.0) / 2.0));
-        // a kind not measured yet takes the mean over all jobs; a job past its mean adds nothing
+        assert_eq!(eta_s(&left, &measured, 2), Ok((200.0 + 300.0 + 6.0) / 2.0));
+        // a job past its mean adds nothing
+        assert_eq!(eta_s(&[("pid", 9.0), ("paint", 250.0)], &measured, 1), Ok(50.0));
+        // a kind not measured yet gives no estimate, however many of another kind ended
         let only_pid = BTreeMap::from([("pid", (4.0, 2))]);
-        assert_eq!(eta_s(&[("paint", 0.0), ("pid", 9.0)], &only_pid, 1), Some(2.0));
+        assert_eq!(eta_s(&[("pid", 0.0), ("paint", 0.0)], &only_pid, 1), Err("paint"));
     }
 }
