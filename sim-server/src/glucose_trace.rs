@@ -16,6 +16,8 @@ pub const DEFAULT_COLUMNS: [&str; 8] =
 /// A trace whose readings never exceed this is in mmol/L (33.3 mmol/L = 600 mg/dL, above
 /// every CGM's range), not mg/dL, whose readings of a day never all stay this low.
 const MMOL_HIGHEST: f64 = 35.0;
+/// No glucose reading is higher, mg/dL (the highest a person has survived is about 2,700).
+const MAX_GLUCOSE_MG_DL: f64 = 3000.0;
 /// Readings needed before the units are judged (three hours of 5-minute readings).
 const MMOL_MIN_READINGS: usize = 36;
 
@@ -83,12 +85,15 @@ pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTr
             continue;
         }
         match text.parse::<f64>() {
-            Ok(v) if v.is_finite() && v > 0.0 => trace.values_mg_dl.push(v),
+            Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_GLUCOSE_MG_DL => trace.values_mg_dl.push(v),
             _ => {
                 return Err(SimError::Csv {
                     path: path.to_path_buf(),
                     line,
-                    message: format!("column '{}' holds '{text}', not a positive glucose value in mg/dL", trace.column),
+                    message: format!(
+                        "column '{}' holds '{text}', not a glucose value in mg/dL within its physical range (0, {MAX_GLUCOSE_MG_DL}]",
+                        trace.column
+                    ),
                 })
             }
         }
@@ -148,6 +153,8 @@ mod tests {
         let e = trace_of("CGM,x,CGM\n100,1,100\n", None).expect_err("twice").to_string();
         assert!(e.contains("'CGM' appears twice"), "{e}");
         let e = trace_of("CGM\n-3\n", None).expect_err("negative").to_string();
-        assert!(e.contains("line 2") && e.contains("not a positive glucose value"), "{e}");
+        assert!(e.contains("line 2") && e.contains("not a glucose value"), "{e}");
+        let e = trace_of("CGM\n120\n40000\n", None).expect_err("above any glucose").to_string();
+        assert!(e.contains("line 3") && e.contains("physical range"), "{e}");
     }
 }

@@ -40,6 +40,11 @@ pub fn read_inputs(path: &Path) -> Result<Vec<MinuteInput>> {
     parse_inputs(path, file)
 }
 
+/// A minute's carbohydrate, g: no meal is larger.
+const MAX_CARBS_G_PER_MIN: f64 = 1000.0;
+/// An insulin rate, U/min: a whole bolus's range in one minute.
+const MAX_INSULIN_U_PER_MIN: f64 = 100.0;
+
 /// Parses an input script from any reader; `path` names it in errors.
 pub fn parse_inputs<R: std::io::Read>(path: &Path, reader: R) -> Result<Vec<MinuteInput>> {
     let mut rdr = csv::ReaderBuilder::new().from_reader(reader);
@@ -53,15 +58,19 @@ pub fn parse_inputs<R: std::io::Read>(path: &Path, reader: R) -> Result<Vec<Minu
         let record = record.map_err(|e| crate::params::csv_error(path, &e))?;
         let line = record.position().map_or(0, |p| p.line());
         let bad = |message: String| SimError::Csv { path: path.to_path_buf(), line, message };
-        let number = |c: usize, name: &str| -> Result<f64> {
+        // `high`: the physical bound of the column (a minute's carbohydrate, an insulin rate)
+        let number = |c: usize, name: &str, high: f64| -> Result<f64> {
             let text = record.get(c).unwrap_or("").trim();
             let v: f64 = text.parse().map_err(|_| bad(format!("{name} = '{text}' is not a number")))?;
             if !v.is_finite() || v < 0.0 {
                 return Err(bad(format!("{name} = {text}: inputs must be finite and >= 0")));
             }
+            if v > high {
+                return Err(bad(format!("{name} = {text}: above its physical range [0, {high}]; fix the script")));
+            }
             Ok(v)
         };
-        let minute = number(c_min, "minute")?;
+        let minute = number(c_min, "minute", f64::MAX)?;
         let expected = inputs.len() as u64;
         if minute.fract() != 0.0 || minute as u64 != expected {
             return Err(bad(format!(
@@ -70,8 +79,8 @@ pub fn parse_inputs<R: std::io::Read>(path: &Path, reader: R) -> Result<Vec<Minu
         }
         inputs.push(MinuteInput {
             minute: expected,
-            cho_input_g: number(c_cho, "CHO_input_g")?,
-            insulin_u_per_min: number(c_ins, "insulin_U_per_min")?,
+            cho_input_g: number(c_cho, "CHO_input_g", MAX_CARBS_G_PER_MIN)?,
+            insulin_u_per_min: number(c_ins, "insulin_U_per_min", MAX_INSULIN_U_PER_MIN)?,
         });
     }
     if inputs.is_empty() {
@@ -141,6 +150,10 @@ mod tests {
         assert!(e.contains("line 2") && e.contains("finite"), "{e}");
         let e = parse("minute,CHO_input_g,insulin_U_per_min\n0,-1,0.02\n").unwrap_err().to_string();
         assert!(e.contains(">= 0"), "{e}");
+        let e = parse("minute,CHO_input_g,insulin_U_per_min\n0,0,0.02\n1,0,250\n").unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("insulin_U_per_min = 250") && e.contains("physical range"), "{e}");
+        let e = parse("minute,CHO_input_g,insulin_U_per_min\n0,5000,0.02\n").unwrap_err().to_string();
+        assert!(e.contains("CHO_input_g = 5000") && e.contains("physical range"), "{e}");
         let e = parse("minute,CHO_input_g,insulin_U_per_min\n0,0,0.02\n2,0,0.02\n").unwrap_err().to_string();
         assert!(e.contains("expected 1"), "{e}");
         let e = parse("minute,carbs\n0,0\n").unwrap_err().to_string();

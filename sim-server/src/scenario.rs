@@ -92,10 +92,16 @@ impl MealScript {
         for record in rdr.records() {
             let record = record.map_err(|e| crate::params::csv_error(path, &e))?;
             let line = record.position().map_or(0, |p| p.line());
-            let get = |c: usize| -> Result<f64> {
+            // `high`: the column's physical bound (no meal is larger than 1,000 g)
+            let get = |c: usize, high: f64| -> Result<f64> {
                 let text = record.get(c).unwrap_or("").trim();
                 match text.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+                    Ok(v) if v.is_finite() && (0.0..=high).contains(&v) => Ok(v),
+                    Ok(v) if v.is_finite() && v > high => Err(SimError::Csv {
+                        path: path.to_path_buf(),
+                        line,
+                        message: format!("'{text}' is above its physical range [0, {high}]; fix the meal script"),
+                    }),
                     _ => Err(SimError::Csv {
                         path: path.to_path_buf(),
                         line,
@@ -103,7 +109,7 @@ impl MealScript {
                     }),
                 }
             };
-            let minute = get(c_min)?;
+            let minute = get(c_min, f64::MAX)?;
             if minute.fract() != 0.0 || (repeat_daily && minute >= 1440.0) {
                 return Err(SimError::Csv {
                     path: path.to_path_buf(),
@@ -114,7 +120,7 @@ impl MealScript {
                     ),
                 });
             }
-            meals.push(Meal { minute: minute as u64, carbs_g: get(c_g)? });
+            meals.push(Meal { minute: minute as u64, carbs_g: get(c_g, 1000.0)? });
         }
         meals.sort_by_key(|m| m.minute);
         Ok(Self { meals, repeat_daily })
@@ -249,5 +255,8 @@ mod tests {
         std::fs::write(&path, "minute,carbs_g\n480,-5\n").expect("write");
         let e = MealScript::load(&path, true).unwrap_err().to_string();
         assert!(e.contains("line 2"), "{e}");
+        std::fs::write(&path, "minute,carbs_g\n480,50\n780,5000\n").expect("write");
+        let e = MealScript::load(&path, true).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("physical range"), "{e}");
     }
 }

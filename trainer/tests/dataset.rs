@@ -92,10 +92,18 @@ fn bad_datasets_are_clear_errors() {
     let e = format!("{:#}", load_patient(dir.path(), "child#004").expect_err("nan"));
     assert!(e.contains("child_004.csv") && e.contains("line 6") && e.contains("s_cgm_mg_dl"), "{e}");
 
-    // a CGM of −5 mg/dL or a bolus of 500 U: physically impossible, refused with line and column
+    // a CGM of −5 mg/dL, a bolus of 500 U, a weight of −5 kg or 10⁶ U on board in a state
+    // feature: physically impossible, refused with line and column
     let file = dir.path().join("adult_003.csv");
     let original = std::fs::read_to_string(&file).expect("csv");
-    for (column, value) in [("cgm_mg_dl", "-5"), ("bolus_u", "500"), ("carbs_g", "-1")] {
+    for (column, value) in [
+        ("cgm_mg_dl", "-5"),
+        ("bolus_u", "500"),
+        ("carbs_g", "-1"),
+        ("s_body_weight_kg", "-5"),
+        ("next_iob_u", "1e6"),
+        ("s_insulin_mean_0_30min_u_per_min", "-0.1"),
+    ] {
         let mut lines: Vec<String> = original.lines().map(str::to_owned).collect();
         let at = lines[0].split(',').position(|c| c == column).expect(column);
         let mut fields: Vec<String> = lines[9].split(',').map(str::to_owned).collect();

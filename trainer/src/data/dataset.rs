@@ -342,6 +342,28 @@ const CGM_RANGE: (f64, f64, &str) = (10.0, 1000.0, "mg/dL");
 const CARBS_RANGE: (f64, f64, &str) = (0.0, 1000.0, "g");
 /// A step's bolus, U (pumps stop at 25–35 U a bolus).
 const BOLUS_RANGE: (f64, f64, &str) = (0.0, 100.0, "U");
+/// An insulin rate, U/min (a whole bolus's range delivered in one minute).
+const RATE_RANGE: (f64, f64, &str) = (0.0, 100.0, "U/min");
+/// Insulin on board, U.
+const IOB_RANGE: (f64, f64, &str) = (0.0, 1000.0, "U");
+/// A body weight, kg (as `--weight-kg` takes it).
+const WEIGHT_RANGE: (f64, f64, &str) = (10.0, 300.0, "kg");
+
+/// The physical range of each state feature, in `sim_server::features::feature_names`'
+/// order: the CGM now and its eight window means, the eight insulin window means, insulin
+/// and carbohydrate on board, the body weight and the scheduled basal.
+fn feature_range(k: usize) -> (f64, f64, &'static str) {
+    const CGM_FEATURES: usize = 9;
+    const INSULIN_FEATURES: usize = 8;
+    match k {
+        _ if k < CGM_FEATURES => CGM_RANGE,
+        _ if k < CGM_FEATURES + INSULIN_FEATURES => RATE_RANGE,
+        17 => IOB_RANGE,
+        18 => CARBS_RANGE,
+        19 => WEIGHT_RANGE,
+        _ => RATE_RANGE,
+    }
+}
 
 /// Loads `patient`'s transitions from dataset folder `dir`.
 pub fn load_patient(dir: &Path, patient: &str) -> Result<Transitions> {
@@ -492,11 +514,11 @@ impl Cells<'_> {
         }
     }
 
-    /// The state features in columns `at`.
+    /// The state features in columns `at`, each within its physical range.
     fn features(&self, at: &[usize]) -> Result<[f32; N_FEATURES]> {
         let mut f = [0.0f32; N_FEATURES];
-        for (v, &i) in f.iter_mut().zip(at) {
-            *v = self.num(i)? as f32;
+        for (k, (v, &i)) in f.iter_mut().zip(at).enumerate() {
+            *v = self.within(i, feature_range(k))? as f32;
         }
         Ok(f)
     }
@@ -581,6 +603,24 @@ fn read_rows(
 #[cfg(test)]
 mod tests {
     use super::BasalSchedule;
+
+    #[test]
+    fn each_feature_has_the_range_of_its_unit() {
+        let names = sim_server::features::feature_names();
+        assert_eq!(names.len(), sim_server::controller::N_FEATURES);
+        for (k, name) in names.iter().enumerate() {
+            let unit = super::feature_range(k).2;
+            let want = match name.as_str() {
+                n if n.ends_with("_mg_dl") => "mg/dL",
+                n if n.ends_with("_u_per_min") => "U/min",
+                "iob_u" => "U",
+                "cob_g" => "g",
+                "body_weight_kg" => "kg",
+                n => panic!("a feature without a range: {n}"),
+            };
+            assert_eq!(unit, want, "{name}");
+        }
+    }
 
     #[test]
     fn a_basal_schedule_holds_each_rate_until_the_next_change() {
