@@ -8,6 +8,7 @@ use controller::PolicySpec;
 use trainer::data::nightscout::Units;
 use trainer::labels::simulate::{DEFAULT_LABEL_COUNT, DEFAULT_SEGMENT_STEPS};
 use trainer::labels::Preference;
+use trainer::learn::config::TuneCritics;
 use trainer::learn::{Lambda, Profile};
 
 /// PAINT trainer: records datasets from the simulator service and learns PAINT's policies.
@@ -124,8 +125,8 @@ pub enum Command {
         out: PathBuf,
         /// With the slider: one slider per critic start (fitted, prior, fresh), trained as
         /// an ensemble into OUT/START (λ is the slider's whole range; --lambda is ignored).
-        #[arg(long, value_delimiter = ',')]
-        starts: Vec<String>,
+        #[arg(long, value_enum, value_delimiter = ',')]
+        starts: Vec<TuneCritics>,
         /// With the slider: also write the checkpoint after these epochs (OUT/epoch-N).
         #[arg(long, value_delimiter = ',')]
         snapshots: Vec<usize>,

@@ -143,7 +143,7 @@ pub fn evaluate(
 /// What `trainer tune --starts … --snapshots … --fixed-lambdas …` trains as one ensemble.
 pub struct SliderEnsemble {
     /// Critic starts, one slider each (default: the config's).
-    pub starts: Vec<String>,
+    pub starts: Vec<trainer::learn::config::TuneCritics>,
     /// Snapshot epochs.
     pub snapshots: Vec<usize>,
     /// Members tuned for one λ each.
@@ -166,16 +166,14 @@ pub fn tune_slider_starts(
     let Some(slider) = &config.slider else {
         anyhow::bail!("--starts and --snapshots tune the slider; this config has the paper's tuning (add [slider])")
     };
-    let names: Vec<String> =
-        if starts.is_empty() { vec![format!("{:?}", slider.critics).to_lowercase()] } else { starts.to_vec() };
-    let mut starts = names
-        .iter()
-        .map(|name| {
-            let critics: trainer::learn::config::TuneCritics = serde_json::from_value(serde_json::json!(name))
-                .map_err(|_| anyhow::anyhow!("--starts {name}: a critic start is fitted, prior or fresh"))?;
-            Ok(trainer::learn::stages::SliderStart { critics, dir: out.join(name), fixed_lambda: None })
+    let chosen = if starts.is_empty() { vec![slider.critics] } else { starts.to_vec() };
+    let mut starts: Vec<_> = chosen
+        .into_iter()
+        .map(|critics| {
+            let name = clap::ValueEnum::to_possible_value(&critics).expect("every start has a name");
+            trainer::learn::stages::SliderStart { critics, dir: out.join(name.get_name()), fixed_lambda: None }
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect();
     for &l in &ensemble.fixed_lambdas {
         if !(l > 0.0 && l <= slider.lambda_max) {
             anyhow::bail!(

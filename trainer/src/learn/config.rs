@@ -213,7 +213,7 @@ impl SliderTuning {
 
 /// Where PAINT's tuning starts its critics. SPEC §5: from π_priori's, which learnt the
 /// Magni reward's value and re-learn the labels' (docs/decisions/0029-the-tunings-critics.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum TuneCritics {
     /// π_priori's critics (SPEC).
