@@ -9,7 +9,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 # the sweep folders (runs/, not committed) and where the results go
 RUNS = os.environ.get('RUNS', os.path.join(HERE, '..', '..', 'runs'))
-OUT = os.environ.get('OUT', HERE)
+OUT = os.environ.get('OUT', os.path.join(HERE, '..', '..', 'results', 'offline-gate'))
 F = 21
 
 def read_layers(path, shapes):

@@ -1,7 +1,7 @@
 import json, glob, os, sys, time
 import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from gate import Ckpt, load_data, results, RUNS, OUT
+from offline_gate import Ckpt, load_data, results, RUNS, OUT
 res = results()
 ids = sys.argv[1:]
 rows = []

@@ -6,8 +6,11 @@
 # as a 40-epoch run). Paper preset, seed 0; π_priori and the reward models at the medium
 # profile (80 epochs; ≤ 500). Work in runs/slider-departure (not committed); the table is
 # written to results/slider-departure/departure.md.
-#   [PATIENTS="adult#003 …"] results/slider-departure/run.sh   (from the repository root, after a release build; resumable)
+#   [PATIENTS="adult#003 …"] scripts/probes/slider-departure.sh   (after a release build; resumable;
+# formerly results/slider-departure/run.sh)
 set -euo pipefail
+case "${1:-}" in -h | --help) sed -n '2,/^[^#]/s/^# \{0,1\}//p' "$0"; exit 0 ;; esac
+cd "$(dirname "$0")/../.."
 T=${CARGO_TARGET_DIR:-${TMPDIR:-/tmp}/paint-rs-target}/release
 W=runs/slider-departure
 OUT=results/slider-departure/departure.md
@@ -37,7 +40,7 @@ done
 {
   echo "# Departure from π_priori at one λ (the slider, paper preset, seed 0)"
   echo
-  echo "\`results/slider-departure/run.sh\` on $(git rev-parse --short HEAD) ($(date -u +%F)). Rows: fitted (the default),"
+  echo "\`scripts/probes/slider-departure.sh\` on $(git rev-parse --short HEAD) ($(date -u +%F)). Rows: fitted (the default),"
   echo "π_priori's and fresh critic starts, each after 40 and 150 tuning epochs; mean and largest"
   echo "|π − π_priori| over the dataset's 100,000 states, normalised action units (1 = half the range)."
   echo

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The slider's conditioned actor against members tuned for one λ each (issue 38, item 3),
 # on the departure table's data, π_priori (80 epochs) and target-100 reward models
-# (results/slider-departure/run.sh makes them in runs/slider-departure/): one ensemble of
+# (scripts/probes/slider-departure.sh makes them in runs/slider-departure/): one ensemble of
 # the conditioned actor and five members (λ = 1 … 5, `--fixed-lambdas`), 150 tuning
 # epochs (runs/cfg/equiv.toml: profile = "quick", prior_epochs = 80, tune_epochs = 150,
 # [slider]), then the conditioned actor's 6-point λ-curve beside the PID at 100 and the
