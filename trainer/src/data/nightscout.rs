@@ -441,6 +441,36 @@ fn resample(
     if n > 20_000_000 {
         bail!("the readings span {} days; import at most a few years at a time", (last - first) / 86_400_000);
     }
+    let cgm = cgm_grid(readings, start_ms, n);
+    report.gap_steps = cgm.iter().filter(|c| c.is_none()).count();
+    let grid = treatments_grid(treatments, start_ms, n, report);
+    let absolute = |b: &Option<Temp>| match b {
+        Some(Temp::Absolute(r)) => Some(*r),
+        _ => None,
+    };
+    let percent = |b: &Option<Temp>| match b {
+        Some(Temp::Percent(f)) => Some(*f),
+        _ => None,
+    };
+    Ok((
+        start_ms,
+        Import {
+            start_ms,
+            cgm_mg_dl: cgm,
+            basal_u_per_h: grid.basal.iter().map(absolute).collect(),
+            basal_percent: grid.basal.iter().map(percent).collect(),
+            bolus_u: grid.bolus,
+            carbs_g: grid.carbs,
+            switches: grid.switches,
+            report: ImportReport::default(),
+        },
+    ))
+}
+
+/// The readings at each of the `n` grid times from `start_ms`: a reading at the time, or
+/// the line between its neighbours when they are at most [`MAX_INTERPOLATION_GAP_MS`]
+/// apart, else a gap.
+fn cgm_grid(readings: &[(i64, f64)], start_ms: i64, n: usize) -> Vec<Option<f64>> {
     let mut cgm = vec![None; n];
     let mut j = 0; // readings[j] is the last reading at or before grid time k
     for (k, slot) in cgm.iter_mut().enumerate() {
@@ -458,18 +488,30 @@ fn resample(
             }
         }
     }
-    report.gap_steps = cgm.iter().filter(|c| c.is_none()).count();
-    // what runs at each grid time: an absolute rate (U/h) or a multiple of the schedule
-    let mut basal: Vec<Option<Temp>> = vec![None; n];
-    let mut bolus = vec![0.0; n];
-    let mut carbs = vec![0.0; n];
-    let mut switches = Vec::new();
+    cgm
+}
+
+/// What the treatments put on the grid.
+struct TreatmentGrid {
+    /// What runs at each grid time: an absolute rate (U/h) or a multiple of the schedule.
+    basal: Vec<Option<Temp>>,
+    bolus: Vec<f64>,
+    carbs: Vec<f64>,
+    switches: Vec<ProfileSwitch>,
+}
+
+/// The treatments (in time order) on the `n` grid times from `start_ms`: boluses and
+/// carbohydrate in their step, extended boluses spread, temp basals run; the report counts
+/// what was used and what skipped.
+fn treatments_grid(treatments: &[Treatment], start_ms: i64, n: usize, report: &mut ImportReport) -> TreatmentGrid {
+    let mut grid =
+        TreatmentGrid { basal: vec![None; n], bolus: vec![0.0; n], carbs: vec![0.0; n], switches: Vec::new() };
     let end_ms = start_ms + n as i64 * STEP_MS;
     let cell = |t: i64| ((t - start_ms).div_euclid(STEP_MS)) as usize;
     for t in treatments {
         if let Some(w) = &t.switch {
             report.treatments += 1;
-            switches.push(w.clone());
+            grid.switches.push(w.clone());
             continue;
         }
         let temp = is_temp_basal(t);
@@ -487,66 +529,54 @@ fn resample(
         }
         report.treatments += 1;
         if inside {
-            bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0);
-            carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0);
+            grid.bolus[cell(t.time_ms)] += t.insulin_u.unwrap_or(0.0);
+            grid.carbs[cell(t.time_ms)] += t.carbs_g.unwrap_or(0.0);
         }
         if let Some((u_per_h, minutes)) = t.extended {
-            // spread over the steps it overlaps, by the minutes of each step it covers
-            let end = t.time_ms + (minutes * 60_000.0).round() as i64;
-            let first = (t.time_ms - start_ms).div_euclid(STEP_MS).max(0);
-            let last = ((end - 1 - start_ms).div_euclid(STEP_MS)).min(n as i64 - 1);
-            for k in first..=last {
-                let (a, b) = (start_ms + k * STEP_MS, start_ms + (k + 1) * STEP_MS);
-                let overlap_ms = (b.min(end) - a.max(t.time_ms)).max(0);
-                bolus[k as usize] += u_per_h * overlap_ms as f64 / 3_600_000.0;
-            }
+            spread_extended(&mut grid.bolus, t.time_ms, u_per_h, minutes, start_ms);
         }
         if let (true, Some(rate)) = (temp, running) {
-            // a temp basal replaces the one running (treatments come in time order, so what
-            // is set from its start on is the previous one's rest); duration 0 only cancels;
-            // a suspend lasts until the next temp basal or resume
-            let end = if t.suspend && t.duration_min.is_none_or(|d| d == 0.0) {
-                i64::MAX
-            } else {
-                t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64)
-            };
-            let k0 =
-                (t.time_ms - start_ms).div_euclid(STEP_MS) + i64::from((t.time_ms - start_ms).rem_euclid(STEP_MS) != 0);
-            let k0 = k0.clamp(0, n as i64) as usize;
-            for b in &mut basal[k0..] {
-                if b.take().is_none() {
-                    break;
-                }
-            }
-            for (k, b) in basal.iter_mut().enumerate().skip(k0) {
-                if start_ms + k as i64 * STEP_MS >= end {
-                    break;
-                }
-                *b = Some(rate);
-            }
+            run_temp(&mut grid.basal, t, rate, start_ms);
         }
     }
-    let absolute = |b: &Option<Temp>| match b {
-        Some(Temp::Absolute(r)) => Some(*r),
-        _ => None,
+    grid
+}
+
+/// An extended bolus of `u_per_h` for `minutes` from `time_ms`, spread over the steps it
+/// overlaps by the minutes of each step it covers.
+fn spread_extended(bolus: &mut [f64], time_ms: i64, u_per_h: f64, minutes: f64, start_ms: i64) {
+    let end = time_ms + (minutes * 60_000.0).round() as i64;
+    let first = (time_ms - start_ms).div_euclid(STEP_MS).max(0);
+    let last = ((end - 1 - start_ms).div_euclid(STEP_MS)).min(bolus.len() as i64 - 1);
+    for k in first..=last {
+        let (a, b) = (start_ms + k * STEP_MS, start_ms + (k + 1) * STEP_MS);
+        let overlap_ms = (b.min(end) - a.max(time_ms)).max(0);
+        bolus[k as usize] += u_per_h * overlap_ms as f64 / 3_600_000.0;
+    }
+}
+
+/// The temp basal `t` at `rate` from its first grid time on: it replaces the one running
+/// (treatments come in time order, so what is set from its start on is the previous one's
+/// rest); duration 0 only cancels; a suspend lasts until the next temp basal or resume.
+fn run_temp(basal: &mut [Option<Temp>], t: &Treatment, rate: Temp, start_ms: i64) {
+    let end = if t.suspend && t.duration_min.is_none_or(|d| d == 0.0) {
+        i64::MAX
+    } else {
+        t.time_ms.saturating_add((t.duration_min.unwrap_or(0.0) * 60_000.0).round() as i64)
     };
-    let percent = |b: &Option<Temp>| match b {
-        Some(Temp::Percent(f)) => Some(*f),
-        _ => None,
-    };
-    Ok((
-        start_ms,
-        Import {
-            start_ms,
-            cgm_mg_dl: cgm,
-            basal_u_per_h: basal.iter().map(absolute).collect(),
-            basal_percent: basal.iter().map(percent).collect(),
-            bolus_u: bolus,
-            carbs_g: carbs,
-            switches,
-            report: ImportReport::default(),
-        },
-    ))
+    let k0 = (t.time_ms - start_ms).div_euclid(STEP_MS) + i64::from((t.time_ms - start_ms).rem_euclid(STEP_MS) != 0);
+    let k0 = k0.clamp(0, basal.len() as i64) as usize;
+    for b in &mut basal[k0..] {
+        if b.take().is_none() {
+            break;
+        }
+    }
+    for (k, b) in basal.iter_mut().enumerate().skip(k0) {
+        if start_ms + k as i64 * STEP_MS >= end {
+            break;
+        }
+        *b = Some(rate);
+    }
 }
 
 /// A temp basal running at a grid time.

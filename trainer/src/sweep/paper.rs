@@ -18,6 +18,16 @@ pub const NONE_ROW: (f64, f64) = (-20_730.0, -20_680.0);
 /// The PID target of the "none" row (SPEC §2: the demonstrator's 144 mg/dL).
 pub const NONE_PID_TARGET: f64 = 144.0;
 
+/// The BG-target table's rows in the paper's order: (target, PID reward, PAINT reward),
+/// the "none" row (no target) where its PID's 144 mg/dL falls among the targets.
+pub fn bg_table_rows() -> Vec<(Option<f64>, f64, f64)> {
+    let mut rows: Vec<(Option<f64>, f64, f64)> =
+        BG_TARGETS.iter().map(|&(t, pid, paint)| (Some(t), pid, paint)).collect();
+    let none_at = rows.iter().position(|(t, _, _)| t.is_some_and(|t| t > NONE_PID_TARGET)).unwrap_or(0);
+    rows.insert(none_at, (None, NONE_ROW.0, NONE_ROW.1));
+    rows
+}
+
 /// The common goals: (goal, PID reward, PAINT reward).
 pub const GOALS: [(&str, f64, f64); 3] =
     [("tir", -34_489.0, -24_180.0), ("tbr", -23_320.0, -23_420.0), ("cov", -25_220.0, -21_480.0)];
@@ -32,3 +42,12 @@ pub const COMPRESSION_BASAL_U_PER_MIN: (&str, &str) = ("0.024", "0.032");
 pub const COMPRESSION_COV_PCT: (&str, &str) = ("32.7", "31.1");
 /// Case study 2: reward.
 pub const COMPRESSION_REWARD: (&str, &str) = ("−23,300", "−22,210");
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_none_row_sits_where_its_pid_target_falls() {
+        let targets: Vec<Option<f64>> = super::bg_table_rows().iter().map(|r| r.0).collect();
+        assert_eq!(targets, [Some(100.0), Some(120.0), Some(140.0), None, Some(160.0), Some(180.0), Some(200.0)]);
+    }
+}

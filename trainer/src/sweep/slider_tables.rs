@@ -61,11 +61,7 @@ pub fn bg_target_table(rows: &[ResultRow]) -> String {
             .find(|r| r.trial.pid_target() == Some(target) && r.trial.patient == patient && r.trial.seed == seed)
             .map(|r| &r.summary)
     };
-    let mut targets: Vec<(Option<f64>, f64, f64)> =
-        paper::BG_TARGETS.iter().map(|&(t, pid, paint)| (Some(t), pid, paint)).collect();
-    let none_at = targets.iter().position(|(t, _, _)| t.is_some_and(|t| t > paper::NONE_PID_TARGET)).unwrap_or(0);
-    targets.insert(none_at, (None, paper::NONE_ROW.0, paper::NONE_ROW.1));
-    for (target, paper_pid, paper_paint) in targets {
+    for (target, paper_pid, paper_paint) in paper::bg_table_rows() {
         // every curve of this target's labels (the "none" row: each patient and seed's
         // λ = 0, π_priori, from any target's curve)
         let mut curves: BTreeMap<(String, u64), Vec<(f64, &PolicySummary)>> = BTreeMap::new();

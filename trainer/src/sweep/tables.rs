@@ -237,11 +237,7 @@ fn bg_target_table(rows: &[ResultRow]) -> String {
     let mut table = String::new();
     let (mut wins, mut n_rows, mut achieved_n, mut n_targets) = (0, 0, 0, 0);
     let is_target_pref = |r: &&ResultRow| r.trial.preference().is_some_and(|p| p.starts_with("target"));
-    let mut targets: Vec<(Option<f64>, f64, f64)> =
-        paper::BG_TARGETS.iter().map(|&(t, pid, paint)| (Some(t), pid, paint)).collect();
-    let none_at = targets.iter().position(|(t, _, _)| t.is_some_and(|t| t > paper::NONE_PID_TARGET)).unwrap_or(0);
-    targets.insert(none_at, (None, paper::NONE_ROW.0, paper::NONE_ROW.1));
-    for (target, paper_pid, paper_paint) in targets {
+    for (target, paper_pid, paper_paint) in paper::bg_table_rows() {
         let pid_target = target.unwrap_or(paper::NONE_PID_TARGET);
         let pid: Vec<&ResultRow> = rows.iter().filter(|r| r.trial.pid_target() == Some(pid_target)).collect();
         let paint: Vec<&ResultRow> = match target {
