@@ -35,13 +35,11 @@ pub struct GlucoseTrace {
     pub out_of_range_text_rows: u64,
 }
 
-/// Reads `column` (or the first of `DEFAULT_COLUMNS` present) of `path`.
-pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTrace> {
-    let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
-    let mut rdr = csv::ReaderBuilder::new().flexible(true).from_reader(file);
-    let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
+/// The glucose column of `headers`: `column` where given, else the first of
+/// [`DEFAULT_COLUMNS`] present; its position and name.
+fn glucose_column(path: &Path, headers: &csv::StringRecord, column: Option<&str>) -> Result<(usize, String)> {
     let find = |name: &str| {
-        column_position(&headers, name).map_err(|message| SimError::Csv { path: path.to_path_buf(), line: 1, message })
+        column_position(headers, name).map_err(|message| SimError::Csv { path: path.to_path_buf(), line: 1, message })
     };
     let (col, name) = match column {
         Some(name) => (find(name)?, name.to_owned()),
@@ -65,6 +63,15 @@ pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTr
             headers.iter().collect::<Vec<_>>().join(", ")
         ),
     })?;
+    Ok((col, name))
+}
+
+/// Reads `column` (or the first of `DEFAULT_COLUMNS` present) of `path`.
+pub fn read_glucose_trace(path: &Path, column: Option<&str>) -> Result<GlucoseTrace> {
+    let file = std::fs::File::open(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
+    let mut rdr = csv::ReaderBuilder::new().flexible(true).from_reader(file);
+    let headers = rdr.headers().map_err(|e| crate::params::csv_error(path, &e))?.clone();
+    let (col, name) = glucose_column(path, &headers, column)?;
     let mut trace = GlucoseTrace { column: name, values_mg_dl: Vec::new(), blank_rows: 0, out_of_range_text_rows: 0 };
     for record in rdr.records() {
         let record = record.map_err(|e| crate::params::csv_error(path, &e))?;
