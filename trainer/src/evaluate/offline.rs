@@ -22,7 +22,7 @@ use sim_server::controller::N_FEATURES;
 
 use crate::data::{PatientData, Transitions};
 use crate::learn::fast::Fqe;
-use crate::learn::inputs::fit;
+use crate::learn::inputs::{fit, Normalization};
 use crate::learn::replay::{Replay, ReturnSpec};
 use crate::learn::td3bc::RewardNorm;
 use crate::learn::td3bc::Td3BcConfig;
@@ -231,62 +231,17 @@ pub fn judge(
                 OfflinePolicy::Checkpoint(dir) => Some(load(dir)?),
                 _ => None,
             };
-            // π's action at each state and at each bootstrap state (n = 1: the row's next state)
-            let (at_state, at_next): (Vec<f64>, Vec<f64>) = match policy {
-                OfflinePolicy::Data => {
-                    let a: Vec<f64> = hold.action.iter().map(|&a| f64::from(a)).collect();
-                    // SARSA: the next recorded dose, the row's own at an episode's end
-                    let next =
-                        (0..hold.len())
-                            .map(|i| {
-                                if i + 1 < hold.len() && hold.episode[i + 1] == hold.episode[i] {
-                                    a[i + 1]
-                                } else {
-                                    a[i]
-                                }
-                            })
-                            .collect();
-                    (a, next)
-                }
-                _ => (
-                    doses(policy, actor.as_ref(), &basal_at_state, &hold.state),
-                    doses(policy, actor.as_ref(), &basal_at_next, &hold.next_state),
-                ),
-            };
+            let (at_state, at_next) = policy_actions(policy, actor.as_ref(), &hold, &basal_at_state, &basal_at_next);
             let boot: Vec<f32> = at_next.iter().map(|&a| normalized(a)).collect();
-            let td3 = Td3BcConfig { tau: FQE_TAU, hidden: config.hidden.clone(), ..Td3BcConfig::default() };
-            let mut fqe = Fqe::new(&td3, config.seed);
-            let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0f9e);
-            let batch = td3.batch_size;
-            let updates = (config.epochs * hold.len()).div_ceil(batch).max(min_updates(config.gamma));
-            for _ in 0..updates {
-                let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..hold.len())).collect();
-                let b = replay.batch(&idx);
-                let pb: Vec<f32> = idx.iter().map(|&i| boot[i]).collect();
-                fqe.update(&b, &pb);
-            }
-            let states: Vec<f32> = hold.state.iter().flat_map(|s| norm.apply(s)).collect();
             let acts: Vec<f32> = at_state.iter().map(|&a| normalized(a)).collect();
-            let q = fqe.q(&states, &acts);
-            let mean_q = q.iter().map(|&v| f64::from(v)).sum::<f64>() / q.len() as f64;
+            let mean_q = fqe_mean_q(config, &replay, &hold, &norm, &boot, &acts);
             let fqe_return_10d = mean_q * scale * (1.0 - config.gamma) * STEPS_10_DAYS;
             let monte_carlo_return_10d = matches!(policy, OfflinePolicy::Data)
                 .then(|| hold_rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / hold.len() as f64 * STEPS_10_DAYS);
             let max = data.action.max_u_per_min;
             let departure = match (&prior, policy) {
                 (Some(p), OfflinePolicy::Checkpoint(_) | OfflinePolicy::Basal) if data.basal_u_per_min > 0.0 => {
-                    // in units of the basal scheduled then (the daily mean where it is 0)
-                    let unit = |b: f64| if b > 0.0 { b } else { data.basal_u_per_min };
-                    let mut d: Vec<f64> = hold
-                        .state
-                        .iter()
-                        .zip(&at_state)
-                        .zip(&basal_at_state)
-                        .map(|((s, a), &b)| (a - p.act_u_per_min(&as_f64(s))).abs() / unit(b))
-                        .collect();
-                    d.sort_by(f64::total_cmp);
-                    let at = |q: f64| d[((d.len() - 1) as f64 * q).round() as usize];
-                    Some([at(0.5), at(0.95), d[d.len() - 1]])
+                    Some(departure_from_prior(p, &hold, &at_state, &basal_at_state, data.basal_u_per_min))
                 }
                 _ => None,
             };
@@ -302,6 +257,78 @@ pub fn judge(
             })
         })
         .collect()
+}
+
+/// π's dose at each held-out state and at each bootstrap state (n = 1: the row's next
+/// state), U/min: the recorded doses with SARSA's next recorded dose (the row's own at an
+/// episode's end), or the policy's.
+fn policy_actions(
+    policy: &OfflinePolicy,
+    actor: Option<&Checkpoint>,
+    hold: &Transitions,
+    basal_at_state: &[f64],
+    basal_at_next: &[f64],
+) -> (Vec<f64>, Vec<f64>) {
+    match policy {
+        OfflinePolicy::Data => {
+            let a: Vec<f64> = hold.action.iter().map(|&a| f64::from(a)).collect();
+            let next = (0..hold.len())
+                .map(|i| if i + 1 < hold.len() && hold.episode[i + 1] == hold.episode[i] { a[i + 1] } else { a[i] })
+                .collect();
+            (a, next)
+        }
+        _ => (doses(policy, actor, basal_at_state, &hold.state), doses(policy, actor, basal_at_next, &hold.next_state)),
+    }
+}
+
+/// The mean over the held-out states of a policy's fitted Q: FQE's seeded regression on
+/// `replay` bootstrapped at the policy's next doses `boot`, read at its doses `acts`
+/// (both normalised).
+fn fqe_mean_q(
+    config: &OfflineConfig,
+    replay: &Replay,
+    hold: &Transitions,
+    norm: &Normalization,
+    boot: &[f32],
+    acts: &[f32],
+) -> f64 {
+    let td3 = Td3BcConfig { tau: FQE_TAU, hidden: config.hidden.clone(), ..Td3BcConfig::default() };
+    let mut fqe = Fqe::new(&td3, config.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0f9e);
+    let batch = td3.batch_size;
+    let updates = (config.epochs * hold.len()).div_ceil(batch).max(min_updates(config.gamma));
+    for _ in 0..updates {
+        let idx: Vec<usize> = (0..batch).map(|_| rng.random_range(0..hold.len())).collect();
+        let b = replay.batch(&idx);
+        let pb: Vec<f32> = idx.iter().map(|&i| boot[i]).collect();
+        fqe.update(&b, &pb);
+    }
+    let states: Vec<f32> = hold.state.iter().flat_map(|s| norm.apply(s)).collect();
+    let q = fqe.q(&states, acts);
+    q.iter().map(|&v| f64::from(v)).sum::<f64>() / q.len() as f64
+}
+
+/// How far doses `at_state` depart from π_priori's (`prior`) over the held-out states, in
+/// units of the basal scheduled then (the daily mean `mean_basal` where it is 0): the
+/// median, the 95th percentile and the largest.
+fn departure_from_prior(
+    prior: &Checkpoint,
+    hold: &Transitions,
+    at_state: &[f64],
+    basal_at_state: &[f64],
+    mean_basal: f64,
+) -> [f64; 3] {
+    let unit = |b: f64| if b > 0.0 { b } else { mean_basal };
+    let mut d: Vec<f64> = hold
+        .state
+        .iter()
+        .zip(at_state)
+        .zip(basal_at_state)
+        .map(|((s, a), &b)| (a - prior.act_u_per_min(&as_f64(s))).abs() / unit(b))
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let at = |q: f64| d[((d.len() - 1) as f64 * q).round() as usize];
+    [at(0.5), at(0.95), d[d.len() - 1]]
 }
 
 /// The judgements as a Markdown table.
