@@ -289,8 +289,9 @@ pub fn plan(campaign: &Campaign) -> anyhow::Result<String> {
                 .as_ref()
                 .map(|s| format!(" --seeds {}", s.iter().map(u64::to_string).collect::<Vec<_>>().join(",")))
                 .unwrap_or_default();
+            let patients = job.patients.as_ref().map(|p| format!(" --patients '{}'", p.join(","))).unwrap_or_default();
             out += &format!(
-                "  {} --profile {}{seeds}: {done} of {trials} trials have rows; {} → {}\n",
+                "  {} --profile {}{seeds}{patients}: {done} of {trials} trials have rows; {} → {}\n",
                 job.sweep.display(),
                 profile_name(job.profile),
                 job.out.display(),
@@ -418,6 +419,10 @@ mod tests {
         std::fs::write(&file, format!("[[chain]]\nworkers = 2\n{}{}", job("runs/a"), job("runs/b"))).expect("campaign");
         let c = Campaign::load(&file).expect("valid");
         assert_eq!((c.chain[0].workers, c.jobs().count()), (2, 2));
+        let restricted = job("runs/c").replace("rows = ", "patients = [\"adult#003\"]\nrows = ");
+        std::fs::write(&file, format!("[[chain]]\n{restricted}")).expect("campaign");
+        let plan = plan(&Campaign::load(&file).expect("a job for one patient")).expect("plan");
+        assert!(plan.contains("--profile quick --patients 'adult#003': 0 of 1 trials have rows"), "{plan}");
         std::fs::write(&file, format!("[[chain]]\n{}", job("runs/a").replace("quick", "fast"))).expect("campaign");
         assert!(Campaign::load(&file).is_err(), "an unknown profile");
     }

@@ -242,7 +242,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         ran += job.len();
         let success = status.as_ref().is_ok_and(std::process::ExitStatus::success);
         if !success {
-            failed.push(failure(job, &status, &log_of(job)));
+            failed.push(failure(job.iter().map(|&i| trials[i].id.as_str()), &status, &log_of(job)));
         }
         let left: Vec<(&'static str, f64)> = (0..jobs.len())
             .filter(|&j| (j >= next || started[j].is_some()) && !jobs[j].is_empty())
@@ -314,15 +314,19 @@ fn start_job<'a>(
 
 /// The line a failed job leaves in the pool's error: its trials, how it ended, its log
 /// and the log's last three lines.
-fn failure(job: &[usize], status: &std::io::Result<std::process::ExitStatus>, log_path: &Path) -> String {
+fn failure<'a>(
+    ids: impl Iterator<Item = &'a str>,
+    status: &std::io::Result<std::process::ExitStatus>,
+    log_path: &Path,
+) -> String {
     let text = std::fs::read_to_string(log_path).unwrap_or_default();
-    let tail: String = text.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
-    let names: Vec<String> = job.iter().map(ToString::to_string).collect();
+    let lines: Vec<&str> = text.lines().collect();
+    let tail = lines[lines.len().saturating_sub(3)..].join(" | ");
     let how = match status {
         Ok(s) => s.to_string(),
         Err(e) => format!("not waited for: {e}"),
     };
-    format!("trials {} ({how}; {}): {tail}", names.join(", "), log_path.display())
+    format!("trials {} ({how}; {}): {tail}", ids.collect::<Vec<_>>().join(", "), log_path.display())
 }
 
 /// `trainer trial --claim` (what every job's process runs, a local pool's and a Slurm
@@ -442,6 +446,21 @@ pub fn claim_path(dir: &Path, t: &Trial) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_job_names_its_trials_how_it_ended_and_its_logs_last_lines() {
+        use std::os::unix::process::ExitStatusExt;
+        let dir = tempfile::tempdir().expect("tmp");
+        let log = dir.path().join("a.log");
+        std::fs::write(&log, "start\nepoch 1\nepoch 2\nerror: the reward model is missing\n").expect("log");
+        let exited = Ok(std::process::ExitStatus::from_raw(1 << 8));
+        let line = failure(["abc", "def"].into_iter(), &exited, &log);
+        assert!(line.starts_with("trials abc, def (exit status: 1; "), "{line}");
+        assert!(line.ends_with("): epoch 1 | epoch 2 | error: the reward model is missing"), "{line}");
+        let lost = Err(std::io::Error::other("no child"));
+        let line = failure(["abc"].into_iter(), &lost, &dir.path().join("none.log"));
+        assert!(line.contains("not waited for: no child") && line.ends_with("): "), "{line}");
+    }
 
     #[test]
     fn the_eta_weighs_each_job_by_its_kinds_measured_time() {
