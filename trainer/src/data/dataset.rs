@@ -349,19 +349,18 @@ const IOB_RANGE: (f64, f64, &str) = (0.0, 1000.0, "U");
 /// A body weight, kg (as `--weight-kg` takes it).
 const WEIGHT_RANGE: (f64, f64, &str) = (10.0, 300.0, "kg");
 
-/// The physical range of each state feature, in `sim_server::features::feature_names`'
-/// order: the CGM now and its eight window means, the eight insulin window means, insulin
-/// and carbohydrate on board, the body weight and the scheduled basal.
-fn feature_range(k: usize) -> (f64, f64, &'static str) {
-    const CGM_FEATURES: usize = 9;
-    const INSULIN_FEATURES: usize = 8;
-    match k {
-        _ if k < CGM_FEATURES => CGM_RANGE,
-        _ if k < CGM_FEATURES + INSULIN_FEATURES => RATE_RANGE,
-        17 => IOB_RANGE,
-        18 => CARBS_RANGE,
-        19 => WEIGHT_RANGE,
-        _ => RATE_RANGE,
+/// The physical range of the state feature `name` (one of
+/// `sim_server::features::feature_names`), read from its unit: the CGM and its window
+/// means in mg/dL, the insulin window means and the scheduled basal in U/min, insulin and
+/// carbohydrate on board, the body weight.
+fn feature_range(name: &str) -> (f64, f64, &'static str) {
+    match name {
+        "iob_u" => IOB_RANGE,
+        "cob_g" => CARBS_RANGE,
+        "body_weight_kg" => WEIGHT_RANGE,
+        n if n.ends_with("_mg_dl") => CGM_RANGE,
+        n if n.ends_with("_u_per_min") => RATE_RANGE,
+        n => panic!("the state feature {n} of this build has no physical range"),
     }
 }
 
@@ -433,6 +432,8 @@ fn state_times(t: &Transitions, starts: &[i64], step_minutes: u32) -> Option<Vec
 struct Columns {
     state: Vec<usize>,
     next: Vec<usize>,
+    /// The physical range of each state feature, in their order.
+    ranges: Vec<(f64, f64, &'static str)>,
     patient: usize,
     episode: usize,
     step: usize,
@@ -456,6 +457,7 @@ impl Columns {
         Ok(Self {
             state: features.iter().map(|f| col(&format!("s_{f}"))).collect(),
             next: features.iter().map(|f| col(&format!("next_{f}"))).collect(),
+            ranges: features.iter().map(|f| feature_range(f)).collect(),
             patient: col("patient"),
             episode: col("episode"),
             step: col("step"),
@@ -514,11 +516,11 @@ impl Cells<'_> {
         }
     }
 
-    /// The state features in columns `at`, each within its physical range.
-    fn features(&self, at: &[usize]) -> Result<[f32; N_FEATURES]> {
+    /// The state features in columns `at`, each within its physical range in `ranges`.
+    fn features(&self, at: &[usize], ranges: &[(f64, f64, &str)]) -> Result<[f32; N_FEATURES]> {
         let mut f = [0.0f32; N_FEATURES];
-        for (k, (v, &i)) in f.iter_mut().zip(at).enumerate() {
-            *v = self.within(i, feature_range(k))? as f32;
+        for ((v, &i), &range) in f.iter_mut().zip(at).zip(ranges) {
+            *v = self.within(i, range)? as f32;
         }
         Ok(f)
     }
@@ -587,10 +589,10 @@ fn read_rows(
         terminated_episodes += u32::from(terminated);
         t.episode.push(episode);
         t.step.push(step);
-        t.state.push(cells.features(&col.state)?);
+        t.state.push(cells.features(&col.state, &col.ranges)?);
         t.action.push(action as f32);
         t.reward.push(cells.num(col.reward)? as f32);
-        t.next_state.push(cells.features(&col.next)?);
+        t.next_state.push(cells.features(&col.next, &col.ranges)?);
         t.terminated.push(terminated);
         t.truncated.push(truncated);
         t.cgm_mg_dl.push(cells.within(col.cgm, CGM_RANGE)? as f32);
@@ -606,20 +608,17 @@ mod tests {
 
     #[test]
     fn each_feature_has_the_range_of_its_unit() {
+        use super::{feature_range, CARBS_RANGE, CGM_RANGE, IOB_RANGE, RATE_RANGE, WEIGHT_RANGE};
         let names = sim_server::features::feature_names();
         assert_eq!(names.len(), sim_server::controller::N_FEATURES);
-        for (k, name) in names.iter().enumerate() {
-            let unit = super::feature_range(k).2;
-            let want = match name.as_str() {
-                n if n.ends_with("_mg_dl") => "mg/dL",
-                n if n.ends_with("_u_per_min") => "U/min",
-                "iob_u" => "U",
-                "cob_g" => "g",
-                "body_weight_kg" => "kg",
-                n => panic!("a feature without a range: {n}"),
-            };
-            assert_eq!(unit, want, "{name}");
-        }
+        // every feature of this build has one (a new one without a unit would panic here)
+        let ranges: Vec<_> = names.iter().map(|n| feature_range(n)).collect();
+        let count = |r| ranges.iter().filter(|&&x| x == r).count();
+        assert_eq!(count(CGM_RANGE), 9, "the CGM now and its eight window means");
+        assert_eq!(count(RATE_RANGE), 9, "the eight insulin window means and the scheduled basal");
+        assert_eq!([count(IOB_RANGE), count(CARBS_RANGE), count(WEIGHT_RANGE)], [1, 1, 1]);
+        assert_eq!(feature_range("body_weight_kg"), WEIGHT_RANGE);
+        assert_eq!(feature_range("cob_g"), CARBS_RANGE);
     }
 
     #[test]
