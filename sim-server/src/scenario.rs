@@ -95,18 +95,13 @@ impl MealScript {
             // `high`: the column's physical bound (no meal is larger than 1,000 g)
             let get = |c: usize, high: f64| -> Result<f64> {
                 let text = record.get(c).unwrap_or("").trim();
+                let bad = |message| SimError::Csv { path: path.to_path_buf(), line, message };
                 match text.parse::<f64>() {
                     Ok(v) if v.is_finite() && (0.0..=high).contains(&v) => Ok(v),
-                    Ok(v) if v.is_finite() && v > high => Err(SimError::Csv {
-                        path: path.to_path_buf(),
-                        line,
-                        message: format!("'{text}' is above its physical range [0, {high}]; fix the meal script"),
-                    }),
-                    _ => Err(SimError::Csv {
-                        path: path.to_path_buf(),
-                        line,
-                        message: format!("'{text}' must be a finite number >= 0"),
-                    }),
+                    Ok(v) if v.is_finite() && v > high => {
+                        Err(bad(format!("'{text}' is above its physical range [0, {high}]; fix the meal script")))
+                    }
+                    _ => Err(bad(format!("'{text}' must be a finite number >= 0"))),
                 }
             };
             let minute = get(c_min, f64::MAX)?;
