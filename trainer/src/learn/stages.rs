@@ -508,7 +508,7 @@ fn fit_critics(
         norm: crate::learn::td3bc::RewardNorm::None,
     };
     let replay = Replay::build(t, &returns, norm, data.action, spec);
-    let mut agents = vec![FastAgent::from_networks(td3.clone(), nets, true)];
+    let mut agents = vec![FastAgent::from_networks(td3.clone(), nets, true).critics_only()];
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ FIT_CRITICS_SEED);
     let start = Instant::now();
     let mut log = log_epoch("critics fit to the labels' return", FIT_EPOCHS);

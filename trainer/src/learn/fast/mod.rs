@@ -138,6 +138,9 @@ pub struct FastAgent {
     slider: Option<SliderTraining>,
     /// What the paper-method tuning divides the actor's Q term by.
     normaliser: Normaliser,
+    /// A regression of the critics onto the batch's returns (every discount 0): no
+    /// bootstrap, no actor or target update ([`Self::critics_only`]).
+    critics_only: bool,
     updates: u64,
     x: Vec<f32>,
     x_boot: Vec<f32>,
@@ -165,6 +168,7 @@ impl FastAgent {
             prior,
             slider: None,
             normaliser: Normaliser::MeanAbsQ,
+            critics_only: false,
             updates: 0,
             x: Vec::new(),
             x_boot: Vec::new(),
@@ -175,6 +179,17 @@ impl FastAgent {
     /// SPEC's is [`Normaliser::MeanAbsQ`]).
     pub fn with_normaliser(mut self, normaliser: Normaliser) -> Self {
         self.normaliser = normaliser;
+        self
+    }
+
+    /// This agent as a regression of its critics onto the returns of a replay built with
+    /// γ = 0 (every bootstrap discount 0, asserted per batch): each update takes the
+    /// critic steps only. The full update would compute bootstraps it multiplies by 0 and
+    /// actor steps that do not move an actor anchored to itself with a Q weight of 0, so
+    /// the critics end bit for bit as under [`Self::update`] (a unit test), at about half
+    /// the work.
+    pub fn critics_only(mut self) -> Self {
+        self.critics_only = true;
         self
     }
 
@@ -277,6 +292,9 @@ impl FastAgent {
     pub fn update(&mut self, b: &Batch, q_weight: f64) -> Losses {
         let c = &self.config;
         let n = b.n;
+        if self.critics_only {
+            return self.critics_regression(b);
+        }
         if c.policy_noise > 0.0 {
             assert_eq!(b.noise.len(), n, "the batch carries one target-noise draw per row");
         }
@@ -323,6 +341,21 @@ impl FastAgent {
             actor_loss = Some(loss as f32);
         }
         Losses { critic: (mse1 + mse2) as f32, actor: actor_loss, mean_abs_q: mean_abs_q as f32 }
+    }
+
+    /// [`Self::critics_only`]'s update: both critics stepped towards the returns.
+    fn critics_regression(&mut self, b: &Batch) -> Losses {
+        assert!(
+            b.discounts.iter().all(|&d| d == 0.0),
+            "a critics-only regression needs a replay without bootstrap (γ = 0)"
+        );
+        // y = R + 0·Q′ as the full update forms it: the sum is R itself
+        let y = &b.returns;
+        state_action(&b.states, &b.actions, &mut self.x);
+        let (q1, q2, x, lr) = (&mut self.q1, &mut self.q2, &self.x, self.config.critic_lr as f32);
+        let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, y, lr), || q2.critic_step(x, y, lr));
+        self.updates += 1;
+        Losses { critic: (mse1 + mse2) as f32, actor: None, mean_abs_q: mean_abs_q as f32 }
     }
 
     /// Actor loss −w·mean Q₁(s, π(s)) / mean|Q₁(s, π(s))| + mean (π(s) − anchor)², its
@@ -462,5 +495,52 @@ impl Learner for FastAgent {
     fn networks(&self) -> Networks {
         let (q1, q2) = self.critic_layers();
         Networks { actor: self.actor_layers().to_vec(), q1: q1.to_vec(), q2: q2.to_vec() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A batch of `n` rows without bootstrap (γ = 0), its values drawn from `k`.
+    fn no_bootstrap_batch(n: usize, k: usize) -> Batch {
+        let f = N_FEATURES;
+        let v = |i: usize, m: usize| ((i * 13 + k * 7) % m) as f32 / m as f32 - 0.5;
+        Batch {
+            n,
+            states: (0..n * f).map(|i| v(i, 17)).collect(),
+            actions: (0..n).map(|i| v(i, 5)).collect(),
+            returns: (0..n).map(|i| -v(i, 11).abs() - 0.1).collect(),
+            discounts: vec![0.0; n],
+            bootstrap_states: (0..n * f).map(|i| v(i, 19)).collect(),
+            noise: (0..n).map(|i| v(i, 7) * 0.2).collect(),
+        }
+    }
+
+    #[test]
+    fn critics_only_ends_with_the_critics_of_the_full_update() {
+        let config = Td3BcConfig { hidden: vec![16, 16], ..Default::default() };
+        let nets = Networks::init(&config, 9);
+        let mut full = FastAgent::from_networks(config.clone(), &nets, true);
+        let mut regression = FastAgent::from_networks(config, &nets, true).critics_only();
+        for k in 0..7 {
+            let b = no_bootstrap_batch(24, k);
+            let (a, b) = (full.update(&b, 0.0), regression.update(&b, 0.0));
+            assert_eq!((a.critic, a.mean_abs_q), (b.critic, b.mean_abs_q), "update {k}");
+            assert_eq!(b.actor, None, "no actor step");
+        }
+        assert_eq!(full.critic_layers(), regression.critic_layers(), "bit for bit");
+        assert_eq!(full.actor_layers(), nets.actor.as_slice(), "the full update's actor did not move either");
+        assert_ne!(regression.critic_layers().0, nets.q1.as_slice(), "the critics learnt");
+    }
+
+    #[test]
+    #[should_panic(expected = "without bootstrap")]
+    fn critics_only_refuses_a_bootstrapped_batch() {
+        let config = Td3BcConfig { hidden: vec![4], ..Default::default() };
+        let nets = Networks::init(&config, 1);
+        let mut b = no_bootstrap_batch(4, 0);
+        b.discounts[2] = 0.99;
+        FastAgent::from_networks(config, &nets, true).critics_only().update(&b, 0.0);
     }
 }
