@@ -8,6 +8,9 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::channel::{receive, wait_for, AdaptiveSpin, ChannelError, Channels, Ipc, Role, RECORDER_BATCH};
 use ipc_types::{
     Batch, BatchHeader, BatchKind, DoseRecord, ObservationRecord, TransitionRecord, MESSAGE_VERSION,
@@ -19,7 +22,7 @@ use crate::cohort::Cohort;
 use crate::error::{Result, SimError};
 use crate::ipc_convert::{observation_record, transition_record};
 use crate::params::Catalog;
-use crate::run_config::{RecorderLoss, ServeConfig};
+use crate::run_config::{RecorderLoss, RunConfig, ServeConfig};
 
 /// What a run did.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -117,51 +120,64 @@ pub fn serve(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
     pool.install(|| serve_in_pool(catalog, config))
 }
 
-// Long on purpose: the tick loop reads as the protocol does (observations → doses or
-// fallback → step → transitions → bookkeeping), and its state (spin budget, counters, the
-// controller's presence) lives in locals that every step of the loop updates.
-fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
-    let run = &config.run;
-    let patients = catalog.select(&run.patients)?;
-    let mut cohort = Cohort::new(catalog, config.sim.clone(), &patients, run.copies, run.seed)?;
-    let n = cohort.slots().len();
-    let scheduled: Vec<f64> = cohort.slots().iter().map(|s| s.params().basal_u_per_min()).collect();
+/// The simulator's ports on the run's channels.
+struct Ports {
+    ch: Channels,
+    obs_pub: Publisher<Ipc, [ObservationRecord], BatchHeader>,
+    obs_ready: Notifier<Ipc>,
+    dose_sub: Subscriber<Ipc, [DoseRecord], BatchHeader>,
+    dose_ready: Listener<Ipc>,
+    tr_pub: Publisher<Ipc, [TransitionRecord], BatchHeader>,
+    tr_ready: Notifier<Ipc>,
+    /// How long one transition batch waits for a full recorder queue.
+    recorder_timeout: Duration,
+}
 
-    let ch = Channels::open(&run.name, "sim-server", Role::Simulator).map_err(channel)?;
-    let obs_pub = ch.observation_publisher(n).map_err(channel)?;
-    let obs_ready = ch.observations_notifier().map_err(channel)?;
-    let dose_sub = ch.dose_subscriber().map_err(channel)?;
-    let dose_ready = ch.doses_listener().map_err(channel)?;
-    let recorder_timeout = Duration::from_secs_f64(run.recorder_timeout_ms / 1000.0);
-    let tr_pub = ch.transition_publisher(n, recorder_timeout).map_err(channel)?;
-    let tr_ready = ch.transitions_notifier().map_err(channel)?;
+impl Ports {
+    fn open(config: &ServeConfig, n: usize) -> Result<Self> {
+        let run = &config.run;
+        let ch = Channels::open(&run.name, "sim-server", Role::Simulator).map_err(channel)?;
+        let recorder_timeout = Duration::from_secs_f64(run.recorder_timeout_ms / 1000.0);
+        Ok(Self {
+            obs_pub: ch.observation_publisher(n).map_err(channel)?,
+            obs_ready: ch.observations_notifier().map_err(channel)?,
+            dose_sub: ch.dose_subscriber().map_err(channel)?,
+            dose_ready: ch.doses_listener().map_err(channel)?,
+            tr_pub: ch.transition_publisher(n, recorder_timeout).map_err(channel)?,
+            tr_ready: ch.transitions_notifier().map_err(channel)?,
+            recorder_timeout,
+            ch,
+        })
+    }
 
-    wait_for_peers(&ch, &dose_ready, config)?;
-    let deadline = Duration::from_secs_f64(run.dose_deadline_ms / 1000.0);
-    let mut spin = AdaptiveSpin::new(Duration::from_micros(run.spin_us));
-    let mut summary = ServeSummary { patients: n, ..Default::default() };
-    let mut controller_missing = false;
-    let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
-    let mut records = vec![TransitionRecord::default(); n];
-    let send_observations = |tick: u64, cohort: &Cohort| -> Result<Instant> {
-        let mut sample =
-            obs_pub.loan_slice_uninit(n).map_err(|e| SimError::Ipc(format!("loaning an observation batch: {e:?}")))?;
+    /// Publishes the cohort's observations for `tick`; returns when they were sent.
+    fn send_observations(&self, tick: u64, cohort: &Cohort) -> Result<Instant> {
+        let n = cohort.slots().len();
+        let mut sample = self
+            .obs_pub
+            .loan_slice_uninit(n)
+            .map_err(|e| SimError::Ipc(format!("loaning an observation batch: {e:?}")))?;
         *sample.user_header_mut() = header(BatchKind::Data, tick, n);
         let slots = cohort.slots();
         let sample = sample.write_from_fn(|i| observation_record(&slots[i].observation()));
         let sent_at = Instant::now();
         sample.send().map_err(|e| SimError::Ipc(format!("sending observations: {e:?}")))?;
-        let _ = obs_ready.notify();
+        let _ = self.obs_ready.notify();
         Ok(sent_at)
-    };
-    let start = Instant::now();
-    // 1. observations (of the first tick here, of the next one right after each step)
-    let mut sent_at = send_observations(0, &cohort)?;
-    for tick in 0..run.ticks {
-        // 2. doses, or the scheduled basal past the deadline
-        let waiting = Instant::now();
-        let doses = wait_for(&dose_ready, spin.next(tick), sent_at + deadline, || loop {
-            match receive(&ch, &dose_sub) {
+    }
+
+    /// The controller's valid dose batch for `tick`, waited for (spinning `spin` first)
+    /// until `deadline`; `None` past it. Stale and refused batches are counted in `summary`.
+    fn await_doses(
+        &self,
+        tick: u64,
+        n: usize,
+        spin: Duration,
+        deadline: Instant,
+        summary: &mut ServeSummary,
+    ) -> Option<Vec<f64>> {
+        wait_for(&self.dose_ready, spin, deadline, || loop {
+            match receive(&self.ch, &self.dose_sub) {
                 Ok(Some(s)) => match check_doses(s.user_header(), s.payload(), tick, n) {
                     DoseBatch::Valid(d) => break Some(d),
                     DoseBatch::Stale => summary.rejected_dose_batches += 1,
@@ -182,36 +198,110 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
                     break None;
                 }
             }
-        });
-        // The spin adapts to how long this process itself waited; the round trip counts
-        // from the send of the observations.
-        spin.record(waiting.elapsed());
-        let stepping = Instant::now();
-        summary.dose_wait_s += stepping.duration_since(waiting).as_secs_f64();
-        let doses = match doses {
+        })
+    }
+
+    /// Publishes `tick`'s transitions (sent again while a subscribed recorder's connection
+    /// is being rebuilt, up to the recorder timeout); returns how many recorders got them.
+    fn publish_transitions(
+        &self,
+        tick: u64,
+        records: &[TransitionRecord],
+        summary: &mut ServeSummary,
+    ) -> Result<usize> {
+        let n = records.len();
+        let sending = Instant::now();
+        let give_up = sending + self.recorder_timeout;
+        let delivered = loop {
+            let mut sample = self
+                .tr_pub
+                .loan_slice_uninit(n)
+                .map_err(|e| SimError::Ipc(format!("loaning a transition batch: {e:?}")))?;
+            *sample.user_header_mut() = header(BatchKind::Data, tick, n);
+            let delivered = sample
+                .write_from_slice(records)
+                .send()
+                .map_err(|e| SimError::Ipc(format!("sending transitions: {e:?}")))?;
+            if delivered > 0 || self.ch.transition_subscribers() == 0 || Instant::now() >= give_up {
+                break delivered;
+            }
+            // A recorder is subscribed but this batch did not reach it: its connection was
+            // being rebuilt (a dead peer's cleanup). Send again; it drops duplicates by tick.
+            summary.transition_batches_resent += 1;
+            std::thread::yield_now();
+        };
+        summary.recorder_wait_s += sending.elapsed().as_secs_f64();
+        Ok(delivered)
+    }
+}
+
+/// Whether the controller answers: the doses to give this tick, its own or, past the
+/// deadline, every patient's scheduled basal (said once when it stops and once when it
+/// answers again).
+struct Fallback {
+    scheduled: Vec<f64>,
+    controller_missing: bool,
+}
+
+impl Fallback {
+    fn doses(&mut self, tick: u64, doses: Option<Vec<f64>>, ports: &Ports, deadline_ms: f64) -> (Vec<f64>, bool) {
+        match doses {
             Some(d) => {
-                round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
-                if controller_missing {
+                if self.controller_missing {
                     tracing::info!(
                         "sim-server: tick {tick}: controller answering again; its doses are used from now on"
                     );
-                    controller_missing = false;
+                    self.controller_missing = false;
                 }
-                d
+                (d, false)
             }
             None => {
-                if !controller_missing {
+                if !self.controller_missing {
                     tracing::warn!(
-                        "sim-server: tick {tick}: no valid dose batch within {:.1} ms; dosing every patient's scheduled basal until the controller answers",
-                        run.dose_deadline_ms
+                        "sim-server: tick {tick}: no valid dose batch within {deadline_ms:.1} ms; dosing every patient's scheduled basal until the controller answers"
                     );
-                    controller_missing = true;
-                    ch.cleanup_dead_peers();
+                    self.controller_missing = true;
+                    ports.ch.cleanup_dead_peers();
                 }
-                summary.deadline_fallback_ticks += 1;
-                scheduled.clone()
+                (self.scheduled.clone(), true)
             }
-        };
+        }
+    }
+}
+
+/// The tick loop, as the protocol runs: 1. observations, 2. doses or the scheduled basal
+/// past the deadline, 3. the cohort's step, 4. transitions (then the next observations).
+fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary> {
+    let run = &config.run;
+    let patients = catalog.select(&run.patients)?;
+    let mut cohort = Cohort::new(catalog, config.sim.clone(), &patients, run.copies, run.seed)?;
+    let n = cohort.slots().len();
+    let scheduled: Vec<f64> = cohort.slots().iter().map(|s| s.params().basal_u_per_min()).collect();
+    let mut fallback = Fallback { scheduled, controller_missing: false };
+    let ports = Ports::open(config, n)?;
+
+    wait_for_peers(&ports.ch, &ports.dose_ready, config)?;
+    let deadline = Duration::from_secs_f64(run.dose_deadline_ms / 1000.0);
+    let mut spin = AdaptiveSpin::new(Duration::from_micros(run.spin_us));
+    let mut summary = ServeSummary { patients: n, ..Default::default() };
+    let mut round_trips_us = Vec::with_capacity(run.ticks.min(1 << 20) as usize);
+    let mut records = vec![TransitionRecord::default(); n];
+    let start = Instant::now();
+    // 1. observations (of the first tick here, of the next one right after each step)
+    let mut sent_at = ports.send_observations(0, &cohort)?;
+    for tick in 0..run.ticks {
+        // 2. doses, or the scheduled basal past the deadline. The spin adapts to how long
+        //    this process itself waited; the round trip counts from the observations' send.
+        let waiting = Instant::now();
+        let answer = ports.await_doses(tick, n, spin.next(tick), sent_at + deadline, &mut summary);
+        spin.record(waiting.elapsed());
+        let stepping = Instant::now();
+        summary.dose_wait_s += stepping.duration_since(waiting).as_secs_f64();
+        if answer.is_some() {
+            round_trips_us.push(sent_at.elapsed().as_secs_f64() * 1e6);
+        }
+        let (doses, fell_back) = fallback.doses(tick, answer, &ports, run.dose_deadline_ms);
+        summary.deadline_fallback_ticks += u64::from(fell_back);
 
         // 3. step, each slot's record written by the thread that stepped it into a buffer
         //    kept across ticks (no allocation per tick)
@@ -228,59 +318,48 @@ fn serve_in_pool(catalog: &Catalog, config: &ServeConfig) -> Result<ServeSummary
         // 4. transitions, then the next tick's observations. (Sending the observations
         //    first, so that the controller computes while the transitions are copied, was
         //    measured ~4 % slower at 1,024 patients: the two orders in the same runs.)
-        let sending = Instant::now();
-        let give_up = sending + recorder_timeout;
-        let delivered = loop {
-            let mut sample =
-                tr_pub.loan_slice_uninit(n).map_err(|e| SimError::Ipc(format!("loaning a transition batch: {e:?}")))?;
-            *sample.user_header_mut() = header(BatchKind::Data, tick, n);
-            let delivered = sample
-                .write_from_slice(&records)
-                .send()
-                .map_err(|e| SimError::Ipc(format!("sending transitions: {e:?}")))?;
-            if delivered > 0 || ch.transition_subscribers() == 0 || Instant::now() >= give_up {
-                break delivered;
-            }
-            // A recorder is subscribed but this batch did not reach it: its connection was
-            // being rebuilt (a dead peer's cleanup). Send again; it drops duplicates by tick.
-            summary.transition_batches_resent += 1;
-            std::thread::yield_now();
-        };
-        summary.recorder_wait_s += sending.elapsed().as_secs_f64();
+        let delivered = ports.publish_transitions(tick, &records, &mut summary)?;
         // The recorder is woken once per RECORDER_BATCH ticks and writes them together.
         if last || (tick + 1).is_multiple_of(RECORDER_BATCH as u64) {
-            let _ = tr_ready.notify();
+            let _ = ports.tr_ready.notify();
         }
         summary.ticks = tick + 1;
         summary.transitions_published += n as u64;
-        if delivered == 0 {
-            summary.transition_batches_lost += 1;
-            if summary.transition_batches_lost == 1 {
-                tracing::warn!("sim-server: tick {tick}: the transition batch reached no recorder (none subscribed, or one stalled {:.0} ms); the loss is counted", run.recorder_timeout_ms);
-                ch.cleanup_dead_peers();
-            }
-            if run.on_recorder_loss == RecorderLoss::Stop {
-                tracing::warn!("sim-server: stopping at tick {tick} as run.on_recorder_loss = \"stop\"");
-                summary.stopped_early = true;
-                break;
-            }
+        if delivered == 0 && count_lost_batch(tick, &ports, run, &mut summary) {
+            break;
         }
         // 1. the next tick's observations (after a stop there is no next tick to answer)
         if !last {
-            sent_at = send_observations(tick + 1, &cohort)?;
+            sent_at = ports.send_observations(tick + 1, &cohort)?;
         }
     }
     summary.wall_s = start.elapsed().as_secs_f64();
     summary.transitions_per_s = summary.transitions_published as f64 / summary.wall_s;
     summary.round_trip_p50_us = quantile(&mut round_trips_us, 0.5);
     summary.round_trip_p99_us = quantile(&mut round_trips_us, 0.99);
-    let recorders = end_of_run(&obs_pub, &tr_pub, summary.ticks, n);
-    let _ = obs_ready.notify();
-    let _ = tr_ready.notify();
+    let recorders = end_of_run(&ports.obs_pub, &ports.tr_pub, summary.ticks, n);
+    let _ = ports.obs_ready.notify();
+    let _ = ports.tr_ready.notify();
     if recorders > 0 {
-        await_recorders(&ch, Duration::from_secs_f64(run.idle_timeout_s));
+        await_recorders(&ports.ch, Duration::from_secs_f64(run.idle_timeout_s));
     }
     Ok(summary)
+}
+
+/// Counts a transition batch that reached no recorder (said at the first); returns whether
+/// the run stops for it (`on_recorder_loss = "stop"`).
+fn count_lost_batch(tick: u64, ports: &Ports, run: &RunConfig, summary: &mut ServeSummary) -> bool {
+    summary.transition_batches_lost += 1;
+    if summary.transition_batches_lost == 1 {
+        tracing::warn!("sim-server: tick {tick}: the transition batch reached no recorder (none subscribed, or one stalled {:.0} ms); the loss is counted", run.recorder_timeout_ms);
+        ports.ch.cleanup_dead_peers();
+    }
+    if run.on_recorder_loss == RecorderLoss::Stop {
+        tracing::warn!("sim-server: stopping at tick {tick} as run.on_recorder_loss = \"stop\"");
+        summary.stopped_early = true;
+        return true;
+    }
+    false
 }
 
 /// Keeps the transitions publisher (and the shared memory its queued batches live in)
@@ -311,8 +390,8 @@ fn await_recorders(ch: &Channels, limit: Duration) {
 
 /// Sends the end-of-run batches; returns how many recorders got theirs.
 fn end_of_run(
-    obs_pub: &iceoryx2::port::publisher::Publisher<Ipc, [ObservationRecord], BatchHeader>,
-    tr_pub: &iceoryx2::port::publisher::Publisher<Ipc, [TransitionRecord], BatchHeader>,
+    obs_pub: &Publisher<Ipc, [ObservationRecord], BatchHeader>,
+    tr_pub: &Publisher<Ipc, [TransitionRecord], BatchHeader>,
     ticks: u64,
     n: usize,
 ) -> usize {

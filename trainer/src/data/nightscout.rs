@@ -299,97 +299,127 @@ pub fn parse_treatments_in(
     tz: &jiff::tz::TimeZone,
 ) -> anyhow::Result<(Vec<Treatment>, usize)> {
     let root: Value = serde_json::from_str(text).with_context(|| format!("{source}: not valid JSON"))?;
-    let mut out = Vec::new();
-    for (i, r) in records(&root, source)?.iter().enumerate() {
-        let bad = |why: String| anyhow::anyhow!("{source}: {}: {why}; fix or delete this record", describe(i, r));
-        if !r.is_object() {
-            return Err(bad("not a JSON object".into()));
-        }
-        let time_ms = match r.get("created_at").or_else(|| r.get("timestamp")) {
-            Some(Value::String(s)) => {
-                parse_time_ms(s, tz).ok_or_else(|| bad(format!("'created_at' \"{s}\" is not an ISO 8601 time")))?
-            }
-            Some(Value::Number(n)) => n.as_f64().map(|v| v.round() as i64).ok_or_else(|| bad("bad time".into()))?,
-            _ => match number(r, "mills").map_err(bad)? {
-                Some(ms) => ms.round() as i64,
-                None => return Err(bad("no 'created_at' time".into())),
+    let mut out = records(&root, source)?
+        .iter()
+        .enumerate()
+        .map(|(i, r)| TreatmentRecord { r, i, source }.parse(tz))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    out.sort_by_key(|t| t.time_ms);
+    let duplicates = drop_exact_duplicates(&mut out);
+    Ok((out, duplicates))
+}
+
+/// One record of a treatments export, read field by field; every refusal names it.
+struct TreatmentRecord<'a> {
+    r: &'a Value,
+    /// Its index in the export.
+    i: usize,
+    source: &'a str,
+}
+
+impl TreatmentRecord<'_> {
+    fn bad(&self, why: String) -> anyhow::Error {
+        anyhow::anyhow!("{}: {}: {why}; fix or delete this record", self.source, describe(self.i, self.r))
+    }
+
+    /// `key`'s number, refused when negative or beyond any pump or meal.
+    fn nonnegative(&self, key: &str) -> anyhow::Result<Option<f64>> {
+        match number(self.r, key).map_err(|e| self.bad(e))? {
+            Some(v) if v < 0.0 => Err(self.bad(format!("'{key}' is {v}; it cannot be negative"))),
+            Some(v) => match PHYSICAL_MAX.iter().find(|&&(k, max, _)| k == key && v > max) {
+                Some((_, max, unit)) => {
+                    Err(self.bad(format!("'{key}' is {v} {unit}, more than any pump or meal ({max} {unit})")))
+                }
+                None => Ok(Some(v)),
             },
-        };
-        let nonnegative = |key: &str| -> anyhow::Result<Option<f64>> {
-            match number(r, key).map_err(bad)? {
-                Some(v) if v < 0.0 => Err(bad(format!("'{key}' is {v}; it cannot be negative"))),
-                Some(v) => match PHYSICAL_MAX.iter().find(|&&(k, max, _)| k == key && v > max) {
-                    Some((_, max, unit)) => {
-                        Err(bad(format!("'{key}' is {v} {unit}, more than any pump or meal ({max} {unit})")))
-                    }
-                    None => Ok(Some(v)),
-                },
-                None => Ok(None),
+            None => Ok(None),
+        }
+    }
+
+    /// Its time, ms: `created_at` (ISO 8601, or a number), `timestamp`, else `mills`.
+    fn time_ms(&self, tz: &jiff::tz::TimeZone) -> anyhow::Result<i64> {
+        match self.r.get("created_at").or_else(|| self.r.get("timestamp")) {
+            Some(Value::String(s)) => {
+                parse_time_ms(s, tz).ok_or_else(|| self.bad(format!("'created_at' \"{s}\" is not an ISO 8601 time")))
             }
+            Some(Value::Number(n)) => n.as_f64().map(|v| v.round() as i64).ok_or_else(|| self.bad("bad time".into())),
+            _ => match number(self.r, "mills").map_err(|e| self.bad(e))? {
+                Some(ms) => Ok(ms.round() as i64),
+                None => Err(self.bad("no 'created_at' time".into())),
+            },
+        }
+    }
+
+    /// A "Profile Switch": the profile named or given inline, its percentage and shift.
+    fn profile_switch(&self, time_ms: i64, duration_min: Option<f64>) -> anyhow::Result<ProfileSwitch> {
+        let r = self.r;
+        let profile = r.get("profile").and_then(Value::as_str).unwrap_or("").to_owned();
+        let profile_json = match r.get("profileJson") {
+            Some(Value::String(j)) => Some(
+                serde_json::from_str::<Value>(j).map_err(|e| self.bad(format!("'profileJson' is not JSON: {e}")))?,
+            ),
+            Some(v @ Value::Object(_)) => Some(v.clone()),
+            _ => None,
         };
-        let rate = match nonnegative("absolute")? {
+        if profile.is_empty() && profile_json.is_none() {
+            return Err(self.bad("a profile switch names no 'profile'".into()));
+        }
+        let percentage = self.nonnegative("percentage")?.unwrap_or(100.0);
+        let timeshift_h = number(r, "timeshift").map_err(|e| self.bad(e))?.unwrap_or(0.0);
+        if !(-24.0..=24.0).contains(&timeshift_h) {
+            return Err(self.bad(format!("'timeshift' is {timeshift_h} hours; it is within ±24")));
+        }
+        Ok(ProfileSwitch {
+            time_ms,
+            profile,
+            percentage,
+            timeshift_h,
+            duration_min: duration_min.filter(|&d| d > 0.0),
+            profile_json,
+        })
+    }
+
+    fn parse(&self, tz: &jiff::tz::TimeZone) -> anyhow::Result<Treatment> {
+        if !self.r.is_object() {
+            return Err(self.bad("not a JSON object".into()));
+        }
+        let time_ms = self.time_ms(tz)?;
+        let rate = match self.nonnegative("absolute")? {
             Some(v) => Some(v),
-            None => nonnegative("rate")?,
+            None => self.nonnegative("rate")?,
         };
-        let event = r.get("eventType").and_then(Value::as_str).unwrap_or("").to_owned();
-        let duration_min = match nonnegative("duration")? {
+        let event = self.r.get("eventType").and_then(Value::as_str).unwrap_or("").to_owned();
+        let is = |name: &str| event.eq_ignore_ascii_case(name);
+        let duration_min = match self.nonnegative("duration")? {
             // a week is far past any pump's temp basal (Nightscout's are ≤ 24 h)
-            Some(v) if v > 7.0 * 1440.0 && !event.eq_ignore_ascii_case("Profile Switch") => {
-                return Err(bad(format!("'duration' is {v} minutes, longer than a week")))
+            Some(v) if v > 7.0 * 1440.0 && !is("Profile Switch") => {
+                return Err(self.bad(format!("'duration' is {v} minutes, longer than a week")))
             }
             v => v,
         };
-        let percent = match number(r, "percent").map_err(bad)? {
-            Some(p) if p < -100.0 => return Err(bad(format!("'percent' is {p}; a temp basal is at least -100 %"))),
+        let percent = match number(self.r, "percent").map_err(|e| self.bad(e))? {
+            Some(p) if p < -100.0 => return Err(self.bad(format!("'percent' is {p}; a temp basal is at least -100 %"))),
             p => p,
         };
-        let switch = if event.eq_ignore_ascii_case("Profile Switch") {
-            let profile = r.get("profile").and_then(Value::as_str).unwrap_or("").to_owned();
-            let profile_json = match r.get("profileJson") {
-                Some(Value::String(j)) => {
-                    Some(serde_json::from_str::<Value>(j).map_err(|e| bad(format!("'profileJson' is not JSON: {e}")))?)
-                }
-                Some(v @ Value::Object(_)) => Some(v.clone()),
-                _ => None,
-            };
-            if profile.is_empty() && profile_json.is_none() {
-                return Err(bad("a profile switch names no 'profile'".into()));
-            }
-            let percentage = nonnegative("percentage")?.unwrap_or(100.0);
-            let timeshift_h = number(r, "timeshift").map_err(bad)?.unwrap_or(0.0);
-            if !(-24.0..=24.0).contains(&timeshift_h) {
-                return Err(bad(format!("'timeshift' is {timeshift_h} hours; it is within ±24")));
-            }
-            Some(ProfileSwitch {
-                time_ms,
-                profile,
-                percentage,
-                timeshift_h,
-                duration_min: duration_min.filter(|&d| d > 0.0),
-                profile_json,
-            })
-        } else {
-            None
-        };
-        let suspend = event.eq_ignore_ascii_case("Suspend Pump");
+        let switch = if is("Profile Switch") { Some(self.profile_switch(time_ms, duration_min)?) } else { None };
+        let suspend = is("Suspend Pump");
         // a resume, or a "Temp Basal" with neither rate nor percent (how AAPS's NSClient
         // uploads a cancel), ends what runs
-        let resume = event.eq_ignore_ascii_case("Resume Pump")
-            || (event.eq_ignore_ascii_case("Temp Basal") && rate.is_none() && percent.is_none());
+        let resume = is("Resume Pump") || (is("Temp Basal") && rate.is_none() && percent.is_none());
         // a combo (extended) bolus: `insulin` now, `relative` U/h over `duration` minutes
-        let extended = if event.eq_ignore_ascii_case("Combo Bolus") {
-            match (nonnegative("relative")?, duration_min) {
+        let extended = if is("Combo Bolus") {
+            match (self.nonnegative("relative")?, duration_min) {
                 (Some(u_per_h), Some(min)) if u_per_h > 0.0 && min > 0.0 => Some((u_per_h, min)),
                 _ => None,
             }
         } else {
             None
         };
-        out.push(Treatment {
+        Ok(Treatment {
             time_ms,
             extended,
-            insulin_u: nonnegative("insulin")?,
-            carbs_g: nonnegative("carbs")?,
+            insulin_u: self.nonnegative("insulin")?,
+            carbs_g: self.nonnegative("carbs")?,
             // a suspend runs at 0 until what comes next; a resume cancels what runs
             rate_u_per_h: if suspend || resume { Some(0.0) } else { rate },
             duration_min: if resume { Some(0.0) } else { duration_min },
@@ -397,9 +427,13 @@ pub fn parse_treatments_in(
             suspend,
             switch,
             event,
-        });
+        })
     }
-    out.sort_by_key(|t| t.time_ms);
+}
+
+/// Drops treatments equal in every field to an earlier one (sorted by time); returns how
+/// many.
+fn drop_exact_duplicates(out: &mut Vec<Treatment>) -> usize {
     let mut seen = HashSet::new();
     let bits = |v: Option<f64>| v.map(f64::to_bits);
     let before = out.len();
@@ -416,8 +450,7 @@ pub fn parse_treatments_in(
             t.extended.map(|(a, b)| (a.to_bits(), b.to_bits())),
         ))
     });
-    let duplicates = before - out.len();
-    Ok((out, duplicates))
+    before - out.len()
 }
 
 fn is_temp_basal(t: &Treatment) -> bool {

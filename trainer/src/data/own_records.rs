@@ -33,7 +33,7 @@ use sim_server::features::{feature_names, FeatureHistory};
 use sim_server::risk::magni_reward;
 
 use crate::data::nightscout::{format_iso_utc, import_in, Import, Units, STEP_MS};
-use crate::data::profile::Profiles;
+use crate::data::profile::{Profiles, Therapy};
 
 /// Steps of history the state looks back over (8 windows of 30 minutes).
 const HISTORY_STEPS: usize = 80;
@@ -288,28 +288,17 @@ pub fn build_dataset(
     }
     let max_u_per_h = max_basal_u_per_h(profiles, opts)?;
     let action_max = max_u_per_h / 60.0;
-    let stretches = reading_stretches(import);
-    let time = |k: usize| import.start_ms + k as i64 * STEP_MS;
-    let gaps: Vec<Gap> = stretches.windows(2).map(|w| Gap { from_ms: time(w[0].1 + 1), to_ms: time(w[1].0) }).collect();
-    let (kept, short): (Vec<_>, Vec<_>) = stretches.iter().partition(|&&(a, b)| b - a >= opts.min_episode_steps.max(1));
-    let short_stretches = short.iter().map(|&&(a, b)| (time(a), b - a)).collect();
-    if kept.is_empty() {
-        bail!(
-            "no stretch of at least {} transitions ({} min) without a gap in the records",
-            opts.min_episode_steps.max(1),
-            opts.min_episode_steps.max(1) * 3
-        );
-    }
+    let stretches = Stretches::of(import, opts.min_episode_steps.max(1))?;
     let schedule = basal_schedule(import, profiles, max_u_per_h)?;
     create_private_dir(out)?;
     let file_name = format!("{}.csv", opts.patient.replace(['#', '/', '\\', ' '], "_"));
     let path = out.join(&file_name);
     let mut writer = CsvTransitionWriter::create(&path, &opts.patient)?;
-    let first_t = time(kept[0].0);
-    let before_profiles = (time(0) < profiles.records[0].start_ms).then(|| {
+    let first_t = stretches.time(stretches.kept[0].0);
+    let before_profiles = (import.start_ms < profiles.records[0].start_ms).then(|| {
         tracing::warn!(
             "dataset: the records begin at {}, before the first profile record ({}); its settings are used for the time before it",
-            format_iso_utc(time(0)),
+            format_iso_utc(import.start_ms),
             format_iso_utc(profiles.records[0].start_ms)
         );
         format_iso_utc(profiles.records[0].start_ms)
@@ -317,6 +306,7 @@ pub fn build_dataset(
     let (therapy, _, _) = profiles.therapy_at(first_t);
     let mean_basal = therapy.basal.daily_mean() / 60.0;
     let episodes = Episodes { import, profiles, opts, max_u_per_h, mean_basal };
+    let kept: Vec<&(usize, usize)> = stretches.kept.iter().collect();
     let delivered_sum = episodes.write(&kept, &mut writer)?;
     let rows = writer.rows;
     let episodes = writer.episodes;
@@ -336,35 +326,7 @@ pub fn build_dataset(
         mean_action_u_per_min: delivered_sum / rows as f64,
         digest,
     };
-    let iso = |ms: i64| format_iso_utc(ms);
-    let mut provenance = json!({
-        "records": opts.sources.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-        "first_time_utc": iso(first_t),
-        "last_time_utc": iso(time(kept[kept.len() - 1].1)),
-        "grid": "3-minute steps from the first reading (UTC); CGM interpolated linearly between readings at most 15 min apart, else a gap",
-        "action": "the basal delivered over the step: the temp basal running at its start (absolute U/h, or a percent of the scheduled basal; 0 while suspended), else the scheduled basal of the profile in force (time zone, profile switches, percentage, time shift)",
-        "insulin_u": "delivered basal over the step plus every bolus in it (meal, correction, SMB)",
-        "bolus_u": "every bolus of the step (meal, correction, SMB)",
-        "carbs_g": "carbohydrate entered in treatments during the step",
-        "bg_mg_dl": "unknown in real records (NaN)",
-        "terminated": "never: no true BG; each episode ends truncated where the records have a gap or end",
-        "reward": "Magni reward of the CGM after the step",
-        "body_weight_kg": format!("{} (--weight-kg)", opts.weight_kg),
-        "mean_basal_u_per_min": format!("{mean_basal} (the daily mean of profile '{}' in force at the first reading)", therapy.name),
-        "insulin_curve": "SPEC §3 (Loop's exponential model, peak 55 min, duration 240 min) for IOB, not the profile's DIA",
-        "profile_dia_h": therapy.dia_h,
-        PROFILE_CARB_RATIO_KEY: therapy.carb_ratio.as_ref().map(|s| s.daily_mean()),
-        PROFILE_ISF_KEY: therapy.sensitivity.as_ref().map(|s| s.daily_mean()),
-        "profile_timezone": therapy.timezone,
-        "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
-        "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),
-        "history": "each episode's 4-hour history replays the insulin and carbs of the grid before it (the pump runs through CGM gaps; CGM there is the episode's first reading); before the records begin, the simulator's padding (first reading, scheduled basal)",
-        "scheduled_basal": "the scheduled basal (U/min) of the profile in force from each listed grid time (UTC ms) until the next",
-        "episode_starts_utc_ms": kept.iter().map(|&&(a, _)| time(a)).collect::<Vec<_>>(),
-        "gaps": gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
-        "short_stretches_left_out": short.iter().map(|&&(a, b)| json!({ "from_utc": iso(time(a)), "transitions": b - a })).collect::<Vec<_>>(),
-        "import": import.report,
-    });
+    let mut provenance = provenance(import, opts, &stretches, therapy, max_u_per_h, before_profiles);
     provenance[crate::data::dataset::BASAL_SCHEDULE_KEY] =
         schedule.iter().map(|&(ms, rate)| json!([ms, rate])).collect::<serde_json::Value>();
     let sidecar = Sidecar {
@@ -386,7 +348,88 @@ pub fn build_dataset(
     let text = serde_json::to_string_pretty(&sidecar)? + "\n";
     write_private_atomically(&out.join(sim_server::dataset::SIDECAR), text.as_bytes())?;
     sim_server::commit::finish(std::slice::from_ref(&path))?;
-    Ok(BuildSummary { file: path, rows, episodes, gaps, short_stretches, action_max_u_per_min: action_max })
+    let short_stretches = stretches.short.iter().map(|&(a, b)| (stretches.time(a), b - a)).collect();
+    Ok(BuildSummary {
+        file: path,
+        rows,
+        episodes,
+        gaps: stretches.gaps,
+        short_stretches,
+        action_max_u_per_min: action_max,
+    })
+}
+
+/// The records' stretches of readings without a gap (grid steps `(first, last)`): those
+/// long enough to be episodes, the others, and the gaps between them.
+struct Stretches {
+    start_ms: i64,
+    kept: Vec<(usize, usize)>,
+    short: Vec<(usize, usize)>,
+    gaps: Vec<Gap>,
+}
+
+impl Stretches {
+    /// Refuses records without one stretch of at least `min_steps` transitions.
+    fn of(import: &Import, min_steps: usize) -> anyhow::Result<Self> {
+        let all = reading_stretches(import);
+        let start_ms = import.start_ms;
+        let time = |k: usize| start_ms + k as i64 * STEP_MS;
+        let gaps = all.windows(2).map(|w| Gap { from_ms: time(w[0].1 + 1), to_ms: time(w[1].0) }).collect();
+        let (kept, short): (Vec<_>, Vec<_>) = all.iter().copied().partition(|&(a, b)| b - a >= min_steps);
+        if kept.is_empty() {
+            bail!(
+                "no stretch of at least {min_steps} transitions ({} min) without a gap in the records",
+                min_steps * 3
+            );
+        }
+        Ok(Self { start_ms, kept, short, gaps })
+    }
+
+    /// The UTC time of grid step `k`, ms.
+    fn time(&self, k: usize) -> i64 {
+        self.start_ms + k as i64 * STEP_MS
+    }
+}
+
+/// The sidecar's account of how the records became the dataset.
+fn provenance(
+    import: &Import,
+    opts: &BuildOptions,
+    s: &Stretches,
+    therapy: &Therapy,
+    max_u_per_h: f64,
+    before_profiles: Option<String>,
+) -> serde_json::Value {
+    let iso = |ms: i64| format_iso_utc(ms);
+    let mean_basal = therapy.basal.daily_mean() / 60.0;
+    json!({
+        "records": opts.sources.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "first_time_utc": iso(s.time(s.kept[0].0)),
+        "last_time_utc": iso(s.time(s.kept[s.kept.len() - 1].1)),
+        "grid": "3-minute steps from the first reading (UTC); CGM interpolated linearly between readings at most 15 min apart, else a gap",
+        "action": "the basal delivered over the step: the temp basal running at its start (absolute U/h, or a percent of the scheduled basal; 0 while suspended), else the scheduled basal of the profile in force (time zone, profile switches, percentage, time shift)",
+        "insulin_u": "delivered basal over the step plus every bolus in it (meal, correction, SMB)",
+        "bolus_u": "every bolus of the step (meal, correction, SMB)",
+        "carbs_g": "carbohydrate entered in treatments during the step",
+        "bg_mg_dl": "unknown in real records (NaN)",
+        "terminated": "never: no true BG; each episode ends truncated where the records have a gap or end",
+        "reward": "Magni reward of the CGM after the step",
+        "body_weight_kg": format!("{} (--weight-kg)", opts.weight_kg),
+        "mean_basal_u_per_min": format!("{mean_basal} (the daily mean of profile '{}' in force at the first reading)", therapy.name),
+        "insulin_curve": "SPEC §3 (Loop's exponential model, peak 55 min, duration 240 min) for IOB, not the profile's DIA",
+        "profile_dia_h": therapy.dia_h,
+        PROFILE_CARB_RATIO_KEY: therapy.carb_ratio.as_ref().map(|s| s.daily_mean()),
+        PROFILE_ISF_KEY: therapy.sensitivity.as_ref().map(|s| s.daily_mean()),
+        "profile_timezone": therapy.timezone,
+        "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
+        "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),
+        "history": "each episode's 4-hour history replays the insulin and carbs of the grid before it (the pump runs through CGM gaps; CGM there is the episode's first reading); before the records begin, the simulator's padding (first reading, scheduled basal)",
+        "scheduled_basal": "the scheduled basal (U/min) of the profile in force from each listed grid time (UTC ms) until the next",
+        "episode_starts_utc_ms": s.kept.iter().map(|&(a, _)| s.time(a)).collect::<Vec<_>>(),
+        "gaps": s.gaps.iter().map(|g| json!({ "from_utc": iso(g.from_ms), "to_utc": iso(g.to_ms), "minutes": (g.to_ms - g.from_ms) / 60_000 })).collect::<Vec<_>>(),
+        "short_stretches_left_out": s.short.iter().map(|&(a, b)| json!({ "from_utc": iso(s.time(a)), "transitions": b - a })).collect::<Vec<_>>(),
+        "import": import.report,
+    })
 }
 
 fn create_private_dir(dir: &Path) -> anyhow::Result<()> {

@@ -61,8 +61,6 @@ pub fn controller_label(policy: &str) -> String {
 /// sidecar (see `controller_label`). `on_subscribed` is called once the
 /// subscriber exists (the simulator waits for it before its first tick); an error from it
 /// ends the recording at once.
-// Long on purpose: the receive loop (wake, drain, check each batch, write, checkpoint) is
-// the recorder's protocol in order, and its tick bookkeeping lives in locals it shares.
 pub fn record(
     config: &ServeConfig,
     catalog: &Catalog,
@@ -74,18 +72,7 @@ pub fn record(
     prepare_out_dir(out_dir, overwrite)?;
     let slots = config.slots(catalog)?;
     let n = slots.len();
-    let mut writers = slots
-        .iter()
-        .map(|(p, copy)| {
-            let path = out_dir.join(slot_file_name(p, *copy, config.run.copies));
-            Ok(SlotWriter {
-                patient: Arc::clone(p),
-                copy: *copy,
-                action_max_u_per_min: config.action_max_u_per_min(catalog, p)?,
-                writer: CsvTransitionWriter::create_streaming_with_buffer(&path, &p.name, RECORDER_FILE_BUFFER)?,
-            })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut writers = slot_writers(config, catalog, out_dir, &slots)?;
     // Everything that can fail at the start fails before the subscriber exists, so the
     // simulator never starts a run that this recorder cannot write.
     let pool = formatting_pool(config.run.recorder_nice)?;
@@ -125,28 +112,8 @@ pub fn record(
             }
         }
         let tick_before = next_tick;
-        let mut ticks: Vec<&[TransitionRecord]> = Vec::with_capacity(held.len());
-        let mut stop = None;
-        for sample in &held {
-            match accept(sample.user_header(), sample.payload(), n, next_tick) {
-                Accepted::Data(tick, rows) => {
-                    summary.ticks_missed += tick - next_tick;
-                    next_tick = tick + 1;
-                    ticks.push(rows);
-                }
-                Accepted::Duplicate => {}
-                Accepted::End(published_ticks, cohort) => {
-                    summary.transitions_published = Some(published_ticks.saturating_mul(u64::from(cohort)));
-                    summary.ticks_missed += published_ticks.saturating_sub(next_tick);
-                    stop = Some(Ok(()));
-                    break;
-                }
-                Accepted::Invalid(why) => {
-                    stop = Some(Err(anyhow::anyhow!(why)));
-                    break;
-                }
-            }
-        }
+        let batches = held.iter().map(|s| (s.user_header(), s.payload()));
+        let (ticks, stop) = accept_batches(batches, n, &mut next_tick, &mut summary);
         write_ticks(&pool, &mut writers, &ticks)?;
         summary.ticks_received += ticks.len() as u64;
         summary.transitions_received += (n * ticks.len()) as u64;
@@ -171,6 +138,56 @@ pub fn record(
         w.writer.finish()?;
     }
     outcome.map(|()| summary)
+}
+
+/// One streaming CSV writer per slot of the run, in `out_dir`.
+fn slot_writers(
+    config: &ServeConfig,
+    catalog: &Catalog,
+    out_dir: &Path,
+    slots: &[(Arc<PatientParams>, u32)],
+) -> anyhow::Result<Vec<SlotWriter>> {
+    slots
+        .iter()
+        .map(|(p, copy)| {
+            let path = out_dir.join(slot_file_name(p, *copy, config.run.copies));
+            Ok(SlotWriter {
+                patient: Arc::clone(p),
+                copy: *copy,
+                action_max_u_per_min: config.action_max_u_per_min(catalog, p)?,
+                writer: CsvTransitionWriter::create_streaming_with_buffer(&path, &p.name, RECORDER_FILE_BUFFER)?,
+            })
+        })
+        .collect()
+}
+
+/// The data ticks among `batches` (in order, duplicates dropped, missed ticks counted
+/// from `next_tick`, which moves past them), and why the recording stops, if one says so:
+/// the end of the run (its published count kept) or a batch that is not this run's.
+fn accept_batches<'a>(
+    batches: impl Iterator<Item = (&'a BatchHeader, &'a [TransitionRecord])>,
+    n: usize,
+    next_tick: &mut u64,
+    summary: &mut RecordSummary,
+) -> (Vec<&'a [TransitionRecord]>, Option<anyhow::Result<()>>) {
+    let mut ticks = Vec::new();
+    for (header, payload) in batches {
+        match accept(header, payload, n, *next_tick) {
+            Accepted::Data(tick, rows) => {
+                summary.ticks_missed += tick - *next_tick;
+                *next_tick = tick + 1;
+                ticks.push(rows);
+            }
+            Accepted::Duplicate => {}
+            Accepted::End(published_ticks, cohort) => {
+                summary.transitions_published = Some(published_ticks.saturating_mul(u64::from(cohort)));
+                summary.ticks_missed += published_ticks.saturating_sub(*next_tick);
+                return (ticks, Some(Ok(())));
+            }
+            Accepted::Invalid(why) => return (ticks, Some(Err(anyhow::anyhow!(why)))),
+        }
+    }
+    (ticks, None)
 }
 
 /// Cohorts of at least this many slots are formatted on the rayon pool: one CSV row costs

@@ -144,79 +144,28 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
     let paths = write_trials(dir, trials)?;
     let logs = dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let finished_rows = read_results(&dir.join(RESULTS_FILE))?;
-    warn_of_other_builds(&finished_rows, dir);
-    let done: BTreeSet<String> = finished_rows.into_iter().map(|r| r.trial.id).collect();
-    let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
-    let mut jobs: Vec<Vec<usize>> = schedule(
-        trials,
-        group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
-        has_tuning_state,
-    );
+    let (mut jobs, todo) = unfinished_jobs(dir, trials)?;
     let total = trials.len();
     let workers = workers.max(1);
-    let mut finished = total - todo.len();
+    let mut finished = total - todo;
     tracing::info!(
-        "sweep: {} trials, {finished} already done, {} to run as {} jobs on {workers} workers (logs in {})",
+        "sweep: {} trials, {finished} already done, {todo} to run as {} jobs on {workers} workers (logs in {})",
         total,
-        todo.len(),
         jobs.len(),
         logs.display()
     );
     let start = Instant::now();
     let (ended_tx, ended) = std::sync::mpsc::channel::<(usize, std::io::Result<std::process::ExitStatus>)>();
-    let (mut next, mut running, mut ran) = (0usize, 0usize, 0usize);
+    let (mut running, mut ran) = (0usize, 0usize);
+    let mut queue = JobQueue::default();
     let mut failed = Vec::new();
     let kind = |job: &[usize]| trials[job[0]].kind_name();
     let mut started: Vec<Option<Instant>> = vec![None; jobs.len()];
     let mut measured: BTreeMap<&'static str, (f64, usize)> = BTreeMap::new();
     let log_of = |job: &[usize]| logs.join(format!("{}.log", trials[job[0]].id));
-    // jobs whose claim another process on this folder holds: tried again whenever a slot is
-    // free, and waited for when nothing of ours runs (so that the report holds their rows)
-    let mut deferred: std::collections::VecDeque<usize> = std::collections::VecDeque::new();
     loop {
         while running < workers {
-            // the next job whose claim is ours and that still has trials without a row: first
-            // the deferred ones, in their order, then the queue
-            let mut pick = None;
-            let mut retry = std::mem::take(&mut deferred);
-            while let Some(k) = retry.pop_front() {
-                match take_job(dir, trials, &mut jobs[k], false, &mut finished)? {
-                    Take::Elsewhere => deferred.push_back(k),
-                    Take::Done => {}
-                    Take::Run(claim) => {
-                        pick = Some((k, claim));
-                        break;
-                    }
-                }
-            }
-            deferred.extend(retry);
-            while pick.is_none() && next < jobs.len() {
-                let k = next;
-                next += 1;
-                match take_job(dir, trials, &mut jobs[k], false, &mut finished)? {
-                    Take::Elsewhere => {
-                        tracing::info!(
-                            "sweep: the job of trial {} runs in another sweep process on this folder; this one takes the next and waits for it at the end",
-                            trials[jobs[k][0]].id
-                        );
-                        deferred.push_back(k);
-                    }
-                    Take::Done => {}
-                    Take::Run(claim) => pick = Some((k, claim)),
-                }
-            }
-            while pick.is_none() && running == 0 {
-                let Some(k) = deferred.pop_front() else { break };
-                tracing::info!(
-                    "sweep: waiting for the job of trial {}, which another sweep process runs",
-                    trials[jobs[k][0]].id
-                );
-                if let Take::Run(claim) = take_job(dir, trials, &mut jobs[k], true, &mut finished)? {
-                    pick = Some((k, claim));
-                }
-            }
-            let Some((k, claim)) = pick else { break };
+            let Some((k, claim)) = queue.next(dir, trials, &mut jobs, running, &mut finished)? else { break };
             let job = &jobs[k];
             let others: Vec<&str> = job[1..].iter().map(|&i| trials[i].id.as_str()).collect();
             let mut child =
@@ -245,7 +194,7 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
             failed.push(failure(job.iter().map(|&i| trials[i].id.as_str()), &status, &log_of(job)));
         }
         let left: Vec<(&'static str, f64)> = (0..jobs.len())
-            .filter(|&j| (j >= next || started[j].is_some()) && !jobs[j].is_empty())
+            .filter(|&j| (j >= queue.next || started[j].is_some()) && !jobs[j].is_empty())
             .map(|j| (kind(&jobs[j]), started[j].map_or(0.0, |t| t.elapsed().as_secs_f64())))
             .collect();
         let eta = match eta_s(&left, &measured, workers) {
@@ -261,6 +210,85 @@ pub fn run_local(dir: &Path, trials: &[Trial], workers: usize, trainer_exe: &Pat
         bail!("{} jobs failed (rerun to retry them):\n{}", failed.len(), failed.join("\n"));
     }
     Ok(ran)
+}
+
+/// The jobs of the trials without a row in `dir`'s results (their indices into `trials`,
+/// in [`schedule`]'s order), and how many trials they hold.
+fn unfinished_jobs(dir: &Path, trials: &[Trial]) -> anyhow::Result<(Vec<Vec<usize>>, usize)> {
+    let finished_rows = read_results(&dir.join(RESULTS_FILE))?;
+    warn_of_other_builds(&finished_rows, dir);
+    let done: BTreeSet<String> = finished_rows.into_iter().map(|r| r.trial.id).collect();
+    let todo: Vec<usize> = (0..trials.len()).filter(|&i| !done.contains(&trials[i].id)).collect();
+    let jobs = schedule(
+        trials,
+        group_jobs(todo.iter().map(|&i| &trials[i])).into_iter().map(|job| job.into_iter().map(|k| todo[k]).collect()),
+        has_tuning_state,
+    );
+    Ok((jobs, todo.len()))
+}
+
+/// Which job runs next: the queue's position, and the jobs whose claim another process
+/// on this folder holds, tried again whenever a slot is free and waited for when nothing
+/// of ours runs (so that the report holds their rows).
+#[derive(Default)]
+struct JobQueue {
+    /// The first job of the queue not yet taken.
+    next: usize,
+    deferred: std::collections::VecDeque<usize>,
+}
+
+impl JobQueue {
+    /// The next job whose claim is ours and that still has trials without a row: first the
+    /// deferred ones, in their order, then the queue; with nothing of ours `running`, a
+    /// deferred one is waited for. `None` when none is left to start now.
+    fn next(
+        &mut self,
+        dir: &Path,
+        trials: &[Trial],
+        jobs: &mut [Vec<usize>],
+        running: usize,
+        finished: &mut usize,
+    ) -> anyhow::Result<Option<(usize, File)>> {
+        let mut retry = std::mem::take(&mut self.deferred);
+        while let Some(k) = retry.pop_front() {
+            match take_job(dir, trials, &mut jobs[k], false, finished)? {
+                Take::Elsewhere => self.deferred.push_back(k),
+                Take::Done => {}
+                Take::Run(claim) => {
+                    self.deferred.extend(retry);
+                    return Ok(Some((k, claim)));
+                }
+            }
+        }
+        while self.next < jobs.len() {
+            let k = self.next;
+            self.next += 1;
+            match take_job(dir, trials, &mut jobs[k], false, finished)? {
+                Take::Elsewhere => {
+                    tracing::info!(
+                        "sweep: the job of trial {} runs in another sweep process on this folder; this one takes the next and waits for it at the end",
+                        trials[jobs[k][0]].id
+                    );
+                    self.deferred.push_back(k);
+                }
+                Take::Done => {}
+                Take::Run(claim) => return Ok(Some((k, claim))),
+            }
+        }
+        // nothing of ours runs: wait for the deferred ones in turn
+        if running == 0 {
+            while let Some(k) = self.deferred.pop_front() {
+                tracing::info!(
+                    "sweep: waiting for the job of trial {}, which another sweep process runs",
+                    trials[jobs[k][0]].id
+                );
+                if let Take::Run(claim) = take_job(dir, trials, &mut jobs[k], true, finished)? {
+                    return Ok(Some((k, claim)));
+                }
+            }
+        }
+        Ok(None)
+    }
 }
 
 /// Warns when rows of `finished` came from other trainer builds (their trials are not

@@ -216,6 +216,7 @@ pub enum Loss {
 }
 
 /// The weighted replay error of a candidate: what Nelder–Mead minimises.
+#[derive(Clone, Copy)]
 struct Objective<'a> {
     replay: &'a Replay,
     base: &'a PatientParams,
@@ -319,9 +320,71 @@ pub fn refuse_unfit_records(
     Ok(())
 }
 
-/// Identifies the twin and writes it into `req.out`.
+/// Identifies the twin and writes it into `req.out`: the records split into fitted and
+/// held-out days, the nearest population bases each fitted, the best one's ensemble, the
+/// twin file and its report.
 pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSummary> {
     let started = Instant::now();
+    check_request(catalog, req)?;
+    let data = load_data(&req.data, &req.patient)?;
+    let person = person_of(catalog, &data, req)?;
+    let replay = Replay::new(&data.transitions, req.window_steps);
+    let split = DaySplit::new(&replay, req.holdout_fraction);
+    refuse_unfit_records(&person.name, &replay, split.n_train, split.training_days, split.holdout_days)?;
+    if split.n_hold == 0 {
+        tracing::warn!("twin: no held-out days (--holdout 0): the fit's quality is its training error only");
+    }
+    let excluded: Vec<String> = req.exclude.iter().map(|n| n.trim().replace('_', "#")).collect();
+    let candidates = nearest_bases(catalog, &person, &excluded, req.bases);
+    let seed_index_of = |base: &PatientParams| catalog.patient(&person.name).map_or(base.index, |p| p.index);
+    let objectives: Vec<Objective<'_>> = candidates
+        .iter()
+        .map(|(_, base)| Objective {
+            replay: &replay,
+            base,
+            person: &person,
+            seed_index: seed_index_of(base),
+            weights: &split.train_w,
+            loss: req.loss,
+        })
+        .collect();
+    let bases = candidates
+        .iter()
+        .zip(&objectives)
+        .map(|((d, _), o)| fit_base(o, &split, *d, req.max_iters, started))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let best = (0..bases.len())
+        .min_by(|&a, &b| bases[a].train_rmse_mg_dl.total_cmp(&bases[b].train_rmse_mg_dl))
+        .context("no base")?;
+    let base = &candidates[best].1;
+    if !(bases[best].holdout_rmse_mg_dl <= MAX_HOLDOUT_RMSE_MG_DL || split.n_hold == 0) {
+        bail!(
+            "{}: no plausible twin fits these records: the best fit (base {}) misses the held-out days by {:.1} mg/dL RMS (at most {MAX_HOLDOUT_RMSE_MG_DL}); are the CGM, insulin and carbs one person's, in mg/dL, U and g?",
+            person.name,
+            base.name,
+            bases[best].holdout_rmse_mg_dl
+        );
+    }
+    let members = ensemble(&objectives[best], &split, &bases, best, req, started)?;
+    let mut twin = TwinFile {
+        format: FORMAT.into(),
+        format_version: FORMAT_VERSION,
+        person: person.clone(),
+        seed_index: seed_index_of(base),
+        members,
+        fit: fit_description(req, &split, &bases, &excluded),
+    };
+    twin.fit["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
+    let file = twin.save(&req.out)?;
+    let (training_days, holdout_days) = (split.training_days, split.holdout_days);
+    let summary =
+        TwinSummary { file, bases, twin, training_days, holdout_days, seconds: started.elapsed().as_secs_f64() };
+    sim_server::atomic::write_atomically(&req.out.join("report.md"), report(&summary).as_bytes())?;
+    Ok(summary)
+}
+
+/// Refuses a request no twin can come from (before any record is read).
+fn check_request(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<()> {
     if !(0.0..0.9).contains(&req.holdout_fraction) {
         bail!("--holdout {} must be in [0, 0.9)", req.holdout_fraction);
     }
@@ -331,112 +394,132 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
     for name in &req.exclude {
         catalog.patient(name).with_context(|| format!("--exclude {name}"))?;
     }
-    let data = load_data(&req.data, &req.patient)?;
-    let person = person_of(catalog, &data, req)?;
-    let replay = Replay::new(&data.transitions, req.window_steps);
-    let n_windows = replay.windows();
-    let n_hold = ((n_windows as f64 * req.holdout_fraction).ceil() as usize).min(n_windows.saturating_sub(1));
-    let n_train = n_windows - n_hold;
-    let steps_per_day = 1440.0 / f64::from(sim_server::config::STEP_MINUTES);
-    let days = |ws: std::ops::Range<usize>| ws.map(|w| replay.window_len(w)).sum::<usize>() as f64 / steps_per_day;
-    let (training_days, holdout_days) = (days(0..n_train), days(n_train..n_windows));
-    refuse_unfit_records(&person.name, &replay, n_train, training_days, holdout_days)?;
-    if n_hold == 0 {
-        tracing::warn!("twin: no held-out days (--holdout 0): the fit's quality is its training error only");
+    Ok(())
+}
+
+/// The records' windows split into fitted ones and the last ones, held out.
+struct DaySplit {
+    n_train: usize,
+    n_hold: usize,
+    training_days: f64,
+    holdout_days: f64,
+    /// Weight 1 on each fitted window, 0 on the held-out ones.
+    train_w: Vec<f64>,
+    /// The reverse.
+    hold_w: Vec<f64>,
+}
+
+impl DaySplit {
+    fn new(replay: &Replay, holdout_fraction: f64) -> Self {
+        let n_windows = replay.windows();
+        let n_hold = ((n_windows as f64 * holdout_fraction).ceil() as usize).min(n_windows.saturating_sub(1));
+        let n_train = n_windows - n_hold;
+        let steps_per_day = 1440.0 / f64::from(sim_server::config::STEP_MINUTES);
+        let days = |ws: std::ops::Range<usize>| ws.map(|w| replay.window_len(w)).sum::<usize>() as f64 / steps_per_day;
+        Self {
+            n_train,
+            n_hold,
+            training_days: days(0..n_train),
+            holdout_days: days(n_train..n_windows),
+            train_w: (0..n_windows).map(|w| if w < n_train { 1.0 } else { 0.0 }).collect(),
+            hold_w: (0..n_windows).map(|w| if w < n_train { 0.0 } else { 1.0 }).collect(),
+        }
     }
-    let excluded: Vec<String> = req.exclude.iter().map(|n| n.trim().replace('_', "#")).collect();
-    let mut candidates: Vec<(f64, Arc<PatientParams>)> = catalog
-        .patients()
-        .iter()
-        .filter(|p| !excluded.contains(&p.name))
-        .map(|p| (distance(p, &person), Arc::clone(p)))
-        .collect();
-    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
-    candidates.truncate(req.bases);
-    let seed_index_of = |base: &PatientParams| catalog.patient(&person.name).map_or(base.index, |p| p.index);
-    let train_w: Vec<f64> = (0..n_windows).map(|w| if w < n_train { 1.0 } else { 0.0 }).collect();
-    let hold_w: Vec<f64> = (0..n_windows).map(|w| if w < n_train { 0.0 } else { 1.0 }).collect();
-    // the training and held-out RMSE (mg/dL) of a candidate, from one replay of every window
-    let all_windows = vec![true; n_windows];
-    let rmse_pair = |o: &Objective<'_>, z: &[f64]| {
-        let errors = o.params(z).and_then(|p| replay.errors(&p, &all_windows));
+
+    /// The training and held-out RMSE (mg/dL) of the candidate `z` of `o`'s base, from one
+    /// replay of every window (NaN for a side without windows).
+    fn rmse_pair(&self, o: &Objective<'_>, z: &[f64]) -> (f64, f64) {
+        let all_windows = vec![true; self.train_w.len()];
+        let errors = o.params(z).and_then(|p| o.replay.errors(&p, &all_windows));
         let rmse = |weights: &[f64]| match &errors {
             _ if weights.iter().all(|&w| w == 0.0) => f64::NAN,
             Some(e) => weighted_mse(e, weights, Loss::MgDl).sqrt(),
             None => INFEASIBLE.sqrt(),
         };
-        (rmse(&train_w), rmse(&hold_w))
-    };
+        (rmse(&self.train_w), rmse(&self.hold_w))
+    }
+}
+
+/// The `n` population patients nearest the person (see [`distance`]), nearest first,
+/// leaving out `excluded`.
+fn nearest_bases(catalog: &Catalog, person: &Person, excluded: &[String], n: usize) -> Vec<(f64, Arc<PatientParams>)> {
+    let mut candidates: Vec<(f64, Arc<PatientParams>)> = catalog
+        .patients()
+        .iter()
+        .filter(|p| !excluded.contains(&p.name))
+        .map(|p| (distance(p, person), Arc::clone(p)))
+        .collect();
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    candidates.truncate(n);
+    candidates
+}
+
+/// One base fitted on the training days from the person's facts alone (log factors 0).
+fn fit_base(
+    o: &Objective<'_>,
+    split: &DaySplit,
+    distance: f64,
+    max_iters: u64,
+    started: Instant,
+) -> anyhow::Result<BaseFit> {
     let zero = vec![0.0; FITTED.len()];
-    let mut bases = Vec::new();
-    for (d, base) in &candidates {
-        let o = Objective {
-            replay: &replay,
-            base,
-            person: &person,
-            seed_index: seed_index_of(base),
-            weights: &train_w,
-            loss: req.loss,
-        };
-        let (z, iters) = fit(&o, &zero, 0.3, req.max_iters)?;
-        let (unfitted, fitted) = (rmse_pair(&o, &zero), rmse_pair(&o, &z));
-        let b = BaseFit {
-            base: base.name.clone(),
-            distance: *d,
-            unfitted_train_rmse_mg_dl: unfitted.0,
-            unfitted_holdout_rmse_mg_dl: unfitted.1,
-            train_rmse_mg_dl: fitted.0,
-            holdout_rmse_mg_dl: fitted.1,
-            log_factors: z,
-            evaluations: iters,
-        };
-        tracing::info!(
-            "twin: base {} (distance {:.2}): RMSE {:.1} → {:.1} mg/dL on the training days, {:.1} → {:.1} held out ({} iterations, {:.0} s)",
-            b.base,
-            b.distance,
-            b.unfitted_train_rmse_mg_dl,
-            b.train_rmse_mg_dl,
-            b.unfitted_holdout_rmse_mg_dl,
-            b.holdout_rmse_mg_dl,
-            iters,
-            started.elapsed().as_secs_f64()
-        );
-        bases.push(b);
-    }
-    let best = (0..bases.len())
-        .min_by(|&a, &b| bases[a].train_rmse_mg_dl.total_cmp(&bases[b].train_rmse_mg_dl))
-        .context("no base")?;
-    let base = &candidates[best].1;
-    let seed_index = seed_index_of(base);
-    let o = Objective { replay: &replay, base, person: &person, seed_index, weights: &train_w, loss: req.loss };
-    let z0 = bases[best].log_factors.clone();
-    if !(bases[best].holdout_rmse_mg_dl <= MAX_HOLDOUT_RMSE_MG_DL || n_hold == 0) {
-        bail!(
-            "{}: no plausible twin fits these records: the best fit (base {}) misses the held-out days by {:.1} mg/dL RMS (at most {MAX_HOLDOUT_RMSE_MG_DL}); are the CGM, insulin and carbs one person's, in mg/dL, U and g?",
-            person.name,
-            base.name,
-            bases[best].holdout_rmse_mg_dl
-        );
-    }
+    let (z, iters) = fit(o, &zero, 0.3, max_iters)?;
+    let (unfitted, fitted) = (split.rmse_pair(o, &zero), split.rmse_pair(o, &z));
+    let b = BaseFit {
+        base: o.base.name.clone(),
+        distance,
+        unfitted_train_rmse_mg_dl: unfitted.0,
+        unfitted_holdout_rmse_mg_dl: unfitted.1,
+        train_rmse_mg_dl: fitted.0,
+        holdout_rmse_mg_dl: fitted.1,
+        log_factors: z,
+        evaluations: iters,
+    };
+    tracing::info!(
+        "twin: base {} (distance {:.2}): RMSE {:.1} → {:.1} mg/dL on the training days, {:.1} → {:.1} held out ({} iterations, {:.0} s)",
+        b.base,
+        b.distance,
+        b.unfitted_train_rmse_mg_dl,
+        b.train_rmse_mg_dl,
+        b.unfitted_holdout_rmse_mg_dl,
+        b.holdout_rmse_mg_dl,
+        iters,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(b)
+}
+
+/// The twin's members: the best base's all-days fit (`o`'s base, `bases[best]`), its
+/// refits on the training days resampled with replacement, and the other bases whose fit
+/// is nearly as good.
+fn ensemble(
+    o: &Objective<'_>,
+    split: &DaySplit,
+    bases: &[BaseFit],
+    best: usize,
+    req: &TwinRequest,
+    started: Instant,
+) -> anyhow::Result<Vec<Member>> {
     let member = |z: &[f64], days: String| {
-        let (train_rmse_mg_dl, holdout_rmse_mg_dl) = rmse_pair(&o, z);
+        let (train_rmse_mg_dl, holdout_rmse_mg_dl) = split.rmse_pair(o, z);
         Member {
-            base: base.name.clone(),
+            base: o.base.name.clone(),
             factors: FITTED.iter().zip(z).map(|(&p, &v)| (p, v.exp())).collect(),
             days,
             train_rmse_mg_dl,
             holdout_rmse_mg_dl,
         }
     };
-    let mut members = vec![member(&z0, "all training days".into())];
+    let z0 = &bases[best].log_factors;
+    let mut members = vec![member(z0, "all training days".into())];
     for k in 1..req.members {
         let mut rng = ChaCha8Rng::seed_from_u64(req.seed ^ (0x7715_0000 + k as u64));
-        let mut weights = vec![0.0; n_windows];
-        for _ in 0..n_train {
-            weights[rng.random_range(0..n_train)] += 1.0;
+        let mut weights = vec![0.0; split.train_w.len()];
+        for _ in 0..split.n_train {
+            weights[rng.random_range(0..split.n_train)] += 1.0;
         }
-        let ob = Objective { weights: &weights, ..o };
-        let (z, _) = fit(&ob, &z0, 0.1, req.max_iters / 2)?;
+        let ob = Objective { weights: &weights, ..*o };
+        let (z, _) = fit(&ob, z0, 0.1, req.max_iters / 2)?;
         let m = member(&z, format!("bootstrap {k}"));
         tracing::info!(
             "twin: member {k} (training days resampled): RMSE {:.1} mg/dL training, {:.1} held out ({:.0} s)",
@@ -459,36 +542,27 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
             });
         }
     }
-    let twin = TwinFile {
-        format: FORMAT.into(),
-        format_version: FORMAT_VERSION,
-        person,
-        seed_index,
-        members,
-        fit: serde_json::json!({
-            "data": req.data.display().to_string(),
-            "patient": req.patient,
-            "fitted": FITTED.iter().map(|p| p.name()).collect::<Vec<_>>(),
-            "factor_limit": FACTOR_LIMIT,
-            "window_steps": req.window_steps,
-            "windows_fitted": n_train,
-            "windows_held_out": n_hold,
-            "training_days": training_days,
-            "holdout_days": holdout_days,
-            "bases_tried": bases,
-            "excluded": excluded,
-            "optimiser": format!("Nelder–Mead (argmin), log factors from 0 with steps 0.3, {} iterations; bootstrap members from member 0 with steps 0.1, {} iterations", req.max_iters, req.max_iters / 2),
-            "seed": req.seed,
-            "loss": format!("{:?}: mean squared error of the replayed subcutaneous glucose (clipped to the sensor's 39–400 mg/dL) against the recorded CGM after each step ({}); glucose re-anchored to the recorded CGM at each window's start", req.loss, match req.loss { Loss::MgDl => "in mg/dL", Loss::Risk => "on Kovatchev's symmetrised scale" }),
-        }),
-    };
-    let mut twin = twin;
-    twin.fit["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
-    let file = twin.save(&req.out)?;
-    let summary =
-        TwinSummary { file, bases, twin, training_days, holdout_days, seconds: started.elapsed().as_secs_f64() };
-    sim_server::atomic::write_atomically(&req.out.join("report.md"), report(&summary).as_bytes())?;
-    Ok(summary)
+    Ok(members)
+}
+
+/// The twin file's account of its fit (what was fitted, on which days, how).
+fn fit_description(req: &TwinRequest, split: &DaySplit, bases: &[BaseFit], excluded: &[String]) -> serde_json::Value {
+    serde_json::json!({
+        "data": req.data.display().to_string(),
+        "patient": req.patient,
+        "fitted": FITTED.iter().map(|p| p.name()).collect::<Vec<_>>(),
+        "factor_limit": FACTOR_LIMIT,
+        "window_steps": req.window_steps,
+        "windows_fitted": split.n_train,
+        "windows_held_out": split.n_hold,
+        "training_days": split.training_days,
+        "holdout_days": split.holdout_days,
+        "bases_tried": bases,
+        "excluded": excluded,
+        "optimiser": format!("Nelder–Mead (argmin), log factors from 0 with steps 0.3, {} iterations; bootstrap members from member 0 with steps 0.1, {} iterations", req.max_iters, req.max_iters / 2),
+        "seed": req.seed,
+        "loss": format!("{:?}: mean squared error of the replayed subcutaneous glucose (clipped to the sensor's 39–400 mg/dL) against the recorded CGM after each step ({}); glucose re-anchored to the recorded CGM at each window's start", req.loss, match req.loss { Loss::MgDl => "in mg/dL", Loss::Risk => "on Kovatchev's symmetrised scale" }),
+    })
 }
 
 /// The twin's report: the person, the bases tried, the members and their held-out errors.
