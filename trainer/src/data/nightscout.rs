@@ -160,9 +160,7 @@ pub fn import_in(
     };
     let (readings, mut report) = parse_entries_in(&text, &entries.display().to_string(), units, tz)?;
     report.duplicate_treatments = duplicates;
-    resample(&readings, &tr, &mut report)
-        .map(|(start_ms, grid)| Import { start_ms, report, ..grid })
-        .with_context(|| format!("importing {}", entries.display()))
+    resample(&readings, &tr, report).with_context(|| format!("importing {}", entries.display()))
 }
 
 fn records<'a>(root: &'a Value, source: &str) -> anyhow::Result<&'a Vec<Value>> {
@@ -460,13 +458,9 @@ fn is_temp_basal(t: &Treatment) -> bool {
         || ((t.rate_u_per_h.is_some() || t.percent.is_some()) && t.duration_min.is_some())
 }
 
-/// Puts sorted, de-duplicated readings and treatments on the grid; returns the grid start
-/// and the grid (report filled in).
-fn resample(
-    readings: &[(i64, f64)],
-    treatments: &[Treatment],
-    report: &mut ImportReport,
-) -> anyhow::Result<(i64, Import)> {
+/// Puts sorted, de-duplicated readings and treatments on the grid; returns the import,
+/// `report` filled in (its gaps and what the treatments' grid found).
+fn resample(readings: &[(i64, f64)], treatments: &[Treatment], mut report: ImportReport) -> anyhow::Result<Import> {
     let first = readings.first().context("no readings")?.0;
     let last = readings.last().context("no readings")?.0;
     let start_ms = first.div_euclid(STEP_MS) * STEP_MS;
@@ -476,7 +470,7 @@ fn resample(
     }
     let cgm = cgm_grid(readings, start_ms, n);
     report.gap_steps = cgm.iter().filter(|c| c.is_none()).count();
-    let grid = treatments_grid(treatments, start_ms, n, report);
+    let grid = treatments_grid(treatments, start_ms, n, &mut report);
     let absolute = |b: &Option<Temp>| match b {
         Some(Temp::Absolute(r)) => Some(*r),
         _ => None,
@@ -485,19 +479,16 @@ fn resample(
         Some(Temp::Percent(f)) => Some(*f),
         _ => None,
     };
-    Ok((
+    Ok(Import {
         start_ms,
-        Import {
-            start_ms,
-            cgm_mg_dl: cgm,
-            basal_u_per_h: grid.basal.iter().map(absolute).collect(),
-            basal_percent: grid.basal.iter().map(percent).collect(),
-            bolus_u: grid.bolus,
-            carbs_g: grid.carbs,
-            switches: grid.switches,
-            report: ImportReport::default(),
-        },
-    ))
+        cgm_mg_dl: cgm,
+        basal_u_per_h: grid.basal.iter().map(absolute).collect(),
+        basal_percent: grid.basal.iter().map(percent).collect(),
+        bolus_u: grid.bolus,
+        carbs_g: grid.carbs,
+        switches: grid.switches,
+        report,
+    })
 }
 
 /// The readings at each of the `n` grid times from `start_ms`: a reading at the time, or
@@ -667,7 +658,7 @@ mod tests {
         let (r, mut report) = parse_entries(entries_json, "entries.json", units)?;
         let (t, duplicates) = parse_treatments(treatments_json, "treatments.json")?;
         report.duplicate_treatments = duplicates;
-        resample(&r, &t, &mut report).map(|(_, g)| Import { report, ..g })
+        resample(&r, &t, report)
     }
 
     #[test]
