@@ -217,6 +217,111 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
     s
 }
 
+/// One case study's metric: its name, its value in a row, the paper's figures without and
+/// with feedback, its digits.
+type CaseColumn = (&'static str, fn(&ResultRow) -> Option<f64>, (&'static str, &'static str), usize);
+
+/// The case studies on the slider (`sweeps/case-{meal,compression}-slider.toml`'s rule,
+/// fixed before their run): per patient and seed, without feedback is λ = 0 (π_priori),
+/// with feedback the end of the slider's safe range (against the demonstrator's PID, at
+/// [`paper::NONE_PID_TARGET`], and π_priori, as on the BG targets): as far as the slider
+/// goes safely. A case is reproduced when, medians over patients and seeds, its metrics
+/// move by the paper's criterion (meal: post-meal TIR up by at least 5 points and the
+/// post-meal basal up; compression: the basal after a low up and the CoV after it down)
+/// and no chosen point failed an episode.
+pub fn case_tables(rows: &[ResultRow]) -> String {
+    let meal: [CaseColumn; 4] = [
+        ("post-meal TIR % (2 h)", |r| r.summary.case.post_meal_tir_pct, paper::MEAL_POST_TIR_PCT, 1),
+        ("basal 2 h before meals, U/min", |r| r.summary.case.pre_meal_basal_u_per_min, ("–", "–"), 4),
+        ("basal 2 h after meals, U/min", |r| r.summary.case.post_meal_basal_u_per_min, ("–", "–"), 4),
+        ("reward", |r| Some(r.summary.reward_median), paper::MEAL_REWARD, 0),
+    ];
+    let compression: [CaseColumn; 3] = [
+        (
+            "basal 1 h after a compression low, U/min",
+            |r| r.summary.case.post_compression_basal_u_per_min,
+            paper::COMPRESSION_BASAL_U_PER_MIN,
+            4,
+        ),
+        ("CoV % in the 8 h after", |r| r.summary.case.post_compression_cov_pct, paper::COMPRESSION_COV_PCT, 1),
+        ("reward", |r| Some(r.summary.reward_median), paper::COMPRESSION_REWARD, 0),
+    ];
+    // the criterion on the medians (without, with) of the columns, in their order
+    type Criterion = fn(&[(f64, f64)]) -> bool;
+    let meal_moves: Criterion = |m| m[0].1 - m[0].0 >= 5.0 && m[2].1 > m[2].0;
+    let compression_moves: Criterion = |m| m[0].1 > m[0].0 && m[1].1 < m[1].0;
+    let mut s = String::new();
+    for (names, title, cols, moves, criterion) in [
+        (
+            &crate::sweep::tables::MEAL_NAMES[..],
+            "Case study 1 on the slider: meal pre-emption",
+            &meal[..],
+            meal_moves,
+            "post-meal TIR up by at least 5 points and the basal after meals up",
+        ),
+        (
+            &crate::sweep::tables::COMPRESSION_NAMES[..],
+            "Case study 2 on the slider: compression lows",
+            &compression[..],
+            compression_moves,
+            "the basal after a compression low up and the CoV after it down",
+        ),
+    ] {
+        let picks = case_picks(rows, names);
+        if picks.is_empty() {
+            continue;
+        }
+        // the median over patients and seeds, without feedback or with it
+        let med = |f: fn(&ResultRow) -> Option<f64>, with: bool| {
+            let mut xs: Vec<f64> = picks.iter().filter_map(|p| f(if with { p.1 } else { p.0 })).collect();
+            median(&mut xs)
+        };
+        let medians: Vec<(f64, f64)> = cols.iter().map(|c| (med(c.1, false), med(c.1, true))).collect();
+        let failed: usize = picks.iter().map(|p| p.1.summary.failures).sum();
+        let episodes: usize = picks.iter().map(|p| p.1.summary.episodes).sum();
+        let verdict = if moves(&medians) && failed == 0 { "yes" } else { "no" };
+        let ends = picks.iter().map(|p| format!("{}", p.2)).collect::<Vec<_>>().join(", ");
+        let _ = writeln!(
+            s,
+            "## {title}\n\nRule, fixed before the run: per patient and seed, without feedback is λ = 0 (π_priori); with feedback is the end of the slider's safe range, which runs from λ = 0 to the last point before the first that fails an episode, passes the worse of the demonstrator PID's (at {} mg/dL) and π_priori's median TBR (at most 4 %), or falls below the worse of their median rewards. Reproduced when, medians over patients and seeds, {criterion}, with no failed episode at a chosen point: **{verdict}**. λ with feedback (the safe range's end) per patient and seed (patients in alphabetical order, then seeds): {ends}; n = {}; {failed} of {episodes} episodes failed with feedback.\n\n| metric | without (ours) | with (ours) | without (paper) | with (paper) |\n|---|---|---|---|---|",
+            paper::NONE_PID_TARGET,
+            picks.len()
+        );
+        for (&(name, _, (paper_without, paper_with), digits), (without, with)) in cols.iter().zip(&medians) {
+            let _ = writeln!(s, "| {name} | {without:.digits$} | {with:.digits$} | {paper_without} | {paper_with} |");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Per patient and seed of the case study `names`: (π_priori's row, the row at the end of
+/// the safe range, that λ), in patient then seed order; curves without a λ = 0 point or
+/// the demonstrator's PID are left out.
+fn case_picks<'a>(rows: &'a [ResultRow], names: &[&str]) -> Vec<(&'a ResultRow, &'a ResultRow, f64)> {
+    let mut curves: BTreeMap<(String, u64), Vec<(f64, &ResultRow)>> = BTreeMap::new();
+    for r in rows.iter().filter(|r| r.trial.preference().is_some_and(|p| names.contains(&p))) {
+        if let Some(l) = r.trial.lambda() {
+            curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, r));
+        }
+    }
+    let mut picks = Vec::new();
+    for ((patient, seed), points) in &mut curves {
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        points.dedup_by(|a, b| a.0 == b.0);
+        let pid = rows.iter().find(|r| {
+            r.trial.pid_target() == Some(paper::NONE_PID_TARGET) && r.trial.patient == *patient && r.trial.seed == *seed
+        });
+        let (Some(pid), Some(&(0.0, prior))) = (pid, points.first()) else { continue };
+        let summaries: Vec<(f64, &PolicySummary)> = points.iter().map(|(l, r)| (*l, &r.summary)).collect();
+        let end = safe_range_end(&summaries, SafeLimits::of(&pid.summary, &prior.summary));
+        if let Some(&(l, with)) = points.iter().rev().find(|(l, _)| *l <= end) {
+            picks.push((prior, with, l));
+        }
+    }
+    picks
+}
+
 /// Each patient and seed's λ-curve of each BG target as a PNG (mean CGM against λ, the
 /// safe range and beyond it in two colours, the PID at the target as a line), named
 /// `lambda-curve-PATIENT-sSEED-targetT.png`; (file, caption) per figure.

@@ -67,7 +67,11 @@ pub fn markdown_report(rows: &[ResultRow]) -> String {
     } else {
         s.push_str(&goals_table(rows));
     }
-    s.push_str(&case_tables(rows));
+    if crate::sweep::slider_tables::is_slider(rows) {
+        s.push_str(&crate::sweep::slider_tables::case_tables(rows));
+    } else {
+        s.push_str(&case_tables(rows));
+    }
     if crate::sweep::slider_tables::is_slider(rows) {
         s.push_str(&crate::sweep::slider_tables::bg_target_table(rows));
     } else {

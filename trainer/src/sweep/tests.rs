@@ -139,29 +139,41 @@ fn tuned_grid_trials(tuning: &str, grid: &str) -> Vec<Trial> {
     file.expand(Path::new("/x"), Profile::Quick)
 }
 
-/// A slider sweep's BG-target table: per patient and seed the safe range stops before the
-/// first harmful point, the chosen λ is the smallest safe one within ±5 mg/dL of the PID.
-#[test]
-fn the_slider_bg_target_table_picks_the_smallest_safe_lambda_that_reaches_the_target() {
-    let table = |harm: &dyn Fn(f64, &mut ResultRow)| {
-        let rows: Vec<ResultRow> = tuned_grid_trials(
-            "slider",
-            "patients = [\"adult#003\"]\nseeds = [0]\npreferences = [\"target100\"]\nlambdas = [0, 1, 2, 3, 4]\npid_targets = [100, 144]\n",
-        )
+/// The rows of a one-patient, one-seed slider sweep over `grid_tail` (preferences, λ and
+/// PID targets), each made by `row` and then, on a PAINT trial, changed by `harm(λ, row)`.
+fn slider_rows(
+    grid_tail: &str,
+    row: &dyn Fn(&Trial) -> ResultRow,
+    harm: &dyn Fn(f64, &mut ResultRow),
+) -> Vec<ResultRow> {
+    tuned_grid_trials("slider", &format!("patients = [\"adult#003\"]\nseeds = [0]\n{grid_tail}"))
         .iter()
         .map(|t| {
-            let mut r = match (t.pid_target(), t.lambda()) {
-                (Some(100.0), _) => row_of(t, -30_000.0, 120.0),
-                (Some(_), _) => row_of(t, -22_000.0, 150.0),
-                (None, Some(l)) => row_of(t, -20_000.0 - 1_000.0 * l, 150.0 - 14.0 * l),
-                _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
-            };
+            let mut r = row(t);
             if let Some(l) = t.lambda() {
                 harm(l, &mut r);
             }
             r
         })
-        .collect();
+        .collect()
+}
+
+/// A slider sweep's BG-target table: per patient and seed the safe range stops before the
+/// first harmful point, the chosen λ is the smallest safe one within ±5 mg/dL of the PID.
+#[test]
+fn the_slider_bg_target_table_picks_the_smallest_safe_lambda_that_reaches_the_target() {
+    let table = |harm: &dyn Fn(f64, &mut ResultRow)| {
+        let row = |t: &Trial| match (t.pid_target(), t.lambda()) {
+            (Some(100.0), _) => row_of(t, -30_000.0, 120.0),
+            (Some(_), _) => row_of(t, -22_000.0, 150.0),
+            (None, Some(l)) => row_of(t, -20_000.0 - 1_000.0 * l, 150.0 - 14.0 * l),
+            _ => unreachable!("every trial is a PID or a PAINT trial with a λ"),
+        };
+        let rows = slider_rows(
+            "preferences = [\"target100\"]\nlambdas = [0, 1, 2, 3, 4]\npid_targets = [100, 144]\n",
+            &row,
+            harm,
+        );
         assert!(crate::sweep::slider_tables::is_slider(&rows));
         // each patient and target's λ-curve is drawn
         let dir = tempfile::tempdir().expect("tmp");
@@ -183,6 +195,38 @@ fn the_slider_bg_target_table_picks_the_smallest_safe_lambda_that_reaches_the_ta
     let md = table(&|l, r| r.summary.metrics.tbr_pct = if l == 2.0 { 4.0 } else { 1.0 });
     assert!(md.contains("| 100 | -30000 (mean BG 120.0) | -21000 (mean BG 136.0) | **no** | 1 | 1 | 1 |"), "{md}");
     assert!(md.contains("target achieved on 0 of 1"), "{md}");
+}
+
+/// A slider sweep's case study: with feedback is the end of each curve's safe range
+/// (against the demonstrator's PID and π_priori), and the verdict is the paper's criterion
+/// on the medians.
+#[test]
+fn the_slider_case_table_takes_the_end_of_the_safe_range() {
+    let table = |harm: &dyn Fn(f64, &mut ResultRow)| {
+        let row = |t: &Trial| {
+            let mut r = row_of(t, -22_000.0, 150.0);
+            if let Some(l) = t.lambda() {
+                r.summary.reward_median = -20_000.0 - 100.0 * l;
+                r.summary.case.meals = 30;
+                r.summary.case.post_meal_tir_pct = Some(30.0 + 4.0 * l);
+                r.summary.case.pre_meal_basal_u_per_min = Some(0.02 + 0.01 * l);
+                r.summary.case.post_meal_basal_u_per_min = Some(0.02 + 0.005 * l);
+            }
+            r
+        };
+        let rows = slider_rows("preferences = [\"meal\"]\nlambdas = [0, 1, 2, 3]\npid_targets = [144]\n", &row, harm);
+        crate::sweep::tables::markdown_report(&rows)
+    };
+    // λ = 3 fails an episode: with feedback is λ = 2, post-meal TIR 30 → 38 (8 points up)
+    let md = table(&|l, r| r.summary.failures = usize::from(l == 3.0));
+    assert!(md.contains("Case study 1 on the slider"), "{md}");
+    assert!(md.contains("with no failed episode at a chosen point: **yes**. λ with feedback (the safe range's end) per patient and seed (patients in alphabetical order, then seeds): 2; n = 1"), "{md}");
+    assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 38.0 | 33.2 | 44.2 |"), "{md}");
+    assert!(md.contains("| basal 2 h after meals, U/min | 0.0200 | 0.0300 |"), "{md}");
+    // a TBR above the PID's and π_priori's at λ = 2 ends the range at 1: 4 points up, not 5
+    let md = table(&|l, r| r.summary.metrics.tbr_pct = if l == 2.0 { 4.0 } else { 1.0 });
+    assert!(md.contains("**no**. λ with feedback (the safe range's end) per patient and seed (patients in alphabetical order, then seeds): 1;"), "{md}");
+    assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 34.0 |"), "{md}");
 }
 
 /// The BG-target table: λ > 0 per target, the "none" row from π_priori (one per patient
@@ -364,11 +408,12 @@ fn a_goal_whose_pid_best_is_at_the_floor_says_so() {
     );
 }
 
-/// Rows as a sweep of the robustness and case-study kind would leave them (no training).
+/// Rows as a sweep of the robustness and case-study kind would leave them (no training),
+/// with the paper's tuning (the slider's case table has its own test).
 #[test]
 fn report_tables_and_figures_from_rows() {
     let file: SweepFile = toml::from_str(
-        "format_version = 1\nname = \"t\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
+        "format_version = 1\nname = \"t\"\ntuning = \"paper\"\n[grid]\npatients = [\"adult#003\"]\nseeds = [0, 1]\npreferences = [\"tir2\", \"meal\"]\nlambdas = [0, 2.5]\nlabel_counts = [250, 1000]\npid_targets = [144]\n",
     )
     .expect("toml");
     let dir = tempfile::tempdir().expect("tmp");
