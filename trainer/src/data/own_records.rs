@@ -329,7 +329,25 @@ pub fn build_dataset(
     let mut provenance = provenance(import, opts, &stretches, therapy, max_u_per_h, before_profiles);
     provenance[crate::data::dataset::BASAL_SCHEDULE_KEY] =
         schedule.iter().map(|&(ms, rate)| json!([ms, rate])).collect::<serde_json::Value>();
-    let sidecar = Sidecar {
+    let sidecar = records_sidecar(file, rows, provenance);
+    let text = serde_json::to_string_pretty(&sidecar)? + "\n";
+    write_private_atomically(&out.join(sim_server::dataset::SIDECAR), text.as_bytes())?;
+    sim_server::commit::finish(std::slice::from_ref(&path))?;
+    let short_stretches = stretches.short.iter().map(|&(a, b)| (stretches.time(a), b - a)).collect();
+    Ok(BuildSummary {
+        file: path,
+        rows,
+        episodes,
+        gaps: stretches.gaps,
+        short_stretches,
+        action_max_u_per_min: action_max,
+    })
+}
+
+/// The sidecar of a dataset built from records: one patient file, the pump's delivered
+/// basal as the controller.
+fn records_sidecar(file: PatientFile, rows: u64, provenance: serde_json::Value) -> Sidecar {
+    Sidecar {
         format: "paint-rs transitions".into(),
         format_version: FORMAT_VERSION,
         generator: format!("trainer {} dataset --nightscout", env!("CARGO_PKG_VERSION")),
@@ -344,19 +362,7 @@ pub fn build_dataset(
         complete: true,
         config: sim_server::SimConfig::default(),
         provenance: Some(provenance),
-    };
-    let text = serde_json::to_string_pretty(&sidecar)? + "\n";
-    write_private_atomically(&out.join(sim_server::dataset::SIDECAR), text.as_bytes())?;
-    sim_server::commit::finish(std::slice::from_ref(&path))?;
-    let short_stretches = stretches.short.iter().map(|&(a, b)| (stretches.time(a), b - a)).collect();
-    Ok(BuildSummary {
-        file: path,
-        rows,
-        episodes,
-        gaps: stretches.gaps,
-        short_stretches,
-        action_max_u_per_min: action_max,
-    })
+    }
 }
 
 /// The records' stretches of readings without a gap (grid steps `(first, last)`): those

@@ -43,6 +43,11 @@ pub const COMPRESSION_COV_PCT: (&str, &str) = ("32.7", "31.1");
 /// Case study 2: reward.
 pub const COMPRESSION_REWARD: (&str, &str) = ("−23,300", "−22,210");
 
+/// How sweep files spell the meal pre-emption preference.
+pub const MEAL_NAMES: [&str; 2] = ["meal", "mealpreemption"];
+/// How sweep files spell the compression-lows preference.
+pub const COMPRESSION_NAMES: [&str; 2] = ["compression", "compressionlows"];
+
 #[cfg(test)]
 mod tests {
     #[test]

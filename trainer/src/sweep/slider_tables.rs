@@ -6,6 +6,8 @@
 //! ±5 mg/dL of the PID's at the target (otherwise the safe point closest to it). A target
 //! is achieved when the median over patients and seeds of the chosen points' mean CGM is
 //! within ±5 mg/dL of the PID's median and no chosen point fails an episode.
+//! The common goals ([`goals_table`]) and the case studies ([`case_tables`]) on the
+//! slider follow their sweep files' rules in the same way.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -253,14 +255,14 @@ pub fn case_tables(rows: &[ResultRow]) -> String {
     let mut s = String::new();
     for (names, title, cols, moves, criterion) in [
         (
-            &crate::sweep::tables::MEAL_NAMES[..],
+            &paper::MEAL_NAMES[..],
             "Case study 1 on the slider: meal pre-emption",
             &meal[..],
             meal_moves,
             "post-meal TIR up by at least 5 points and the basal after meals up",
         ),
         (
-            &crate::sweep::tables::COMPRESSION_NAMES[..],
+            &paper::COMPRESSION_NAMES[..],
             "Case study 2 on the slider: compression lows",
             &compression[..],
             compression_moves,

@@ -437,10 +437,7 @@ pub fn case_split<'a>(rows: &'a [ResultRow], names: &[&str]) -> Option<(f64, Vec
     }
 }
 
-/// How sweep files spell the meal pre-emption preference.
-pub const MEAL_NAMES: [&str; 2] = ["meal", "mealpreemption"];
-/// How sweep files spell the compression-lows preference.
-pub const COMPRESSION_NAMES: [&str; 2] = ["compression", "compressionlows"];
+pub use crate::sweep::paper::{COMPRESSION_NAMES, MEAL_NAMES};
 
 /// Common goals: for each TIR/TBR/CoV preference, the PID target search (best metric among
 /// the PID targets whose median reward is above −35,000) against PAINT's best λ (the best
