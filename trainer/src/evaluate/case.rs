@@ -159,6 +159,16 @@ impl EventProfile {
         }
     }
 
+    /// The largest mean basal (U/min, the mean over events at each offset) over the
+    /// `steps` steps from the event on (offsets 0 … steps − 1); `None` where none is seen.
+    pub fn largest_mean_basal_after(&self, steps: usize) -> Option<f64> {
+        (0..self.n.len())
+            .filter(|&k| self.n[k] > 0)
+            .filter(|&k| (0..steps as i64).contains(&(i64::from(self.first_offset_steps) + k as i64)))
+            .map(|k| self.basal_sum[k] / f64::from(self.n[k]))
+            .reduce(f64::max)
+    }
+
     /// (minutes from the event, mean, standard error) of the CGM (`basal` false) or basal.
     pub fn mean_se(&self, basal: bool) -> Vec<(f64, f64, f64)> {
         let (sum, sumsq) = if basal { (&self.basal_sum, &self.basal_sumsq) } else { (&self.cgm_sum, &self.cgm_sumsq) };
@@ -225,6 +235,19 @@ pub fn case_metrics(cgm: &[f64], basal: &[f64], carbs: &[f64]) -> CaseMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_largest_mean_basal_after_an_event_reads_only_the_steps_after_it() {
+        // two events, offsets −2 … 3; the basal is 0.01·(step index), the largest before the
+        // events (offsets −2, −1) never counts
+        let basal: Vec<f64> = (0..20).map(|i| 0.01 * f64::from(i)).collect();
+        let cgm = vec![100.0; 20];
+        let p = EventProfile::of(&[5, 9], -2, 6, &cgm, &basal).expect("events");
+        // offsets 0 and 1 after events 5 and 9: means (0.05 + 0.09) / 2 and (0.06 + 0.10) / 2
+        assert!((p.largest_mean_basal_after(2).expect("seen") - 0.08).abs() < 1e-12);
+        assert!((p.largest_mean_basal_after(4).expect("seen") - 0.10).abs() < 1e-12);
+        assert_eq!(p.largest_mean_basal_after(0), None);
+    }
 
     #[test]
     fn profiles_are_written_to_nine_significant_digits() {

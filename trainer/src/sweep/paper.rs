@@ -34,6 +34,8 @@ pub const GOALS: [(&str, f64, f64); 3] =
 
 /// Case study 1 (meal pre-emption), without and with feedback: post-meal TIR %.
 pub const MEAL_POST_TIR_PCT: (&str, &str) = ("33.2", "44.2");
+/// Case study 1: the largest basal over the 2 h after meals, U/min.
+pub const MEAL_LARGEST_POST_BASAL_U_PER_MIN: (&str, &str) = ("0.026", "0.046");
 /// Case study 1: reward.
 pub const MEAL_REWARD: (&str, &str) = ("−25,470", "−21,510");
 /// Case study 2 (compression lows), without and with feedback: basal 1 h after, U/min.

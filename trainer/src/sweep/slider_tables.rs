@@ -232,8 +232,17 @@ type CaseColumn = (&'static str, fn(&ResultRow) -> Option<f64>, (&'static str, &
 /// post-meal basal up; compression: the basal after a low up and the CoV after it down)
 /// and no chosen point failed an episode.
 pub fn case_tables(rows: &[ResultRow]) -> String {
-    let meal: [CaseColumn; 4] = [
+    let meal: [CaseColumn; 5] = [
         ("post-meal TIR % (2 h)", |r| r.summary.case.post_meal_tir_pct, paper::MEAL_POST_TIR_PCT, 1),
+        (
+            "largest basal in the 2 h after meals, U/min",
+            |r| {
+                let profile = r.summary.case.meal_profile.as_ref()?;
+                profile.largest_mean_basal_after(crate::evaluate::case::windows::POST_MEAL)
+            },
+            paper::MEAL_LARGEST_POST_BASAL_U_PER_MIN,
+            4,
+        ),
         ("basal 2 h before meals, U/min", |r| r.summary.case.pre_meal_basal_u_per_min, ("–", "–"), 4),
         ("basal 2 h after meals, U/min", |r| r.summary.case.post_meal_basal_u_per_min, ("–", "–"), 4),
         ("reward", |r| Some(r.summary.reward_median), paper::MEAL_REWARD, 0),
@@ -250,7 +259,7 @@ pub fn case_tables(rows: &[ResultRow]) -> String {
     ];
     // the criterion on the medians (without, with) of the columns, in their order
     type Criterion = fn(&[(f64, f64)]) -> bool;
-    let meal_moves: Criterion = |m| m[0].1 - m[0].0 >= 5.0 && m[2].1 > m[2].0;
+    let meal_moves: Criterion = |m| m[0].1 - m[0].0 >= 5.0 && m[1].1 > m[1].0;
     let compression_moves: Criterion = |m| m[0].1 > m[0].0 && m[1].1 < m[1].0;
     let mut s = String::new();
     for (names, title, cols, moves, criterion) in [
@@ -259,7 +268,7 @@ pub fn case_tables(rows: &[ResultRow]) -> String {
             "Case study 1 on the slider: meal pre-emption",
             &meal[..],
             meal_moves,
-            "post-meal TIR up by at least 5 points and the basal after meals up",
+            "post-meal TIR up by at least 5 points and the largest basal in the 2 h after meals up",
         ),
         (
             &paper::COMPRESSION_NAMES[..],
@@ -290,7 +299,8 @@ pub fn case_tables(rows: &[ResultRow]) -> String {
             picks.len()
         );
         for (&(name, _, (paper_without, paper_with), digits), (without, with)) in cols.iter().zip(&medians) {
-            let _ = writeln!(s, "| {name} | {without:.digits$} | {with:.digits$} | {paper_without} | {paper_with} |");
+            let cell = |v: f64| if v.is_nan() { "–".to_owned() } else { format!("{v:.digits$}") };
+            let _ = writeln!(s, "| {name} | {} | {} | {paper_without} | {paper_with} |", cell(*without), cell(*with));
         }
         s.push('\n');
     }
@@ -311,8 +321,13 @@ fn case_picks<'a>(rows: &'a [ResultRow], names: &[&str]) -> Vec<(&'a ResultRow, 
     for ((patient, seed), points) in &mut curves {
         points.sort_by(|a, b| a.0.total_cmp(&b.0));
         points.dedup_by(|a, b| a.0 == b.0);
+        // the PID of the curve's own sweep (a compression sweep's simulator is not a meal sweep's)
+        let sweep = &points[0].1.trial.sweep;
         let pid = rows.iter().find(|r| {
-            r.trial.pid_target() == Some(paper::NONE_PID_TARGET) && r.trial.patient == *patient && r.trial.seed == *seed
+            r.trial.pid_target() == Some(paper::NONE_PID_TARGET)
+                && r.trial.patient == *patient
+                && r.trial.seed == *seed
+                && r.trial.sweep == *sweep
         });
         let (Some(pid), Some(&(0.0, prior))) = (pid, points.first()) else { continue };
         let summaries: Vec<(f64, &PolicySummary)> = points.iter().map(|(l, r)| (*l, &r.summary)).collect();

@@ -211,6 +211,8 @@ fn the_slider_case_table_takes_the_end_of_the_safe_range() {
                 r.summary.case.post_meal_tir_pct = Some(30.0 + 4.0 * l);
                 r.summary.case.pre_meal_basal_u_per_min = Some(0.02 + 0.01 * l);
                 r.summary.case.post_meal_basal_u_per_min = Some(0.02 + 0.005 * l);
+                r.summary.case.meal_profile =
+                    EventProfile::of(&[50], -40, 100, &[120.0; 300], &[0.02 + 0.005 * l; 300]);
             }
             r
         };
@@ -223,6 +225,7 @@ fn the_slider_case_table_takes_the_end_of_the_safe_range() {
     assert!(md.contains("with no failed episode at a chosen point: **yes**. λ with feedback (the safe range's end) per patient and seed (patients in alphabetical order, then seeds): 2; n = 1"), "{md}");
     assert!(md.contains("| post-meal TIR % (2 h) | 30.0 | 38.0 | 33.2 | 44.2 |"), "{md}");
     assert!(md.contains("| basal 2 h after meals, U/min | 0.0200 | 0.0300 |"), "{md}");
+    assert!(md.contains("| largest basal in the 2 h after meals, U/min | 0.0200 | 0.0300 | 0.026 | 0.046 |"), "{md}");
     // a TBR above the PID's and π_priori's at λ = 2 ends the range at 1: 4 points up, not 5
     let md = table(&|l, r| r.summary.metrics.tbr_pct = if l == 2.0 { 4.0 } else { 1.0 });
     assert!(md.contains("**no**. λ with feedback (the safe range's end) per patient and seed (patients in alphabetical order, then seeds): 1;"), "{md}");
