@@ -150,16 +150,8 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
         let (p, goal, metric) = (&search.pref, search.goal(), search.metric);
         let better = |a: f64, b: f64| search.better(a, b);
         let (pid_t, pid_m, pid_r) = search.pid;
-        let mut curves: BTreeMap<(String, u64), Vec<(f64, &ResultRow)>> = BTreeMap::new();
-        for &r in &search.paint_rows {
-            if let Some(l) = r.trial.lambda() {
-                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, r));
-            }
-        }
         let mut picks: Vec<(f64, f64, &ResultRow)> = Vec::new(); // (λ, safe end, chosen)
-        for ((patient, seed), points) in &mut curves {
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
-            points.dedup_by(|a, b| a.0 == b.0);
+        for ((patient, seed), points) in &curves(search.paint_rows.iter().copied()) {
             let pid_row = rows
                 .iter()
                 .find(|r| r.trial.pid_target() == Some(pid_t) && r.trial.patient == *patient && r.trial.seed == *seed);
@@ -223,14 +215,30 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
 /// with feedback, its digits.
 type CaseColumn = (&'static str, fn(&ResultRow) -> Option<f64>, (&'static str, &'static str), usize);
 
+/// The λ-curves among `rows` (those with a λ): per (patient, seed), the points in λ order,
+/// one row per λ.
+fn curves<'a>(rows: impl Iterator<Item = &'a ResultRow>) -> BTreeMap<(String, u64), Vec<(f64, &'a ResultRow)>> {
+    let mut curves: BTreeMap<(String, u64), Vec<(f64, &ResultRow)>> = BTreeMap::new();
+    for r in rows {
+        if let Some(l) = r.trial.lambda() {
+            curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, r));
+        }
+    }
+    for points in curves.values_mut() {
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        points.dedup_by(|a, b| a.0 == b.0);
+    }
+    curves
+}
+
 /// The case studies on the slider (`sweeps/case-{meal,compression}-slider.toml`'s rule,
 /// fixed before their run): per patient and seed, without feedback is λ = 0 (π_priori),
 /// with feedback the end of the slider's safe range (against the demonstrator's PID, at
 /// [`paper::NONE_PID_TARGET`], and π_priori, as on the BG targets): as far as the slider
 /// goes safely. A case is reproduced when, medians over patients and seeds, its metrics
 /// move by the paper's criterion (meal: post-meal TIR up by at least 5 points and the
-/// post-meal basal up; compression: the basal after a low up and the CoV after it down)
-/// and no chosen point failed an episode.
+/// largest basal over the 2 h after meals up; compression: the basal after a low up and
+/// the CoV after it down) and no chosen point failed an episode.
 pub fn case_tables(rows: &[ResultRow]) -> String {
     let meal: [CaseColumn; 5] = [
         ("post-meal TIR % (2 h)", |r| r.summary.case.post_meal_tir_pct, paper::MEAL_POST_TIR_PCT, 1),
@@ -311,16 +319,9 @@ pub fn case_tables(rows: &[ResultRow]) -> String {
 /// the safe range, that λ), in patient then seed order; curves without a λ = 0 point or
 /// the demonstrator's PID are left out.
 fn case_picks<'a>(rows: &'a [ResultRow], names: &[&str]) -> Vec<(&'a ResultRow, &'a ResultRow, f64)> {
-    let mut curves: BTreeMap<(String, u64), Vec<(f64, &ResultRow)>> = BTreeMap::new();
-    for r in rows.iter().filter(|r| r.trial.preference().is_some_and(|p| names.contains(&p))) {
-        if let Some(l) = r.trial.lambda() {
-            curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, r));
-        }
-    }
+    let case_rows = rows.iter().filter(|r| r.trial.preference().is_some_and(|p| names.contains(&p)));
     let mut picks = Vec::new();
-    for ((patient, seed), points) in &mut curves {
-        points.sort_by(|a, b| a.0.total_cmp(&b.0));
-        points.dedup_by(|a, b| a.0 == b.0);
+    for ((patient, seed), points) in &curves(case_rows) {
         // the PID of the curve's own sweep (a compression sweep's simulator is not a meal sweep's)
         let sweep = &points[0].1.trial.sweep;
         let pid = rows.iter().find(|r| {
