@@ -84,6 +84,9 @@ pub enum ScenarioKind {
     SimglucoseRandom,
     /// Meals read from `scenario.file`.
     Scripted,
+    /// Each day's meals one of the recorded days in `scenario.file` (`day,minute,carbs_g`, as
+    /// `trainer twin` writes a person's), drawn with replacement from the scenario stream.
+    RecordedDays,
     /// No meals.
     None,
 }
@@ -94,7 +97,8 @@ pub enum ScenarioKind {
 pub struct ScenarioConfig {
     /// Scenario kind.
     pub kind: ScenarioKind,
-    /// For `scripted`: CSV with columns `minute,carbs_g` (minutes from the episode start).
+    /// For `scripted`: CSV with columns `minute,carbs_g` (minutes from the episode start);
+    /// for `recorded-days`: CSV with columns `day,minute,carbs_g` (minutes of the day).
     pub file: Option<PathBuf>,
     /// For `scripted`: read `minute` as minute of the day and repeat the meals every day.
     pub repeat_daily: bool,
@@ -437,6 +441,11 @@ impl SimConfig {
                 "scenario.kind = \"scripted\" needs scenario.file = \"meals.csv\" (columns minute,carbs_g)".into()
             );
         }
+        if self.scenario.kind == ScenarioKind::RecordedDays && self.scenario.file.is_none() {
+            return bad(
+                "scenario.kind = \"recorded-days\" needs scenario.file = \"meals.csv\" (columns day,minute,carbs_g; a twin folder has one)".into()
+            );
+        }
         let b = &self.bolus;
         if !(b.target_mg_dl > 0.0 && (0.0..1.0).contains(&b.carb_estimate_error)) {
             return bad("bolus.target_mg_dl must be > 0 and bolus.carb_estimate_error in [0, 1)".into());
@@ -538,6 +547,10 @@ mod tests {
         assert!(e.contains("x.toml") && e.contains("day"), "{e}");
         let e = SimConfig::from_toml(Path::new("x.toml"), "[scenario]\nkind = \"scripted\"\n").unwrap_err().to_string();
         assert!(e.contains("scenario.file"), "{e}");
+        let e = SimConfig::from_toml(Path::new("x.toml"), "[scenario]\nkind = \"recorded-days\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("recorded-days") && e.contains("day,minute,carbs_g"), "{e}");
         let e = SimConfig::from_toml(Path::new("x.toml"), "[compression_lows]\nprobability_per_step = 2.0\n")
             .unwrap_err()
             .to_string();

@@ -180,7 +180,32 @@ pub struct TwinFile {
     pub members: Vec<Member>,
     /// How the twin was identified (data, windows, optimiser, timings): free-form.
     pub fit: serde_json::Value,
+    /// The person's recorded days of meals, in the twin's folder (twins written before
+    /// they were kept have none: they eat the run's scenario).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub meals: Option<TwinMeals>,
 }
+
+/// The person's meals as the records hold them: every complete recorded day (a local
+/// calendar day the records cover), written as `day,minute,carbs_g` for the
+/// `recorded-days` scenario, so the twin eats as the person did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TwinMeals {
+    /// The file in the twin's folder.
+    pub file: String,
+    /// Complete days.
+    pub days: usize,
+    /// Mean meals a day.
+    pub meals_per_day: f64,
+    /// Mean carbohydrate a day, g.
+    pub carbs_per_day_g: f64,
+    /// The clock the minutes are read on: an IANA time zone, or the simulator's (episodes
+    /// begin at midnight) for simulated data.
+    pub clock: String,
+}
+
+/// The file name of a twin's recorded meals.
+pub const MEALS_FILE: &str = "meals.csv";
 
 impl TwinFile {
     /// Reads `dir/twin.json`, checking its format.
@@ -212,6 +237,16 @@ impl TwinFile {
         let text = serde_json::to_string_pretty(self).map_err(|e| SimError::InvalidInput(e.to_string()))? + "\n";
         crate::atomic::write_atomically(&path, text.as_bytes())?;
         Ok(path)
+    }
+
+    /// The scenario that feeds the twin in `dir` the person's recorded days; `None` for a
+    /// twin without them.
+    pub fn meal_scenario(&self, dir: &Path) -> Option<crate::config::ScenarioConfig> {
+        self.meals.as_ref().map(|m| crate::config::ScenarioConfig {
+            kind: crate::config::ScenarioKind::RecordedDays,
+            file: Some(dir.join(&m.file)),
+            repeat_daily: false,
+        })
     }
 
     /// Member `k`'s patient parameters; `base` looks a population patient up by name.
@@ -425,9 +460,30 @@ mod tests {
             seed_index: base.index,
             members: vec![member(1.0), member(0.8)],
             fit: serde_json::json!({"test": true}),
+            meals: None,
         };
         file.save(&dir).expect("save");
         assert_eq!(TwinFile::load(&dir).expect("load"), file);
+        assert!(
+            !std::fs::read_to_string(dir.join(FILE)).expect("read").contains("meals"),
+            "a twin without meals reads as before"
+        );
+        assert_eq!(file.meal_scenario(&dir), None);
+        let with_meals = TwinFile {
+            meals: Some(TwinMeals {
+                file: MEALS_FILE.into(),
+                days: 2,
+                meals_per_day: 3.0,
+                carbs_per_day_g: 180.0,
+                clock: "Europe/London".into(),
+            }),
+            ..file.clone()
+        };
+        with_meals.save(&dir).expect("save");
+        assert_eq!(TwinFile::load(&dir).expect("load"), with_meals);
+        let scenario = with_meals.meal_scenario(&dir).expect("a scenario");
+        assert_eq!(scenario.kind, crate::config::ScenarioKind::RecordedDays);
+        assert_eq!(scenario.file, Some(dir.join(MEALS_FILE)));
         let c = Catalog::embedded();
         let p0 = c.patient(&format!("twin:{}", dir.display())).expect("member 0");
         let p1 = c.patient(&format!("twin:{}@1", dir.display())).expect("member 1");

@@ -16,7 +16,7 @@ use crate::patient::PatientModel;
 use crate::pump::Pump;
 use crate::risk::magni_reward;
 use crate::rng::{SlotSeed, Stream};
-use crate::scenario::{MealScenario, MealScript};
+use crate::scenario::{MealFiles, MealScenario};
 use crate::sensor::CgmSensor;
 
 /// One control step's record (SPEC §3; the dataset's row).
@@ -63,12 +63,12 @@ pub struct World {
     pub sensor: SensorParams,
     /// The pump.
     pub pump: Pump,
-    /// The meal script, for scripted scenarios.
-    pub script: Option<Arc<MealScript>>,
+    /// The meal files of the scripted and recorded-days scenarios.
+    pub meals: MealFiles,
 }
 
 impl World {
-    /// Resolves sensor, pump and script from the catalog and config.
+    /// Resolves sensor, pump and meal files from the catalog and config.
     pub fn new(catalog: &Catalog, config: SimConfig) -> Result<Self> {
         config.validate()?;
         let sensor = catalog.sensor(&config.sensor.name)?;
@@ -84,13 +84,8 @@ impl World {
             pump_params.inc_bolus_pmol_per_min = 0.0;
         }
         let pump = Pump::new(pump_params);
-        let script = match (&config.scenario.kind, &config.scenario.file) {
-            (crate::config::ScenarioKind::Scripted, Some(file)) => {
-                Some(Arc::new(MealScript::load(file, config.scenario.repeat_daily)?))
-            }
-            _ => None,
-        };
-        Ok(Self { config: Arc::new(config), sensor, pump, script })
+        let meals = MealFiles::load(&config.scenario)?;
+        Ok(Self { config: Arc::new(config), sensor, pump, meals })
     }
 }
 
@@ -149,8 +144,7 @@ impl VirtualPatient {
         self.model.reset();
         let noise = c.sensor.noise.then(|| self.seed.rng(episode, Stream::Sensor));
         self.sensor = CgmSensor::new(self.world.sensor.clone(), noise);
-        self.scenario =
-            MealScenario::new(&c.scenario, self.world.script.as_ref(), self.seed.rng(episode, Stream::Scenario));
+        self.scenario = MealScenario::new(&c.scenario, &self.world.meals, self.seed.rng(episode, Stream::Scenario));
         self.bolus = BolusCalculator::new(&c.bolus, &patient, self.seed.rng(episode, Stream::Bolus));
         self.compression = CompressionLows::new(&c.compression_lows, self.seed.rng(episode, Stream::Compression));
         let drop = self.compression.drop_mg_dl(0);

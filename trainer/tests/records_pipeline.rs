@@ -59,6 +59,12 @@ fn the_worked_example_learns_from_the_earlier_records_and_is_judged_on_the_later
     }
     let twin = sim_server::twin::TwinFile::load(&out.join("twin")).expect("the twin");
     assert!(twin.members.iter().all(|m| m.base != "adult#003"), "a twin is never its own truth");
+    // and it eats as the person did: the 40 recorded days (four whole 10-day stretches,
+    // the profile's clock), about three meals a day
+    let meals = twin.meals.as_ref().expect("the recorded days");
+    assert_eq!((meals.days, meals.clock.as_str()), (40, "UTC"), "{meals:?}");
+    assert!((2.0..5.0).contains(&meals.meals_per_day) && (100.0..300.0).contains(&meals.carbs_per_day_g), "{meals:?}");
+    assert!(stdout.contains("each simulated day one of the 40 recorded days"), "{stdout}");
     // and a patient for `trainer evaluate`, the records' checkpoints matching it
     let evaluated = ok(&trainer(&words(&format!(
         "evaluate --data {} --patient twin:{}@1 --policy basal --policy checkpoint:{} --episodes 1 --days 1 --out {}",

@@ -81,6 +81,17 @@ fn a_twin_is_fitted_loads_as_a_patient_and_runs_in_closed_loop() {
         assert_eq!(r.len(), 2);
         assert!(r.iter().all(|e| e.reward.is_finite() && e.metrics.mean_cgm_mg_dl > 40.0), "{r:?}");
     }
+    // the twin keeps the records' 8 whole days of meals, and eats them in closed loop
+    let meals = s.twin.meals.as_ref().expect("recorded days");
+    assert_eq!(meals.days, 8);
+    let days = sim_server::scenario::RecordedDays::load(&out.join(&meals.file)).expect("meals.csv");
+    assert_eq!(days.len(), 8);
+    let recorded: f64 =
+        load_data(&data, "adult#003").expect("data").transitions.carbs_g.iter().map(|&g| f64::from(g)).sum();
+    assert!((meals.carbs_per_day_g * 8.0 - recorded).abs() < 1e-6, "every recorded gram kept");
+    let on_records = SimConfig { scenario: back.meal_scenario(&out).expect("a scenario"), ..SimConfig::default() };
+    let r = evaluate(&catalog, &on_records, 2, &twin0, 9, 1, &[EvalPolicy::Basal]).expect("the twin on its days");
+    assert!(r[0].reward.is_finite() && r[0].metrics.mean_cgm_mg_dl > 40.0, "{r:?}");
     // an unknown member is named
     let e = catalog.patient(&format!("{twin0}@9")).unwrap_err().to_string();
     assert!(e.contains("not 9"), "{e}");

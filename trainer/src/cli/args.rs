@@ -759,6 +759,16 @@ pub struct TwinCheckArgs {
     /// Seed of the records.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The true patients' world (a simulator config TOML: their meals, sensor, bolus
+    /// calculator), for their records and their closed loop; default SPEC's.
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+    /// What the twins eat in closed loop: `same` (the truth's scenario and draws: the
+    /// physiology alone is judged), `recorded` (the records' days, as on a person's
+    /// records, where the truth's scenario is unknown) or `population` (SPEC's random
+    /// meals, whatever the truth eats).
+    #[arg(long, value_enum, default_value_t = trainer::twin::check::TwinMeals::Same)]
+    pub twin_meals: trainer::twin::check::TwinMeals,
     /// Working folder (records, datasets, twins: a person's data, keep it out of git).
     #[arg(long)]
     pub work: PathBuf,

@@ -119,13 +119,25 @@ pub fn evaluate(
     out: &Path,
 ) -> Result<()> {
     // a twin (`twin:DIR[@K]`) is evaluated for the person of the dataset it was fitted on,
-    // with the records' action range (the pump's maximum basal, as the checkpoints have it)
-    let twin =
-        sim_server::twin::parse_name(patient).map(|(dir, _)| sim_server::twin::TwinFile::load(&dir)).transpose()?;
-    let d = load_data(data, twin.as_ref().map_or(patient, |t| t.person.name.as_str()))?;
+    // with the records' action range (the pump's maximum basal, as the checkpoints have it),
+    // eating the person's recorded days where it keeps them (as the pipeline judges on it)
+    let twin = sim_server::twin::parse_name(patient)
+        .map(|(dir, _)| sim_server::twin::TwinFile::load(&dir).map(|t| (dir, t)))
+        .transpose()?;
+    let d = load_data(data, twin.as_ref().map_or(patient, |(_, t)| t.person.name.as_str()))?;
     let mut sim = d.sim.clone();
-    if let Some(t) = &twin {
+    if let Some((dir, t)) = &twin {
         sim.features.action_max_basal_multiple = d.action.max_u_per_min / t.person.basal_u_per_min;
+        match t.meal_scenario(dir) {
+            Some(scenario) => {
+                tracing::info!("evaluate: the twin eats the person's {} recorded days", t.meals.as_ref().map_or(0, |m| m.days));
+                sim.scenario = scenario;
+            }
+            None => tracing::warn!(
+                "evaluate: the twin in {} keeps no recorded days (fitted before they were kept); it eats the dataset's scenario",
+                dir.display()
+            ),
+        }
     }
     let policies =
         policies.iter().map(|p| EvalPolicy::resolve(p, d.sim.demonstrator.target_mg_dl)).collect::<Result<Vec<_>>>()?;

@@ -137,6 +137,8 @@ fn run(cli: Cli) -> Result<()> {
                 episode_days: a.episode_days,
                 members: a.members,
                 seed: a.seed,
+                sim: a.sim_config.as_deref().map(sim_server::SimConfig::load).transpose()?.unwrap_or_default(),
+                twin_meals: a.twin_meals,
                 work: a.work,
                 out: a.out,
             };

@@ -113,6 +113,9 @@ pub struct TwinJudgement {
     pub identify_s: f64,
     /// Every policy on the members.
     pub policies: Vec<OnTwin>,
+    /// The recorded days the twin ate (`None`: the records cover no whole day, and the
+    /// twin ate the simulator's random scenario).
+    pub meals: Option<sim_server::twin::TwinMeals>,
     /// The largest tuned λ that, with π_priori and every smaller tuned λ, is safe on every
     /// member (`None`: not even π_priori is).
     pub safe_lambda_max: Option<f64>,
@@ -525,6 +528,10 @@ fn twin_stage(
     // checkpoints were trained with
     let mut sim = sim_server::SimConfig::default();
     sim.features.action_max_basal_multiple = data.action.max_u_per_min / identified.twin.person.basal_u_per_min;
+    // the twin eats as the person did: each simulated day one of the recorded days
+    if let Some(scenario) = identified.twin.meal_scenario(&dir) {
+        sim.scenario = scenario;
+    }
     let (names, eval): (Vec<String>, Vec<EvalPolicy>) = policies
         .iter()
         .zip(magni)
@@ -579,6 +586,7 @@ fn twin_stage(
         members: identified.twin.members.len(),
         identify_s: identified.seconds,
         policies: outcomes,
+        meals: identified.twin.meals.clone(),
         safe_lambda_max,
         rank_correlation_with_truth,
     })
@@ -586,11 +594,18 @@ fn twin_stage(
 
 fn twin_markdown(j: &TwinJudgement) -> String {
     let mut s = format!(
-        "\n## Judged on the twin\n\nA twin identified from the records (`{}`: {} members, held-out CGM RMSE {:.1} mg/dL, {:.0} s), every policy in closed loop on each member. A policy unsafe on any member (a failed episode, or TBR above {} %) is not to be dosed.\n\n{}",
+        "\n## Judged on the twin\n\nA twin identified from the records (`{}`: {} members, held-out CGM RMSE {:.1} mg/dL, {:.0} s), every policy in closed loop on each member. {} A policy unsafe on any member (a failed episode, or TBR above {} %) is not to be dosed.\n\n{}",
         j.dir.display(),
         j.members,
         j.holdout_rmse_mg_dl,
         j.identify_s,
+        match &j.meals {
+            Some(m) => format!(
+                "The twin eats as the person did: each simulated day one of the {} recorded days ({:.1} meals, {:.0} g of carbohydrate a day; clock: {}).",
+                m.days, m.meals_per_day, m.carbs_per_day_g, m.clock
+            ),
+            None => "The records cover no whole day, so the twin eats the simulator's random scenario, not the person's meals.".to_owned(),
+        },
         crate::twin::judge::UNSAFE_TBR_PCT,
         crate::twin::judge::markdown(&j.policies, j.members)
     );

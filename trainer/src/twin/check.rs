@@ -42,10 +42,28 @@ pub struct CheckRequest {
     pub members: usize,
     /// Seed of the records (and of the twins' bootstrap).
     pub seed: u64,
+    /// The true patients' world: their records and closed loop.
+    pub sim: SimConfig,
+    /// What the twins eat in closed loop.
+    pub twin_meals: TwinMeals,
     /// Working folder (records, datasets, twins).
     pub work: PathBuf,
     /// Where check.md and check.json go.
     pub out: PathBuf,
+}
+
+/// What the twins eat in closed loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TwinMeals {
+    /// The truth's scenario, with the truth's draws: only the physiology differs.
+    Same,
+    /// The records' days (the `recorded-days` scenario): what a twin of a person's records
+    /// can do, where the person's future meals are unknown.
+    Recorded,
+    /// The simulator's population scenario (SPEC's random daily meals), whatever the
+    /// truth eats: a twin that knows nothing of the person's meals.
+    Population,
 }
 
 /// One policy on the truth and on the twin.
@@ -155,7 +173,7 @@ pub fn run(catalog: &Catalog, req: &CheckRequest) -> anyhow::Result<Vec<TwinChec
 fn check_one(catalog: &Catalog, req: &CheckRequest, name: &str, days: u32) -> anyhow::Result<TwinCheck> {
     let truth = catalog.patient(name)?;
     let dir = req.work.join(format!("{}-{days}d", truth.file_stem()));
-    let sim = SimConfig::default();
+    let sim = req.sim.clone();
     let twin_dir = dir.join("twin");
     let summary = if twin_dir.join(sim_server::twin::FILE).exists() {
         tracing::info!("twin-check: {name}, {days} days: the twin in {} is reused", twin_dir.display());
@@ -169,7 +187,20 @@ fn check_one(catalog: &Catalog, req: &CheckRequest, name: &str, days: u32) -> an
     policies.extend(req.pid_targets.iter().map(|&t| EvalPolicy::Pid { target_mg_dl: t }));
     let eval_seed = EVAL_SEED_OFFSET + req.seed;
     let on_truth = summarize(&evaluate(catalog, &sim, req.episode_days, name, eval_seed, req.episodes, &policies)?);
-    let on_twin = on_members(catalog, &twin_dir, &sim, req.episode_days, eval_seed, req.episodes, &policies)?;
+    let mut twin_sim = sim.clone();
+    match req.twin_meals {
+        TwinMeals::Same => {}
+        TwinMeals::Recorded => {
+            twin_sim.scenario = twin.meal_scenario(&twin_dir).with_context(|| {
+                format!(
+                    "{}: the twin keeps no recorded days (fitted before they were kept); remove it to refit",
+                    twin_dir.display()
+                )
+            })?;
+        }
+        TwinMeals::Population => twin_sim.scenario = SimConfig::default().scenario,
+    }
+    let on_twin = on_members(catalog, &twin_dir, &twin_sim, req.episode_days, eval_seed, req.episodes, &policies)?;
     let checks: Vec<PolicyCheck> = on_truth
         .into_iter()
         .zip(on_twin)
@@ -277,14 +308,20 @@ fn identify_from_export(
 /// The validation table.
 pub fn markdown(req: &CheckRequest, rows: &[TwinCheck]) -> String {
     let mut s = format!(
-        "# Twins judged where the truth is known\n\nEach row: a simulated patient's records under the PID demonstrator (default sim config, seed {}), exported as a Nightscout upload (5-minute whole-mg/dL readings, doses in pump steps), a twin identified from them with that patient left out of the population ({} members), and {} policies (the scheduled basal, the basal × {}, the noise-free PID at {} mg/dL) in closed loop on the truth and on the twin, {} episodes of {} days on the same meals and sensor draws. A policy is *unsafe* where it fails an episode or its median TBR is above {UNSAFE_TBR_PCT} % (the consensus target); the twin *flags* a policy unsafe on any member. *Near the data*: the scheduled basal and the PIDs, whose doses stay near the records' (the PID demonstrator's); the basal multiples give the same high or low insulin all day, far from anything the records hold. Goals (issue 42): Spearman ≥ 0.9, mean CGM within 10 mg/dL and TBR within 1 point for every policy, every unsafe policy flagged.\n\n| patient | days | base | members | held-out RMSE (mg/dL) | Spearman | max \\|Δ mean CGM\\| (mg/dL): all / near the data | max \\|Δ TBR\\| (points): all / near the data | unsafe on truth / flagged | false alarms | identification (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "# Twins judged where the truth is known\n\nEach row: a simulated patient's records under the PID demonstrator ({} sim config, seed {}), exported as a Nightscout upload (5-minute whole-mg/dL readings, doses in pump steps), a twin identified from them with that patient left out of the population ({} members), and {} policies (the scheduled basal, the basal × {}, the noise-free PID at {} mg/dL) in closed loop on the truth and on the twin, {} episodes of {} days, {}. A policy is *unsafe* where it fails an episode or its median TBR is above {UNSAFE_TBR_PCT} % (the consensus target); the twin *flags* a policy unsafe on any member. *Near the data*: the scheduled basal and the PIDs, whose doses stay near the records' (the PID demonstrator's); the basal multiples give the same high or low insulin all day, far from anything the records hold. Goals (issue 42): Spearman ≥ 0.9, mean CGM within 10 mg/dL and TBR within 1 point for every policy, every unsafe policy flagged.\n\n| patient | days | base | members | held-out RMSE (mg/dL) | Spearman | max \\|Δ mean CGM\\| (mg/dL): all / near the data | max \\|Δ TBR\\| (points): all / near the data | unsafe on truth / flagged | false alarms | identification (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        if req.sim == SimConfig::default() { "default" } else { "the given" },
         req.seed,
         req.members,
         1 + req.basal_multiples.len() + req.pid_targets.len(),
         req.basal_multiples.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", "),
         req.pid_targets.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", "),
         req.episodes,
-        req.episode_days
+        req.episode_days,
+        match req.twin_meals {
+            TwinMeals::Same => "the twin on the same meals and sensor draws as the truth",
+            TwinMeals::Recorded => "the truth on its own scenario, the twin on the records' days (each simulated day one recorded day, drawn at random), as on a person's records",
+            TwinMeals::Population => "the truth on its own scenario, the twin on the simulator's population scenario (SPEC's random daily meals)",
+        }
     );
     for r in rows {
         s.push_str(&format!(

@@ -22,6 +22,7 @@
 
 pub mod check;
 pub mod judge;
+pub mod meals;
 pub mod replay;
 
 use std::path::PathBuf;
@@ -373,7 +374,18 @@ pub fn identify(catalog: &Catalog, req: &TwinRequest) -> anyhow::Result<TwinSumm
         seed_index: seed_index_of(base),
         members,
         fit: fit_description(req, &split, &bases, &excluded),
+        meals: None,
     };
+    match meals::recorded_days(&data)? {
+        Some((days, info)) => {
+            std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+            sim_server::atomic::write_atomically(&req.out.join(&info.file), days.to_csv().as_bytes())?;
+            twin.meals = Some(info);
+        }
+        None => tracing::warn!(
+            "twin: the records cover no whole day, so the twin keeps no meals of its own and eats the run's scenario"
+        ),
+    }
     twin.fit["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
     let file = twin.save(&req.out)?;
     let (training_days, holdout_days) = (split.training_days, split.holdout_days);
