@@ -239,16 +239,6 @@ impl TwinFile {
         Ok(path)
     }
 
-    /// The scenario that feeds the twin in `dir` the person's recorded days; `None` for a
-    /// twin without them.
-    pub fn meal_scenario(&self, dir: &Path) -> Option<crate::config::ScenarioConfig> {
-        self.meals.as_ref().map(|m| crate::config::ScenarioConfig {
-            kind: crate::config::ScenarioKind::RecordedDays,
-            file: Some(dir.join(&m.file)),
-            repeat_daily: false,
-        })
-    }
-
     /// Member `k`'s patient parameters; `base` looks a population patient up by name.
     pub fn member_params(&self, base: &BaseLookup<'_>, k: usize) -> Result<PatientParams> {
         let m = self.members.get(k).ok_or_else(|| {
@@ -468,7 +458,6 @@ mod tests {
             !std::fs::read_to_string(dir.join(FILE)).expect("read").contains("meals"),
             "a twin without meals reads as before"
         );
-        assert_eq!(file.meal_scenario(&dir), None);
         let with_meals = TwinFile {
             meals: Some(TwinMeals {
                 file: MEALS_FILE.into(),
@@ -481,9 +470,6 @@ mod tests {
         };
         with_meals.save(&dir).expect("save");
         assert_eq!(TwinFile::load(&dir).expect("load"), with_meals);
-        let scenario = with_meals.meal_scenario(&dir).expect("a scenario");
-        assert_eq!(scenario.kind, crate::config::ScenarioKind::RecordedDays);
-        assert_eq!(scenario.file, Some(dir.join(MEALS_FILE)));
         let c = Catalog::embedded();
         let p0 = c.patient(&format!("twin:{}", dir.display())).expect("member 0");
         let p1 = c.patient(&format!("twin:{}@1", dir.display())).expect("member 1");

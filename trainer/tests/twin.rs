@@ -1,6 +1,7 @@
 //! `trainer twin` on a tiny budget: a twin identified from a simulated patient's records
 //! loads as a patient and runs in closed loop; records it cannot be fitted on are refused.
 
+use sim_server::config::ScenarioKind;
 use sim_server::generate::{generate, GenerateRequest};
 use sim_server::twin::TwinFile;
 use sim_server::{Catalog, SimConfig};
@@ -89,7 +90,11 @@ fn a_twin_is_fitted_loads_as_a_patient_and_runs_in_closed_loop() {
     let recorded: f64 =
         load_data(&data, "adult#003").expect("data").transitions.carbs_g.iter().map(|&g| f64::from(g)).sum();
     assert!((meals.carbs_per_day_g * 8.0 - recorded).abs() < 1e-6, "every recorded gram kept");
-    let on_records = SimConfig { scenario: back.meal_scenario(&out).expect("a scenario"), ..SimConfig::default() };
+    let scenario = trainer::twin::meals::scenario_of(&back, &out).expect("a scenario");
+    assert_eq!((scenario.kind, scenario.file.clone()), (ScenarioKind::RecordedDays, Some(out.join("meals.csv"))));
+    let older = TwinFile { meals: None, ..back.clone() };
+    assert!(trainer::twin::meals::scenario_of(&older, &out).is_none(), "a twin without days eats the run's scenario");
+    let on_records = SimConfig { scenario, ..SimConfig::default() };
     let r = evaluate(&catalog, &on_records, 2, &twin0, 9, 1, &[EvalPolicy::Basal]).expect("the twin on its days");
     assert!(r[0].reward.is_finite() && r[0].metrics.mean_cgm_mg_dl > 40.0, "{r:?}");
     // an unknown member is named

@@ -128,7 +128,7 @@ pub fn evaluate(
     let mut sim = d.sim.clone();
     if let Some((dir, t)) = &twin {
         sim.features.action_max_basal_multiple = d.action.max_u_per_min / t.person.basal_u_per_min;
-        match t.meal_scenario(dir) {
+        match trainer::twin::meals::scenario_of(t, dir) {
             Some(scenario) => {
                 tracing::info!("evaluate: the twin eats the person's {} recorded days", t.meals.as_ref().map_or(0, |m| m.days));
                 sim.scenario = scenario;

@@ -529,7 +529,7 @@ fn twin_stage(
     let mut sim = sim_server::SimConfig::default();
     sim.features.action_max_basal_multiple = data.action.max_u_per_min / identified.twin.person.basal_u_per_min;
     // the twin eats as the person did: each simulated day one of the recorded days
-    if let Some(scenario) = identified.twin.meal_scenario(&dir) {
+    if let Some(scenario) = crate::twin::meals::scenario_of(&identified.twin, &dir) {
         sim.scenario = scenario;
     }
     let (names, eval): (Vec<String>, Vec<EvalPolicy>) = policies

@@ -191,7 +191,7 @@ fn check_one(catalog: &Catalog, req: &CheckRequest, name: &str, days: u32) -> an
     match req.twin_meals {
         TwinMeals::Same => {}
         TwinMeals::Recorded => {
-            twin_sim.scenario = twin.meal_scenario(&twin_dir).with_context(|| {
+            twin_sim.scenario = crate::twin::meals::scenario_of(&twin, &twin_dir).with_context(|| {
                 format!(
                     "{}: the twin keeps no recorded days (fitted before they were kept); remove it to refit",
                     twin_dir.display()

@@ -8,8 +8,9 @@
 use std::collections::BTreeMap;
 
 use anyhow::Context;
+use sim_server::config::{ScenarioConfig, ScenarioKind};
 use sim_server::scenario::{Meal, RecordedDays};
-use sim_server::twin::{TwinMeals, MEALS_FILE};
+use sim_server::twin::{TwinFile, TwinMeals, MEALS_FILE};
 
 use crate::data::{load_sidecar, PatientData};
 
@@ -20,6 +21,16 @@ pub const MIN_DAY_COVERAGE: f64 = 0.9;
 /// A day of the records: (episode, day in it) on the simulator's clock, (0, yyyymmdd) on a
 /// time zone's.
 type DayKey = (i64, i64);
+
+/// The scenario that feeds the twin in `dir` the person's recorded days; `None` for a
+/// twin without them.
+pub fn scenario_of(twin: &TwinFile, dir: &std::path::Path) -> Option<ScenarioConfig> {
+    twin.meals.as_ref().map(|m| ScenarioConfig {
+        kind: ScenarioKind::RecordedDays,
+        file: Some(dir.join(&m.file)),
+        repeat_daily: false,
+    })
+}
 
 /// The complete recorded days of `data` and what they say; `None` where the records
 /// cover no whole day. Records (with UTC times) are read on their profile's time zone
