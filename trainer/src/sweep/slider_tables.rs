@@ -66,26 +66,21 @@ pub fn bg_target_table(rows: &[ResultRow]) -> String {
     for (target, paper_pid, paper_paint) in paper::bg_table_rows() {
         // every curve of this target's labels (the "none" row: each patient and seed's
         // λ = 0, π_priori, from any target's curve)
-        let mut curves: BTreeMap<(String, u64), Vec<(f64, &PolicySummary)>> = BTreeMap::new();
-        for r in rows {
-            let (Some(pref), Some(l)) = (r.trial.preference(), r.trial.lambda()) else { continue };
-            let wanted = match target {
+        let wanted = |r: &&ResultRow| {
+            let (Some(pref), Some(l)) = (r.trial.preference(), r.trial.lambda()) else { return false };
+            match target {
                 Some(t) => pref == format!("target{t}"),
                 None => pref.starts_with("target") && l == 0.0,
-            };
-            if wanted {
-                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, &r.summary));
             }
-        }
+        };
         let pid_target = target.unwrap_or(paper::NONE_PID_TARGET);
-        let picks: Vec<Pick> = curves
-            .iter_mut()
+        let picks: Vec<Pick> = curves(rows.iter().filter(wanted))
+            .iter()
             .filter_map(|((patient, seed), points)| {
-                points.sort_by(|a, b| a.0.total_cmp(&b.0));
-                points.dedup_by(|a, b| a.0 == b.0);
+                let points = summaries(points);
                 let pid = pid_of(pid_target, patient, *seed)?;
                 match target {
-                    Some(_) => pick(points, pid),
+                    Some(_) => pick(&points, pid),
                     None => Some(Pick { chosen: points[0].1, lambda: 0.0, safe_end: 0.0, failed_in_range: 0, pid }),
                 }
             })
@@ -215,6 +210,11 @@ pub fn goals_table(rows: &[ResultRow]) -> String {
 /// with feedback, its digits.
 type CaseColumn = (&'static str, fn(&ResultRow) -> Option<f64>, (&'static str, &'static str), usize);
 
+/// A curve's points as (λ, summary).
+fn summaries<'a>(points: &[(f64, &'a ResultRow)]) -> Vec<(f64, &'a PolicySummary)> {
+    points.iter().map(|(l, r)| (*l, &r.summary)).collect()
+}
+
 /// The λ-curves among `rows` (those with a λ): per (patient, seed), the points in λ order,
 /// one row per λ.
 fn curves<'a>(rows: impl Iterator<Item = &'a ResultRow>) -> BTreeMap<(String, u64), Vec<(f64, &'a ResultRow)>> {
@@ -331,8 +331,7 @@ fn case_picks<'a>(rows: &'a [ResultRow], names: &[&str]) -> Vec<(&'a ResultRow, 
                 && r.trial.sweep == *sweep
         });
         let (Some(pid), Some(&(0.0, prior))) = (pid, points.first()) else { continue };
-        let summaries: Vec<(f64, &PolicySummary)> = points.iter().map(|(l, r)| (*l, &r.summary)).collect();
-        let end = safe_range_end(&summaries, SafeLimits::of(&pid.summary, &prior.summary));
+        let end = safe_range_end(&summaries(points), SafeLimits::of(&pid.summary, &prior.summary));
         if let Some(&(l, with)) = points.iter().rev().find(|(l, _)| *l <= end) {
             picks.push((prior, with, l));
         }
@@ -350,18 +349,12 @@ pub fn curve_figures(rows: &[ResultRow], out: &std::path::Path) -> anyhow::Resul
     let mut made = Vec::new();
     for &(target, _, _) in &paper::BG_TARGETS {
         let pref = format!("target{target}");
-        let mut curves: BTreeMap<(String, u64), Vec<(f64, &PolicySummary)>> = BTreeMap::new();
-        for r in rows.iter().filter(|r| r.trial.preference() == Some(pref.as_str())) {
-            if let Some(l) = r.trial.lambda() {
-                curves.entry((r.trial.patient.clone(), r.trial.seed)).or_default().push((l, &r.summary));
-            }
-        }
-        for ((patient, seed), mut points) in curves {
+        for ((patient, seed), points) in curves(rows.iter().filter(|r| r.trial.preference() == Some(pref.as_str()))) {
             let pid = rows
                 .iter()
                 .find(|r| r.trial.pid_target() == Some(target) && r.trial.patient == patient && r.trial.seed == seed);
             let Some(pid) = pid.map(|r| &r.summary) else { continue };
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let points = summaries(&points);
             let Some((_, prior)) = points.first() else { continue };
             let end = safe_range_end(&points, SafeLimits::of(pid, prior));
             let point = |(l, s): &(f64, &PolicySummary)| {
