@@ -110,16 +110,18 @@ fn read_meal_rows(path: &Path, columns: &[(&str, f64)], kind: &str) -> Result<Ve
     Ok(rows)
 }
 
-/// A whole minute, of the day when `of_day`.
-fn whole_minute(path: &Path, line: usize, minute: f64, of_day: bool, why: &str) -> Result<u64> {
-    if minute.fract() != 0.0 || (of_day && minute >= 1440.0) {
+/// `value` as a whole number, refused (naming the file and line) when it has a fraction
+/// or is not below `below`; `what` names it ("minute", "day") and `why` says what it
+/// counts where it is bounded.
+fn whole_number(path: &Path, line: usize, what: &str, value: f64, below: Option<(f64, &str)>) -> Result<u64> {
+    if value.fract() != 0.0 || below.is_some_and(|(b, _)| value >= b) {
         return Err(SimError::Csv {
             path: path.to_path_buf(),
             line: line as u64,
-            message: format!("minute {minute} must be a whole minute{}", if of_day { why } else { "" }),
+            message: format!("{what} {value} must be a whole {what}{}", below.map_or("", |(_, why)| why)),
         });
     }
-    Ok(minute as u64)
+    Ok(value as u64)
 }
 
 impl MealScript {
@@ -129,7 +131,8 @@ impl MealScript {
             read_meal_rows(path, &[("minute", f64::MAX), ("carbs_g", 1000.0)], "a meal script needs minute,carbs_g")?;
         let mut meals = Vec::with_capacity(rows.len());
         for (line, v) in rows {
-            let minute = whole_minute(path, line, v[0], repeat_daily, " of the day (0-1439) with repeat_daily")?;
+            let day_bound = repeat_daily.then_some((1440.0, " of the day (0-1439) with repeat_daily"));
+            let minute = whole_number(path, line, "minute", v[0], day_bound)?;
             meals.push(Meal { minute, carbs_g: v[1] });
         }
         meals.sort_by_key(|m| m.minute);
@@ -190,8 +193,8 @@ impl RecordedDays {
         )?;
         let mut days: Vec<Vec<Meal>> = Vec::new();
         for (line, v) in rows {
-            let day = whole_minute(path, line, v[0], false, "")? as usize;
-            let minute = whole_minute(path, line, v[1], true, " of the day (0-1439)")?;
+            let day = whole_number(path, line, "day", v[0], None)? as usize;
+            let minute = whole_number(path, line, "minute", v[1], Some((1440.0, " of the day (0-1439)")))?;
             if day >= days.len() {
                 days.resize_with(day + 1, Vec::new);
             }

@@ -44,6 +44,9 @@ const HISTORY_STEPS: usize = 80;
 pub const PROFILE_CARB_RATIO_KEY: &str = "profile_carb_ratio_g_per_u";
 /// Likewise the correction factor (ISF), mg/dL per U.
 pub const PROFILE_ISF_KEY: &str = "profile_isf_mg_dl_per_u";
+/// The provenance key of the profile's time zone (an IANA name), the clock of the
+/// records' local days.
+pub const PROFILE_TIMEZONE_KEY: &str = "profile_timezone";
 
 /// The shortest stretch between gaps kept as an episode, transitions (2 hours).
 pub const DEFAULT_MIN_EPISODE_STEPS: usize = 40;
@@ -426,7 +429,7 @@ fn provenance(
         "profile_dia_h": therapy.dia_h,
         PROFILE_CARB_RATIO_KEY: therapy.carb_ratio.as_ref().map(|s| s.daily_mean()),
         PROFILE_ISF_KEY: therapy.sensitivity.as_ref().map(|s| s.daily_mean()),
-        "profile_timezone": therapy.timezone,
+        PROFILE_TIMEZONE_KEY: therapy.timezone,
         "action_max": format!("{max_u_per_h} U/h ({})", if opts.max_basal_u_per_h.is_some() { "--max-basal" } else { "the profile's loopSettings.maximumBasalRatePerHour" }),
         "profile_before_first_record": before_profiles.map(|t| format!("the records begin before the first profile record ({t}); its settings stand for the time before it")),
         "history": "each episode's 4-hour history replays the insulin and carbs of the grid before it (the pump runs through CGM gaps; CGM there is the episode's first reading); before the records begin, the simulator's padding (first reading, scheduled basal)",

@@ -12,6 +12,7 @@ use sim_server::config::{ScenarioConfig, ScenarioKind};
 use sim_server::scenario::{Meal, RecordedDays};
 use sim_server::twin::{TwinFile, TwinMeals, MEALS_FILE};
 
+use crate::data::own_records::PROFILE_TIMEZONE_KEY;
 use crate::data::{load_sidecar, PatientData};
 
 /// A day counts as recorded when its steps cover at least this fraction of it (a day the
@@ -54,7 +55,7 @@ pub fn recorded_days(data: &PatientData) -> anyhow::Result<Option<(RecordedDays,
         let zone = sidecar
             .provenance
             .as_ref()
-            .and_then(|p| p.get("profile_timezone"))
+            .and_then(|p| p.get(PROFILE_TIMEZONE_KEY))
             .and_then(serde_json::Value::as_str)
             .unwrap_or("UTC")
             .to_owned();
