@@ -277,7 +277,7 @@ impl Checkpoint {
                     let mut input = x.to_vec();
                     input.push(slider.lambda_input(lambda));
                     let t = self.actor.forward(&input);
-                    slider.compose(p, t, lambda, slider.guarded(state[0], state[1])).0
+                    slider.compose(p, t, lambda, slider.guard_at(state[0], state[1])).0
                 }
             }
             _ => self.actor.forward(&x),
@@ -606,6 +606,7 @@ pub(crate) mod tests {
             lambda_max: 5.0,
             low_guard_mg_dl: 100.0,
             guard: Default::default(),
+            high_guard_mg_dl: None,
             safe_lambda_max: Some(2.0),
             prior_layers: prior.shapes(),
         });

@@ -164,6 +164,7 @@ fn write_fixtures(dir: &Path) -> Result<(), String> {
                 lambda_max: 5.0,
                 low_guard_mg_dl: 112.5,
                 guard: Default::default(),
+                high_guard_mg_dl: None,
                 safe_lambda_max: Some(2.0),
                 prior_layers: prior.iter().map(|d| [d.inputs, d.outputs]).collect(),
             }),

@@ -15,6 +15,8 @@ T=${CARGO_TARGET_DIR:-${TMPDIR:-/tmp}/paint-rs-target}/release
 W=runs/slider-departure
 OUT=results/slider-departure/departure.md
 mkdir -p "$W"
+# the medium profile as the committed table ran: before the high guard (docs/decisions/0044-the-high-guard.md)
+mkdir -p "$W" && printf 'profile = "medium"\n[slider]\nhigh_guard_mg_dl = "off"\n' > "$W/unguarded.toml"
 for patient in ${PATIENTS:-adult#003 adolescent#006 child#004}; do
   p=${patient/\#/_}
   D=$W/$p/data
@@ -25,7 +27,7 @@ for patient in ${PATIENTS:-adult#003 adolescent#006 child#004}; do
     mkdir -p "$R"
     [ -f "$R/labels.csv" ] || nice "$T/trainer" label --data "$D" --patient "$patient" --preference "$pref" --out "$R/labels.csv"
     [ -f "$R/reward-model/reward_model.json" ] || nice "$T/trainer" train-reward --data "$D" --patient "$patient" --profile medium --labels "$R/labels.csv" --out "$R/reward-model"
-    [ -f "$R/tuned/prior/checkpoint.json" ] || nice "$T/trainer" tune --data "$D" --patient "$patient" --profile medium \
+    [ -f "$R/tuned/prior/checkpoint.json" ] || nice "$T/trainer" tune --data "$D" --patient "$patient" --config "$W/unguarded.toml" \
       --prior "$W/$p/prior" --reward-model "$R/reward-model" --lambda 1 --starts fitted,prior,fresh --snapshots 40 --epochs 150 --out "$R/tuned"
     if [ ! -f "$R/departure.md" ]; then {
       echo "## $patient, $pref"

@@ -4,9 +4,10 @@
 # same commands as scripts/probes/slider-departure.sh, made here when missing): one
 # ensemble of the conditioned actor and five members (λ = 1 … 5, `--fixed-lambdas`), 150
 # tuning epochs (runs/cfg/equiv.toml: profile = "quick", prior_epochs = 80,
-# tune_epochs = 150, [slider]), then the conditioned actor's 6-point λ-curve beside the PID
-# at 100 and the five members' evaluations, all on the same 5 ten-day episodes (those of
-# the dataset's seed 0, whatever the tuning seed). SEED (default 0) is the tuning seed:
+# tune_epochs = 150, [slider] without the high guard, as the committed tables ran), then
+# the conditioned actor's 6-point λ-curve beside the PID at 100 and the five members'
+# evaluations, all on the same 5 ten-day episodes (those of the dataset's seed 0, whatever
+# the tuning seed). SEED (default 0) is the tuning seed:
 # the same data, π_priori and reward model tuned again from another batch stream and
 # initial noise, which measures how far two tunings at one λ fall apart (the noise floor
 # of the equivalence). Work in runs/equiv-<p>/ (seed 0) or runs/equiv-<p>-s<SEED>/; the
@@ -22,7 +23,8 @@ T=${TRAINER:-$B/trainer}
 S=${SEED:-0}
 W=runs/slider-departure
 mkdir -p runs/cfg
-[ -f runs/cfg/equiv.toml ] || printf 'profile = "quick"\nprior_epochs = 80\ntune_epochs = 150\n[slider]\n' > runs/cfg/equiv.toml
+# as the committed tables ran: before the high guard (docs/decisions/0044-the-high-guard.md)
+printf 'profile = "quick"\nprior_epochs = 80\ntune_epochs = 150\n[slider]\nhigh_guard_mg_dl = "off"\n' > runs/cfg/equiv.toml
 for p in ${PATIENTS:-adolescent_006 child_004}; do
   name=${p/_/#}
   D=$W/$p/data P=$W/$p/prior R=$W/$p/target100

@@ -393,6 +393,7 @@ fn slider_checkpoint(config: &Path, patient: &str, dir: &Path) -> controller::ch
                 lambda_max: 5.0,
                 low_guard_mg_dl: 100.0,
                 guard: Default::default(),
+                high_guard_mg_dl: None,
                 safe_lambda_max: Some(2.0),
                 prior_layers: prior.shapes(),
             }),

@@ -101,6 +101,13 @@ pub struct SliderTuning {
     /// default (trial ids unchanged).
     #[serde(skip_serializing_if = "GuardRule::is_predictive_low")]
     pub guard: GuardRule,
+    /// At or above this CGM (mg/dL), now and extrapolated 30 min ahead, no less insulin than
+    /// π_priori (the high guard, docs/decisions/0044-the-high-guard.md): a number, the
+    /// profiles' 250, or `"off"`. A config file's `[slider]` that leaves it out has its
+    /// profile's; a serialised config without it (every trial and checkpoint before it
+    /// existed) reads as `"off"`, which is left out when written, so those keep their ids.
+    #[serde(default = "HighGuard::off", skip_serializing_if = "HighGuard::is_off")]
+    pub high_guard_mg_dl: HighGuard,
     /// Where its critics start before they learn π_priori's value on the labels: `fitted`
     /// (the default: regressed onto the labels' return first, so they start on the labels'
     /// value), `prior` (π_priori's Magni critics) or `fresh`. The paper's tuning reads
@@ -127,6 +134,49 @@ pub struct SliderTuning {
     /// Left out of the serialised config at its default (trial ids unchanged).
     #[serde(skip_serializing_if = "is_default_step")]
     pub step: SliderStep,
+}
+
+/// The slider's high guard in a config or sweep file: a CGM threshold (mg/dL) or `"off"`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum HighGuard {
+    /// At or above this CGM, now and 30 min ahead, no less insulin than π_priori.
+    At(f64),
+    /// No high guard (every slider before it existed).
+    Off(Off),
+}
+
+/// The word `"off"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Off {
+    /// `"off"`.
+    Off,
+}
+
+/// The profiles' high guard, mg/dL: the consensus's level-2 hyperglycaemia (> 250 mg/dL,
+/// Battelino et al. 2019), below which the data carry most of their states
+/// (docs/decisions/0044-the-high-guard.md).
+pub const DEFAULT_HIGH_GUARD_MG_DL: f64 = 250.0;
+
+impl HighGuard {
+    /// No high guard.
+    pub fn off() -> Self {
+        Self::Off(Off::Off)
+    }
+
+    /// Whether there is none.
+    pub fn is_off(&self) -> bool {
+        matches!(self, Self::Off(_))
+    }
+
+    /// The threshold, if any (the checkpoint's `slider.high_guard_mg_dl`).
+    pub fn mg_dl(&self) -> Option<f64> {
+        match self {
+            Self::At(h) => Some(*h),
+            Self::Off(_) => None,
+        }
+    }
 }
 
 /// Which critic slope the slider's actor follows.
@@ -168,6 +218,7 @@ impl Default for SliderTuning {
             lambda_max: 5.0,
             low_guard_mg_dl: 100.0,
             guard: GuardRule::PredictiveLow,
+            high_guard_mg_dl: HighGuard::At(DEFAULT_HIGH_GUARD_MG_DL),
             critics: TuneCritics::Fitted,
             critic_policy: CriticPolicy::Slider,
             fixed_lambda: None,
@@ -186,6 +237,7 @@ impl SliderTuning {
             lambda_max: self.lambda_max,
             low_guard_mg_dl: self.low_guard_mg_dl,
             guard: self.guard,
+            high_guard_mg_dl: self.high_guard_mg_dl.mg_dl(),
             safe_lambda_max: None,
             prior_layers,
         }
@@ -206,6 +258,14 @@ impl SliderTuning {
                 "[slider]: radius_per_lambda ({}), lambda_max ({}) and low_guard_mg_dl ({}) must be numbers > 0",
                 self.radius_per_lambda, self.lambda_max, self.low_guard_mg_dl
             ));
+        }
+        if let Some(h) = self.high_guard_mg_dl.mg_dl() {
+            if !(h.is_finite() && h > self.low_guard_mg_dl) {
+                return Err(format!(
+                    "[slider]: high_guard_mg_dl = {h} must be a number above low_guard_mg_dl ({})",
+                    self.low_guard_mg_dl
+                ));
+            }
         }
         Ok(())
     }
@@ -289,7 +349,11 @@ impl TrainConfig {
             Some(v) => v.clone().try_into::<Profile>().map_err(|e| format!("profile: {e}"))?,
             None => profile,
         };
-        let mut merged = toml::Table::try_from(Self::for_profile(profile).paper_tuning()).map_err(|e| e.to_string())?;
+        // a [slider] table goes over the profile's slider; without one, the paper's tuning
+        let mut merged = toml::Table::try_from(Self::for_profile(profile)).map_err(|e| e.to_string())?;
+        if !file.contains_key("slider") {
+            merged.remove("slider");
+        }
         sim_server::config::merge_toml(&mut merged, file);
         merged.try_into::<Self>().map_err(|e| e.to_string())
     }
@@ -400,6 +464,17 @@ mod tests {
         assert_eq!((c.prior_epochs, c.tune_epochs, &c.reward_model), (300, 150, &paper.reward_model));
         assert_eq!(c.slider.as_ref().map(|s| s.push), Some(1.0));
         assert_eq!(c.slider.as_ref().map(|s| s.radius_per_lambda), Some(0.1));
+        assert_eq!(c.slider.as_ref().map(|s| s.high_guard_mg_dl), Some(HighGuard::At(250.0)), "the profile's");
+        let off = TrainConfig::from_toml(Profile::Quick, "[slider]\nhigh_guard_mg_dl = \"off\"\n").expect("toml");
+        assert_eq!(off.slider.as_ref().map(|s| s.high_guard_mg_dl), Some(HighGuard::off()));
+        let at = TrainConfig::from_toml(Profile::Quick, "[slider]\nhigh_guard_mg_dl = 300\n").expect("toml");
+        assert_eq!(at.slider.as_ref().map(|s| s.high_guard_mg_dl.mg_dl()), Some(Some(300.0)));
+        // a serialised config from before the high guard reads as none, and writes as it was
+        let mut old = serde_json::to_value(SliderTuning::default()).expect("json");
+        old.as_object_mut().expect("object").remove("high_guard_mg_dl");
+        let read: SliderTuning = serde_json::from_value(old.clone()).expect("json");
+        assert!(read.high_guard_mg_dl.is_off());
+        assert_eq!(serde_json::to_value(&read).expect("json"), old);
         // no profile in the file: the command line's; no [slider]: the paper's tuning
         let c = TrainConfig::from_toml(Profile::Medium, "tune_epochs = 7\n").expect("toml");
         assert_eq!((c.profile, c.prior_epochs, c.tune_epochs, c.slider.is_none()), (Profile::Medium, 80, 7, true));

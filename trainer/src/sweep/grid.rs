@@ -149,6 +149,13 @@ pub struct SweepFile {
     /// depend on it, so a sweep on the same cache reuses them.
     #[serde(default)]
     pub slider_guard: Option<controller::slider::GuardRule>,
+    /// The slider's high guard over the profile's (or `[train]`'s) config: a CGM in mg/dL
+    /// (at or above it, now and 30 min ahead, no less insulin than π_priori) or `"off"`, as
+    /// every slider sweep ran before it existed (docs/decisions/0044-the-high-guard.md).
+    /// π_priori and the reward models do not depend on it, so a sweep on the same cache
+    /// reuses them.
+    #[serde(default)]
+    pub slider_high_guard_mg_dl: Option<crate::learn::config::HighGuard>,
     /// How rewards reach the critics, over the profile's (or `[train]`'s) config: `none`
     /// (ours, the default) or `standardise` (the authors' `(r − mean)/sd`;
     /// docs/decisions/0030-the-rewards-offset.md). It changes π_priori too, so such a sweep
@@ -255,9 +262,21 @@ impl SweepFile {
         self.sim.validate().map_err(|e| format!("[sim]: {e}"))?;
         let paper_tuning =
             self.tuning == Some(TuningMethod::Paper) || self.train.as_ref().is_some_and(|t| t.slider.is_none());
-        for (set, key) in [(self.slider_step.is_some(), "slider_step"), (self.slider_guard.is_some(), "slider_guard")] {
+        for (set, key) in [
+            (self.slider_step.is_some(), "slider_step"),
+            (self.slider_guard.is_some(), "slider_guard"),
+            (self.slider_high_guard_mg_dl.is_some(), "slider_high_guard_mg_dl"),
+        ] {
             if set && paper_tuning {
                 return Err(format!("{key} is a setting of the slider's tuning, and this file tunes the paper's way: drop {key} or the paper tuning"));
+            }
+        }
+        if let Some(h) = self.slider_high_guard_mg_dl.and_then(|h| h.mg_dl()) {
+            let low = self.train.as_ref().and_then(|t| t.slider.as_ref()).map_or(100.0, |s| s.low_guard_mg_dl);
+            if !(h.is_finite() && h > low) {
+                return Err(format!(
+                    "slider_high_guard_mg_dl = {h} must be a number above the low guard ({low} mg/dL)"
+                ));
             }
         }
         if self.expand(Path::new("."), Profile::Quick).is_empty() {
@@ -282,6 +301,7 @@ impl SweepFile {
         if let Some(slider) = train.slider.as_mut() {
             slider.step = self.slider_step.unwrap_or(slider.step);
             slider.guard = self.slider_guard.unwrap_or(slider.guard);
+            slider.high_guard_mg_dl = self.slider_high_guard_mg_dl.unwrap_or(slider.high_guard_mg_dl);
         }
         if let Some(norm) = self.reward_norm {
             train.td3bc.reward_norm = norm;

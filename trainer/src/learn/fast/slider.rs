@@ -16,7 +16,7 @@
 //! - **λ is drawn per batch row** over (0, λ_max], from a counter-based stream of the
 //!   update count (no state to save, the same on any thread count).
 
-use controller::slider::SliderSpec;
+use controller::slider::{Guard, SliderSpec};
 use sim_server::controller::N_FEATURES;
 
 use super::mlp::Activations;
@@ -86,14 +86,14 @@ impl SliderTraining {
         lambdas.iter().map(|&l| self.spec.lambda_input(l)).collect()
     }
 
-    /// Whether the guard holds at normalised state `s`.
-    pub fn guarded(&self, s: &[f32]) -> bool {
+    /// Which guard holds at normalised state `s`.
+    pub fn guard_at(&self, s: &[f32]) -> Guard {
         // as `StateNormalization::apply`: a feature with SD 0 is centred only
         let raw = |k: usize| {
             let (mean, sd) = self.cgm_stats[k];
             f64::from(if sd > 0.0 { s[k] * sd + mean } else { s[k] + mean })
         };
-        self.spec.guarded(raw(0), raw(1))
+        self.spec.guard_at(raw(0), raw(1))
     }
 }
 
@@ -129,8 +129,8 @@ impl FastAgent {
         let t = self.actor.target_acts.tanh_output();
         (0..n)
             .map(|i| {
-                let guarded = slider.guarded(&states[i * N_FEATURES..(i + 1) * N_FEATURES]);
-                let a = slider.spec.compose(p[i], t[i], lambdas[i], guarded).0;
+                let guard = slider.guard_at(&states[i * N_FEATURES..(i + 1) * N_FEATURES]);
+                let a = slider.spec.compose(p[i], t[i], lambdas[i], guard).0;
                 noise.get(i).map_or(a, |e| (a + e).clamp(-1.0, 1.0))
             })
             .collect()
@@ -155,8 +155,8 @@ impl FastAgent {
         let p = prior_acts.tanh_output();
         let (mut a, mut moved) = (vec![0.0f32; n], vec![false; n]);
         for i in 0..n {
-            let guarded = slider.guarded(&b.states[i * N_FEATURES..(i + 1) * N_FEATURES]);
-            (a[i], moved[i]) = slider.spec.compose(p[i], t[i], lambdas[i], guarded);
+            let guard = slider.guard_at(&b.states[i * N_FEATURES..(i + 1) * N_FEATURES]);
+            (a[i], moved[i]) = slider.spec.compose(p[i], t[i], lambdas[i], guard);
         }
         // ∂Q₁/∂a at the composed actions, and its batch mean magnitude (detached)
         let critic_lambdas = slider.critics_read_lambda.then_some(inputs.as_slice());
@@ -205,8 +205,8 @@ impl FastAgent {
         let t = acts.tanh_output();
         (0..n)
             .map(|i| {
-                let guarded = slider.guarded(&states[i * N_FEATURES..(i + 1) * N_FEATURES]);
-                slider.spec.compose(p[i], t[i], lambda, guarded).0
+                let guard = slider.guard_at(&states[i * N_FEATURES..(i + 1) * N_FEATURES]);
+                slider.spec.compose(p[i], t[i], lambda, guard).0
             })
             .collect()
     }
@@ -225,6 +225,8 @@ mod tests {
                 lambda_max: 5.0,
                 low_guard_mg_dl: 100.0,
                 guard: Default::default(),
+                // the test states' CGM spans 110-190 mg/dL: both guards hold on some rows
+                high_guard_mg_dl: Some(170.0),
                 safe_lambda_max: None,
                 prior_layers: vec![],
             },
@@ -341,12 +343,22 @@ mod tests {
         let s = training(true);
         let moved = a.slider_actions(&probe.states, 3.0);
         assert!(moved.iter().zip(&prior).any(|(m, p)| m != p), "λ = 3 moves it");
+        let mut held = [0usize; 2];
         for (i, (m, p)) in moved.iter().zip(&prior).enumerate() {
             assert!((m - p).abs() <= 0.3 + 1e-6, "row {i}: {m} vs π_priori's {p}, beyond ρ(3) = 0.3");
-            if s.guarded(&probe.states[i * N_FEATURES..(i + 1) * N_FEATURES]) {
-                assert!(m <= p, "row {i} is guarded: no more insulin than π_priori");
+            match s.guard_at(&probe.states[i * N_FEATURES..(i + 1) * N_FEATURES]) {
+                Guard::Low => {
+                    held[0] += 1;
+                    assert!(m <= p, "row {i} is guarded low: no more insulin than π_priori");
+                }
+                Guard::High => {
+                    held[1] += 1;
+                    assert!(m >= p, "row {i} is guarded high: no less insulin than π_priori");
+                }
+                Guard::Off => {}
             }
         }
+        assert!(held[0] > 0 && held[1] > 0, "both guards held on some rows: {held:?}");
     }
 
     #[test]
@@ -362,9 +374,11 @@ mod tests {
         let mut st = vec![0.0f32; N_FEATURES];
         st[0] = (95.0 - 150.0) / 40.0;
         st[1] = (95.0 - 150.0) / 40.0;
-        assert!(s.guarded(&st));
-        st[0] = 0.5;
+        assert_eq!(s.guard_at(&st), Guard::Low);
+        st[0] = 0.4;
         st[1] = 0.0;
-        assert!(!s.guarded(&st), "170 and rising");
+        assert_eq!(s.guard_at(&st), Guard::Off, "166 and rising, below the high guard");
+        st[0] = 0.75;
+        assert_eq!(s.guard_at(&st), Guard::High, "180 and rising");
     }
 }
