@@ -102,10 +102,9 @@ pub struct SliderTuning {
     #[serde(skip_serializing_if = "GuardRule::is_predictive_low")]
     pub guard: GuardRule,
     /// At or above this CGM (mg/dL), now and extrapolated 30 min ahead, no less insulin than
-    /// π_priori (the high guard, docs/decisions/0044-the-high-guard.md): a number, the
-    /// profiles' 250, or `"off"`. A config file's `[slider]` that leaves it out has its
-    /// profile's; a serialised config without it (every trial and checkpoint before it
-    /// existed) reads as `"off"`, which is left out when written, so those keep their ids.
+    /// π_priori (the high guard, docs/decisions/0044-the-high-guard.md): a number (250 where
+    /// it was measured) or `"off"`, the profiles' default (the guard did not pass its
+    /// cohort rule). Left out when off, so configs and trials read and hash as before it.
     #[serde(default = "HighGuard::off", skip_serializing_if = "HighGuard::is_off")]
     pub high_guard_mg_dl: HighGuard,
     /// Where its critics start before they learn π_priori's value on the labels: `fitted`
@@ -153,11 +152,6 @@ pub enum Off {
     /// `"off"`.
     Off,
 }
-
-/// The profiles' high guard, mg/dL: the consensus's level-2 hyperglycaemia (> 250 mg/dL,
-/// Battelino et al. 2019), below which the data carry most of their states
-/// (docs/decisions/0044-the-high-guard.md).
-pub const DEFAULT_HIGH_GUARD_MG_DL: f64 = 250.0;
 
 impl HighGuard {
     /// No high guard.
@@ -218,7 +212,7 @@ impl Default for SliderTuning {
             lambda_max: 5.0,
             low_guard_mg_dl: 100.0,
             guard: GuardRule::PredictiveLow,
-            high_guard_mg_dl: HighGuard::At(DEFAULT_HIGH_GUARD_MG_DL),
+            high_guard_mg_dl: HighGuard::off(),
             critics: TuneCritics::Fitted,
             critic_policy: CriticPolicy::Slider,
             fixed_lambda: None,
@@ -464,17 +458,17 @@ mod tests {
         assert_eq!((c.prior_epochs, c.tune_epochs, &c.reward_model), (300, 150, &paper.reward_model));
         assert_eq!(c.slider.as_ref().map(|s| s.push), Some(1.0));
         assert_eq!(c.slider.as_ref().map(|s| s.radius_per_lambda), Some(0.1));
-        assert_eq!(c.slider.as_ref().map(|s| s.high_guard_mg_dl), Some(HighGuard::At(250.0)), "the profile's");
+        assert_eq!(c.slider.as_ref().map(|s| s.high_guard_mg_dl), Some(HighGuard::off()), "the profile's");
+        let at = TrainConfig::from_toml(Profile::Quick, "[slider]\nhigh_guard_mg_dl = 250\n").expect("toml");
+        let at = at.slider.expect("a slider");
+        assert_eq!((at.high_guard_mg_dl.mg_dl(), at.push), (Some(250.0), 0.5), "the rest the profile's");
         let off = TrainConfig::from_toml(Profile::Quick, "[slider]\nhigh_guard_mg_dl = \"off\"\n").expect("toml");
         assert_eq!(off.slider.as_ref().map(|s| s.high_guard_mg_dl), Some(HighGuard::off()));
-        let at = TrainConfig::from_toml(Profile::Quick, "[slider]\nhigh_guard_mg_dl = 300\n").expect("toml");
-        assert_eq!(at.slider.as_ref().map(|s| s.high_guard_mg_dl.mg_dl()), Some(Some(300.0)));
-        // a serialised config from before the high guard reads as none, and writes as it was
-        let mut old = serde_json::to_value(SliderTuning::default()).expect("json");
-        old.as_object_mut().expect("object").remove("high_guard_mg_dl");
-        let read: SliderTuning = serde_json::from_value(old.clone()).expect("json");
-        assert!(read.high_guard_mg_dl.is_off());
-        assert_eq!(serde_json::to_value(&read).expect("json"), old);
+        // off is not written: configs and trials from before the high guard read and hash as before
+        let plain = serde_json::to_value(SliderTuning::default()).expect("json");
+        assert!(plain.get("high_guard_mg_dl").is_none(), "{plain}");
+        let with = serde_json::to_value(&at).expect("json");
+        assert_eq!(serde_json::from_value::<SliderTuning>(with).expect("json"), at);
         // no profile in the file: the command line's; no [slider]: the paper's tuning
         let c = TrainConfig::from_toml(Profile::Medium, "tune_epochs = 7\n").expect("toml");
         assert_eq!((c.profile, c.prior_epochs, c.tune_epochs, c.slider.is_none()), (Profile::Medium, 80, 7, true));

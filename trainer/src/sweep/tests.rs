@@ -662,28 +662,21 @@ fn a_slider_guard_changes_the_tuning_and_nothing_before_it() {
 }
 
 #[test]
-fn a_slider_high_guard_is_the_profiles_and_off_keeps_the_trial_ids_of_before() {
+fn a_slider_high_guard_changes_the_tuning_and_nothing_before_it() {
     use crate::learn::config::HighGuard;
-    let grid = "patients = [\"adult#003\"]\nseeds = [2]\npreferences = [\"target100\"]\nlambdas = [1]\n";
-    let with = |line: &str| {
-        let text = format!("format_version = 1\nname = \"t\"\ntuning = \"slider\"\n{line}\n[grid]\n{grid}");
-        let file: SweepFile = toml::from_str(&text).expect("toml");
-        file.expand(Path::new("/x"), Profile::Quick).remove(0)
-    };
+    let (a, b) = a_slider_setting_changes_the_tuning_and_nothing_before_it(
+        "slider_high_guard_mg_dl = 250.0",
+        "high_guard_mg_dl",
+    );
     let high = |t: &Trial| t.train.slider.as_ref().expect("a slider trial").high_guard_mg_dl;
-    let (default, off, at) =
-        (with(""), with("slider_high_guard_mg_dl = \"off\""), with("slider_high_guard_mg_dl = 300.0"));
-    assert_eq!((high(&default), high(&off), high(&at)), (HighGuard::At(250.0), HighGuard::off(), HighGuard::At(300.0)));
-    let json = |t: &Trial| serde_json::to_string(t).expect("json");
-    assert!(json(&default).contains("\"high_guard_mg_dl\":250.0"));
-    assert!(!json(&off).contains("high_guard"), "off is left out, as every trial before the high guard");
-    // a trial written before the high guard existed reads as off and keeps its id
-    let mut old: serde_json::Value = serde_json::from_str(&json(&off)).expect("json");
-    let read: Trial = serde_json::from_value(old.take()).expect("trial");
-    assert_eq!(read.compute_id(), off.compute_id());
-    assert_ne!(default.compute_id(), off.compute_id());
-    let keys = |t: &Trial| (prior_key(t), reward_key(t, t.paint().expect("paint")));
-    assert_eq!(keys(&default), keys(&off), "one cache serves both");
+    assert_eq!((high(&a), high(&b)), (HighGuard::off(), HighGuard::At(250.0)));
+    // "off" named in a file is the default: the same trial, the same id
+    let grid = "patients = [\"adult#003\"]\nseeds = [2]\npreferences = [\"target100\"]\nlambdas = [1]\n";
+    let text = format!(
+        "format_version = 1\nname = \"t\"\ntuning = \"slider\"\nslider_high_guard_mg_dl = \"off\"\n[grid]\n{grid}"
+    );
+    let off: SweepFile = toml::from_str(&text).expect("toml");
+    assert_eq!(off.expand(Path::new("/x"), Profile::Quick)[0].compute_id(), a.compute_id());
     let e = format!("{:#}", sweep(&format!("slider_high_guard_mg_dl = 90.0\n{GRID}")).unwrap_err());
     assert!(e.contains("above the low guard"), "{e}");
 }
