@@ -217,11 +217,16 @@ impl Simulator {
         Ok(Self { setup, patient: p, vp, ended: false })
     }
 
-    /// Starts an episode from the patient's steady state with every random stream
-    /// (meals, sensor noise, bolus errors, compression lows) drawn from `seed`; returns the
-    /// first observation.
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> Bound<'py, PyArray1<f32>> {
+    /// Starts episode `episode` (0, the first) from the patient's steady state with every
+    /// random stream (meals, sensor noise, bolus errors, compression lows) drawn from `seed`
+    /// and the episode: on the same sim config, `trainer evaluate`'s episode `episode` on
+    /// evaluation seed `seed`. Returns the first observation.
+    #[pyo3(signature = (seed, episode = 0))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, episode: u32) -> Bound<'py, PyArray1<f32>> {
         self.vp = start(0, &self.patient, seed, &self.setup.world);
+        if episode > 0 {
+            self.vp.start_episode(episode);
+        }
         self.ended = false;
         self.observation(py)
     }

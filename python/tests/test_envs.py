@@ -26,8 +26,8 @@ def test_registered_id_makes_the_env_and_the_vector_env():
     assert obs.shape == (3, paint_rs.N_FEATURES)
 
 
-def rollout(env, seed, steps, dose):
-    obs, _ = env.reset(seed=seed)
+def rollout(env, seed, steps, dose, options=None):
+    obs, _ = env.reset(seed=seed, options=options)
     out = [obs]
     for _ in range(steps):
         obs, reward, terminated, truncated, info = env.step(np.array([dose], dtype=np.float32))
@@ -43,6 +43,18 @@ def test_a_reset_seed_reproduces_the_episode_and_another_seed_differs():
     c = rollout(env, 12, 200, 0.015)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_a_reset_episode_option_starts_that_episode_of_the_seeds_run():
+    env = T1DEnv(patient="adolescent#006")
+    first = rollout(env, 11, 200, 0.015)
+    assert np.array_equal(first, rollout(env, 11, 200, 0.015, {"episode": 0})), "episode 0 is the plain reset"
+    third = rollout(env, 11, 200, 0.015, {"episode": 3})
+    assert np.array_equal(third, rollout(T1DEnv(patient="adolescent#006"), 11, 200, 0.015, {"episode": 3}))
+    assert not np.array_equal(third, first), "another episode, other meals and noise"
+    for bad in ({"episode": -1}, {"episode": 1.5}, {"episode": True}, {"epsiode": 2}):
+        with pytest.raises(ValueError):
+            env.reset(seed=11, options=bad)
 
 
 def test_episodes_end_as_in_the_datasets():

@@ -63,13 +63,28 @@ def _dose(action: Any, high: float) -> float:
     return a
 
 
-def _start(env, seed: int | None):
+def _start(env, seed: int | None, episode: int = 0):
     """Starts `env`'s simulator on `seed`, or on a draw of the env's own generator (seeded
-    by gymnasium's reset) without one; returns the first observation."""
+    by gymnasium's reset) without one, at `episode` of that seed's run (one environment
+    only); returns the first observation."""
     if seed is None:
         seed = int(env.np_random.integers(_SEED_RANGE))
     env._started = True
+    if episode:
+        return env._sim.reset(int(seed) % _SEED_RANGE, episode)
     return env._sim.reset(int(seed) % _SEED_RANGE)
+
+
+def _episode_option(options: dict | None) -> int:
+    """`options["episode"]` (0 without it): which episode of the seed's run to start."""
+    options = options or {}
+    unknown = sorted(set(options) - {"episode"})
+    if unknown:
+        raise ValueError(f"unknown reset options {unknown}: the only option is 'episode' (an integer >= 0)")
+    episode = options.get("episode", 0)
+    if isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or not 0 <= episode < 2**32:
+        raise ValueError(f"options['episode'] = {episode!r}: an integer >= 0 (trainer evaluate's episode index)")
+    return int(episode)
 
 
 def _check_started(env) -> None:
@@ -109,8 +124,12 @@ class T1DEnv(gym.Env):
         self._started = False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Starts an episode; with ``options={"episode": k}`` the k-th episode of ``seed``'s
+        run, which on the same sim config is `trainer evaluate`'s episode k on evaluation
+        seed ``seed`` (its reports print the seed)."""
+        episode = _episode_option(options)
         super().reset(seed=seed)
-        return _start(self, seed), {}
+        return _start(self, seed, episode), {}
 
     def step(self, action):
         _check_started(self)
