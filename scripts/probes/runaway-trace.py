@@ -3,16 +3,18 @@
 Usage (from the repository root, with the `paint_rs` package installed in the Python that
 runs it, e.g. the venv `cargo test -p paint-py` builds under the target folder, `paint-py-venv`):
 
-    python scripts/probes/runaway-trace.py CHECKPOINT PATIENT LAMBDAS
+    [EVAL_SEED=S] python scripts/probes/runaway-trace.py CHECKPOINT PATIENT LAMBDAS
 
 For each λ it runs five 10-day episodes of the `paper` preset (`paint_rs.T1DEnv`, reset
-seeds 1000-1004) under the slider at λ, beside π_priori's dose on the same states, and
+seeds 1000-1004; with EVAL_SEED, episodes 0-4 of that evaluation seed, the very episodes
+`trainer lambda-curve` scores on it, e.g. 104372000260096 for training seed 0) under the
+slider at λ, beside π_priori's dose on the same states, and
 prints per episode whether it failed, its lowest and highest BG and mean doses; for a
 failed one the hours it spent above 400 mg/dL before the end, the slider's and π_priori's
 doses there, and the share of time and doses per CGM band. A copy of the checkpoint under
 /tmp gets its safe range set to the largest λ asked, so that `paint_rs.Policy` serves it;
 the original is not touched. Seconds per λ."""
-import json, shutil, sys
+import json, os, shutil, sys
 import numpy as np
 import paint_rs
 
@@ -31,7 +33,8 @@ for lam in lams:
     env = paint_rs.T1DEnv(patient=patient, preset='paper')
     basal = env.basal_u_per_min
     for ep in range(5):
-        obs, _ = env.reset(seed=1000 + ep)
+        eval_seed = os.environ.get("EVAL_SEED")
+        obs, _ = env.reset(seed=1000 + ep) if eval_seed is None else env.reset(seed=int(eval_seed), options={"episode": ep})
         rows = []
         while True:
             a = float(np.asarray(pol(obs)).reshape(-1)[0])
