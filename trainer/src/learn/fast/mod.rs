@@ -315,7 +315,6 @@ impl FastAgent {
             }
         };
         let lambda_inputs = self.slider.as_ref().zip(lambdas.as_ref()).map(|(s, l)| s.lambda_inputs(l));
-        let c = &self.config;
         critic_input(&b.bootstrap_states, &a_boot, lambda_inputs.as_deref(), &mut self.x_boot);
         let (q1, q2, x_boot) = (&mut self.q1, &mut self.q2, &self.x_boot);
         rayon::join(
@@ -331,16 +330,23 @@ impl FastAgent {
 
         // Critic loss MSE(Q₁(s, a), y) + MSE(Q₂(s, a), y); each critic's own gradient.
         critic_input(&b.states, &b.actions, lambda_inputs.as_deref(), &mut self.x);
-        let (x, lr) = (&self.x, c.critic_lr as f32);
-        let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, &y, lr), || q2.critic_step(x, &y, lr));
-        self.updates += 1;
+        let (critic, mean_abs_q) = self.critic_steps(&y);
 
         let mut actor_loss = None;
-        if self.updates.is_multiple_of(c.policy_delay) {
+        if self.updates.is_multiple_of(self.config.policy_delay) {
             let loss = if self.slider.is_some() { self.slider_actor_step(b) } else { self.actor_step(b, q_weight) };
             actor_loss = Some(loss as f32);
         }
-        Losses { critic: (mse1 + mse2) as f32, actor: actor_loss, mean_abs_q: mean_abs_q as f32 }
+        Losses { critic, actor: actor_loss, mean_abs_q }
+    }
+
+    /// Both critics stepped towards `y` at the inputs in `self.x`, in parallel; counts the
+    /// update. Returns the summed MSE and Q₁'s mean |Q|.
+    fn critic_steps(&mut self, y: &[f32]) -> (f32, f32) {
+        let (q1, q2, x, lr) = (&mut self.q1, &mut self.q2, &self.x, self.config.critic_lr as f32);
+        let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, y, lr), || q2.critic_step(x, y, lr));
+        self.updates += 1;
+        ((mse1 + mse2) as f32, mean_abs_q as f32)
     }
 
     /// [`Self::critics_only`]'s update: both critics stepped towards the returns.
@@ -350,12 +356,9 @@ impl FastAgent {
             "a critics-only regression needs a replay without bootstrap (γ = 0)"
         );
         // y = R + 0·Q′ as the full update forms it: the sum is R itself
-        let y = &b.returns;
         state_action(&b.states, &b.actions, &mut self.x);
-        let (q1, q2, x, lr) = (&mut self.q1, &mut self.q2, &self.x, self.config.critic_lr as f32);
-        let ((mse1, mean_abs_q), (mse2, _)) = rayon::join(|| q1.critic_step(x, y, lr), || q2.critic_step(x, y, lr));
-        self.updates += 1;
-        Losses { critic: (mse1 + mse2) as f32, actor: None, mean_abs_q: mean_abs_q as f32 }
+        let (critic, mean_abs_q) = self.critic_steps(&b.returns);
+        Losses { critic, actor: None, mean_abs_q }
     }
 
     /// Actor loss −w·mean Q₁(s, π(s)) / mean|Q₁(s, π(s))| + mean (π(s) − anchor)², its
