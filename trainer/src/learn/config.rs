@@ -237,7 +237,7 @@ impl SliderTuning {
         }
     }
 
-    fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), String> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         if let Some(l) = self.fixed_lambda {
             if !(l.is_finite() && l > 0.0 && l <= self.lambda_max) {
@@ -256,7 +256,7 @@ impl SliderTuning {
         if let Some(h) = self.high_guard_mg_dl.mg_dl() {
             if !(h.is_finite() && h > self.low_guard_mg_dl) {
                 return Err(format!(
-                    "[slider]: high_guard_mg_dl = {h} must be a number above low_guard_mg_dl ({})",
+                    "[slider]: high_guard_mg_dl = {h} must be a number above the low guard (low_guard_mg_dl = {})",
                     self.low_guard_mg_dl
                 ));
             }
@@ -343,11 +343,7 @@ impl TrainConfig {
             Some(v) => v.clone().try_into::<Profile>().map_err(|e| format!("profile: {e}"))?,
             None => profile,
         };
-        // a [slider] table goes over the profile's slider; without one, the paper's tuning
-        let mut merged = toml::Table::try_from(Self::for_profile(profile)).map_err(|e| e.to_string())?;
-        if !file.contains_key("slider") {
-            merged.remove("slider");
-        }
+        let mut merged = toml::Table::try_from(Self::for_profile(profile).paper_tuning()).map_err(|e| e.to_string())?;
         sim_server::config::merge_toml(&mut merged, file);
         merged.try_into::<Self>().map_err(|e| e.to_string())
     }

@@ -271,18 +271,15 @@ impl SweepFile {
                 return Err(format!("{key} is a setting of the slider's tuning, and this file tunes the paper's way: drop {key} or the paper tuning"));
             }
         }
-        if let Some(h) = self.slider_high_guard_mg_dl.and_then(|h| h.mg_dl()) {
-            let low = self.train.as_ref().and_then(|t| t.slider.as_ref()).map_or(100.0, |s| s.low_guard_mg_dl);
-            if !(h.is_finite() && h > low) {
-                return Err(format!(
-                    "slider_high_guard_mg_dl = {h} must be a number above the low guard ({low} mg/dL)"
-                ));
-            }
-        }
-        if self.expand(Path::new("."), Profile::Quick).is_empty() {
+        let trials = self.expand(Path::new("."), Profile::Quick);
+        if trials.is_empty() {
             return Err(
                 "the grid is empty: it needs patients and seeds, and preferences with lambdas (PAINT trials) or pid_targets".into()
             );
+        }
+        // the slider as the file's slider_* settings leave it, checked as a config's is
+        if let Some(slider) = trials.iter().find_map(|t| t.train.slider.as_ref()) {
+            slider.validate().map_err(|e| format!("with the file's slider_* settings: {e}"))?;
         }
         Ok(())
     }
