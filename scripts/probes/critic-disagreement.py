@@ -14,12 +14,13 @@ read the normalised state, the normalised dose and λ/λ_max), per CGM band, on 
 where the slider cuts and where it adds, beside the mean departure from π_priori. A copy of
 the checkpoint under /tmp gets its safe range set to 5 so that `paint_rs.Policy` serves it.
 About a minute."""
-import json, shutil, sys, struct
+import json, sys, struct
 import numpy as np
 import paint_rs
+from probe_checkpoint import copy_checkpoint
 src, patient, lam = sys.argv[1], sys.argv[2], float(sys.argv[3])
-dst = '/tmp/probe-disagreement-ckpt'; shutil.rmtree(dst, ignore_errors=True); shutil.copytree(src, dst)
-c = json.load(open(dst + '/checkpoint.json')); c['slider']['safe_lambda_max'] = 5.0; json.dump(c, open(dst + '/checkpoint.json', 'w'))
+dst = '/tmp/probe-disagreement-ckpt'
+c = copy_checkpoint(src, dst, safe_lambda_max=5.0)
 def st(path):
     f = open(path, 'rb'); n = struct.unpack('<Q', f.read(8))[0]; h = json.loads(f.read(n)); base = 8 + n; raw = open(path, 'rb').read()
     return {k: np.frombuffer(raw[base + v['data_offsets'][0]: base + v['data_offsets'][1]], dtype='<f4').reshape(v['shape']) for k, v in h.items() if k != '__metadata__'}

@@ -16,21 +16,16 @@ on the states of three 10-day closed-loop episodes under the slider at LAMBDA
 the share of far states, and the slider's mean departure from π_priori on near and far
 states, per CGM band. A copy of the checkpoint under /tmp gets its safe range set to 5 so
 that `paint_rs.Policy` serves it. About a minute."""
-import json
-import shutil
 import sys
 
 import numpy as np
 import paint_rs
+from probe_checkpoint import copy_checkpoint
 
 src, patient, lam = sys.argv[1], sys.argv[2], float(sys.argv[3])
 k = int(sys.argv[4]) if len(sys.argv) > 4 else 10
 dst = '/tmp/probe-support-ckpt'
-shutil.rmtree(dst, ignore_errors=True)
-shutil.copytree(src, dst)
-c = json.load(open(dst + '/checkpoint.json'))
-c['slider']['safe_lambda_max'] = 5.0
-json.dump(c, open(dst + '/checkpoint.json', 'w'))
+c = copy_checkpoint(src, dst, safe_lambda_max=5.0)
 mean = np.array(c['normalization']['mean'], np.float32)
 std = np.array(c['normalization']['std'], np.float32)
 std = np.where(std > 0, std, 1)

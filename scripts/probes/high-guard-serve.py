@@ -11,7 +11,9 @@ the guard), each through `trainer lambda-curve` (21 points, the trial's data, se
 target: a BG target's own, else the data's). Prints one line per slider and writes OUT/summary.md:
 failed episodes along λ, the safe range, the mean CGM's reach inside it. Resumable (a curve
 already written is read back). About 10-20 s a curve on two cores."""
-import csv, glob, json, os, shutil, subprocess, sys
+import csv, glob, json, os, subprocess, sys
+
+from probe_checkpoint import copy_checkpoint
 
 out, guard, runs = sys.argv[1], float(sys.argv[2]), sys.argv[3:]
 trainer = os.path.join(os.environ.get("CARGO_TARGET_DIR", "/tmp/paint-rs-target"), "release", "trainer")
@@ -27,13 +29,7 @@ def curve(src, name, high, t):
     dst = f"{out}/{name}"
     md = f"{dst}-curve/curve.csv"
     if not os.path.exists(md):
-        shutil.rmtree(dst, ignore_errors=True)
-        shutil.copytree(src, dst)
-        c = json.load(open(f"{dst}/checkpoint.json"))
-        c["slider"]["safe_lambda_max"] = None
-        if high is not None:
-            c["slider"]["high_guard_mg_dl"] = high
-        json.dump(c, open(f"{dst}/checkpoint.json", "w"))
+        c = copy_checkpoint(src, dst, safe_lambda_max=None, **({} if high is None else {"high_guard_mg_dl": high}))
         cmd = [trainer, "-q", "lambda-curve", "--data", c["training"]["data"], "--patient", t["patient"],
                "--policy", dst, "--seed", str(t["seed"]), "--points", "21", "--out", f"{dst}-curve"]
         pref = t["preference"] or ""

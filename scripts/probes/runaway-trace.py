@@ -14,18 +14,15 @@ failed one the hours it spent above 400 mg/dL before the end, the slider's and �
 doses there, and the share of time and doses per CGM band. A copy of the checkpoint under
 /tmp gets its safe range set to the largest λ asked, so that `paint_rs.Policy` serves it;
 the original is not touched. Seconds per λ."""
-import json, os, shutil, sys
+import os, sys
 import numpy as np
 import paint_rs
+from probe_checkpoint import copy_checkpoint
 
 src, patient = sys.argv[1], sys.argv[2]
 lams = [float(x) for x in sys.argv[3].split(',')]
 dst = '/tmp/probe-runaway-' + patient.replace('#', '_')
-shutil.rmtree(dst, ignore_errors=True)
-shutil.copytree(src, dst)
-c = json.load(open(dst + '/checkpoint.json'))
-c['slider']['safe_lambda_max'] = max(lams)  # served for this probe only (a copy)
-json.dump(c, open(dst + '/checkpoint.json', 'w'))
+copy_checkpoint(src, dst, safe_lambda_max=max(lams))  # served for this probe only (a copy)
 prior = paint_rs.Policy(dst, lambda_=0.0)
 bands = [(0, 180), (180, 300), (300, 400), (400, 2000)]
 for lam in lams:
